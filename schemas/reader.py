@@ -1,0 +1,463 @@
+"""Reading sessions: MCAP -> per-topic numpy arrays, fast.
+
+The file is walked record by record (no summary needed, so a file cut short by a crash reads up to
+its last complete chunk). Each chunk is decompressed once; the message index records after it
+locate every message of a channel, and the fixed-size IMU and magnetometer records of a whole block
+of chunks are decoded with one numpy structured view. Records that do not fit the fixed layout (a
+different ``frame_id`` length, big-endian CDR, ...) fall back to ``mcap_ros2``'s decoder, which is
+also the reference the fast path is tested against.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+import zstandard
+from imulog.schemas import cdr, topics
+from imulog.schemas.errors import SessionFileError
+from imulog.schemas.session import (
+    DistanceReadings,
+    Events,
+    ImuFrames,
+    MagFrames,
+    RawByteBlocks,
+    ReadLoss,
+    Session,
+    SessionMetadata,
+    SpeedReadings,
+)
+from mcap_ros2._dynamic import generate_dynamic
+
+MAGIC = b"\x89MCAP0\r\n"
+_OP_HEADER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x03, 0x04, 0x05, 0x06
+_OP_MESSAGE_INDEX, _OP_METADATA, _OP_DATA_END = 0x07, 0x0C, 0x0F
+#: Bytes of a message record before its data: opcode, length, channel, sequence, log, publish time.
+_MSG_PREFIX = 1 + 8 + 2 + 4 + 8 + 8
+_MSG_PREFIX_DTYPE = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                     ("log_time", "<u8"), ("publish_time", "<u8")]  # fmt: skip
+#: Decompressed bytes gathered before a block of chunks is decoded (bounds memory on long files).
+_BLOCK_BYTES = 32 * 1024 * 1024
+_FIXED_TOPICS = {topics.IMU: cdr.imu_dtype, topics.MAG: cdr.mag_dtype}
+_EXPECTED_TYPES = {
+    t: (topics.TOPIC_TYPES[t], topics.TOPIC_TYPES[t].replace("/msg/", "/")) for t in _FIXED_TOPICS
+}
+
+
+@dataclass
+class _Channel:
+    id: int
+    topic: str
+    schema_name: str
+    schema_data: bytes
+    encoding: str
+    decoder: Any = None
+
+    def decode(self, data: bytes) -> Any:
+        """The reference decoder (mcap_ros2) for one message."""
+        if self.decoder is None:
+            self.decoder = generate_dynamic(self.schema_name, self.schema_data.decode())[
+                self.schema_name
+            ]
+        return self.decoder(data)
+
+
+def _string(buf: memoryview, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, pos)
+    return bytes(buf[pos + 4 : pos + 4 + n]).decode(), pos + 4 + n
+
+
+def _string_map(buf: memoryview, pos: int) -> tuple[dict[str, str], int]:
+    (n,) = struct.unpack_from("<I", buf, pos)
+    end, pos, out = pos + 4 + n, pos + 4, {}
+    while pos < end:
+        key, pos = _string(buf, pos)
+        out[key], pos = _string(buf, pos)
+    return out, end
+
+
+@dataclass
+class _Fixed:
+    """Gathered message records of one fixed-layout channel."""
+
+    stamp: list[np.ndarray] = field(default_factory=list)
+    log: list[np.ndarray] = field(default_factory=list)
+    a: list[np.ndarray] = field(default_factory=list)
+    b: list[np.ndarray] = field(default_factory=list)
+
+
+class _SessionReader:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}
+        self.channels: dict[int, _Channel] = {}
+        self.metadata: dict[str, str] | None = None
+        self.fixed: dict[str, _Fixed] = {t: _Fixed() for t in _FIXED_TOPICS}
+        self.other: dict[str, list[tuple[int, bytes]]] = {}  # topic -> (log_ns, data)
+        self.block: list[tuple[bytes, dict[int, np.ndarray]]] = []
+        self.block_bytes = 0
+        self.chunks = 0
+        self.loss: ReadLoss | None = None
+        self.decompressor = zstandard.ZstdDecompressor()
+
+    # -- top level --------------------------------------------------------------------------
+    def read(self, f: BinaryIO, size: int) -> None:
+        if f.read(len(MAGIC)) != MAGIC:
+            raise SessionFileError(self.path, "not an MCAP file (bad magic bytes)")
+        pos = len(MAGIC)
+        pending: tuple[bytes, dict[int, np.ndarray]] | None = None
+        while True:
+            head = f.read(9)
+            if len(head) == 0:
+                self._lost(pos, size, "no footer: the recording did not finish")
+                break
+            if len(head) < 9:
+                self._lost(pos, size, "incomplete record header")
+                break
+            opcode, length = head[0], int.from_bytes(head[1:], "little")
+            if length > size - pos - 9:
+                self._lost(pos, size, "incomplete record (the chunk in progress when it stopped)")
+                break
+            body = f.read(length)
+            if opcode != _OP_MESSAGE_INDEX and pending is not None:
+                self._add_chunk(*pending)
+                pending = None
+            if opcode == _OP_CHUNK:
+                records = self._decompress(memoryview(body), pos)
+                if records is None:
+                    break
+                pending = (records, {})
+            elif opcode == _OP_MESSAGE_INDEX and pending is not None:
+                (channel_id,) = struct.unpack_from("<H", body, 0)
+                entries = np.frombuffer(body, dtype="<u8", offset=6).reshape(-1, 2)
+                pending[1][channel_id] = entries[:, 1]
+            elif opcode == _OP_DATA_END:
+                f.seek(size - len(MAGIC))
+                if f.read(len(MAGIC)) != MAGIC:
+                    self.loss = ReadLoss(
+                        size, 0, self.chunks, "summary or footer cut off; data complete"
+                    )
+                break
+            else:
+                self._top_level(opcode, memoryview(body))
+            pos += 9 + length
+        if pending is not None:  # cut inside its message indexes: find the messages by walking
+            self._add_chunk(pending[0], {})
+        self._decode_block()
+
+    def _lost(self, pos: int, size: int, reason: str) -> None:
+        self.loss = ReadLoss(
+            offset=pos, lost_bytes=size - pos, complete_chunks=self.chunks, reason=reason
+        )
+
+    def _decompress(self, body: memoryview, pos: int) -> bytes | None:
+        _start, _end, usize, crc = struct.unpack_from("<QQQI", body, 0)
+        compression, p = _string(body, 28)
+        (clen,) = struct.unpack_from("<Q", body, p)
+        data = body[p + 8 : p + 8 + clen]
+        try:
+            if compression == "zstd":
+                records = self.decompressor.decompress(data, max_output_size=usize)
+            elif compression == "":
+                records = bytes(data)
+            elif compression == "lz4":
+                import lz4.frame
+
+                records = lz4.frame.decompress(bytes(data))
+            else:
+                raise SessionFileError(self.path, f"unsupported chunk compression {compression!r}")
+        except zstandard.ZstdError:
+            self._lost(pos, pos, "corrupt chunk (zstd)")
+            return None
+        if len(records) != usize or (crc and zlib.crc32(records) != crc):
+            self._lost(pos, pos, "corrupt chunk (CRC mismatch)")
+            return None
+        self.chunks += 1
+        return records
+
+    def _top_level(self, opcode: int, body: memoryview) -> None:
+        """Schema, channel, metadata and (unchunked) message records."""
+        if opcode == _OP_SCHEMA:
+            (sid,) = struct.unpack_from("<H", body, 0)
+            name, p = _string(body, 2)
+            encoding, p = _string(body, p)
+            (n,) = struct.unpack_from("<I", body, p)
+            self.schemas[sid] = (name, encoding, bytes(body[p + 4 : p + 4 + n]))
+        elif opcode == _OP_CHANNEL:
+            cid, sid = struct.unpack_from("<HH", body, 0)
+            topic, p = _string(body, 4)
+            encoding, p = _string(body, p)
+            name, _enc, data = self.schemas.get(sid, ("", "", b""))
+            expected = _EXPECTED_TYPES.get(topic)
+            if expected and name not in expected:
+                raise SessionFileError(
+                    self.path, f"{topic} has schema {name!r}, expected {expected[0]}"
+                )
+            self.channels[cid] = _Channel(cid, topic, name, data, encoding)
+        elif opcode == _OP_METADATA:
+            name, p = _string(body, 0)
+            if name == topics.METADATA_NAME:
+                self.metadata, _ = _string_map(body, p)
+        elif opcode == _OP_MESSAGE:
+            (cid,) = struct.unpack_from("<H", body, 0)
+            channel = self.channels.get(cid)
+            if channel is not None:
+                (log,) = struct.unpack_from("<Q", body, 6)
+                self._other(channel, int(log), bytes(body[22:]))
+
+    # -- chunks -----------------------------------------------------------------------------
+    def _add_chunk(self, records: bytes, index: dict[int, np.ndarray]) -> None:
+        """Queue a chunk for block decoding, after reading its schema and channel records."""
+        buf = np.frombuffer(records, dtype=np.uint8)
+        offsets = np.sort(np.concatenate(list(index.values()))) if index else np.zeros(0, np.uint64)
+        if len(offsets):
+            lengths = _u64_at(buf, offsets + 1)
+            ends = offsets + 9 + lengths
+            starts = np.concatenate([[0], ends]).astype(np.int64)
+            stops = np.concatenate([offsets, [len(records)]]).astype(np.int64)
+            gaps = np.flatnonzero(starts != stops)
+            for g in gaps.tolist():
+                self._walk(records, int(starts[g]), int(stops[g]), messages=False)
+        else:  # no message index (a writer that writes none, or indexes lost): walk it all
+            index = self._walk(records, 0, len(records), messages=True)
+        self.block.append((records, index))
+        self.block_bytes += len(records)
+        if self.block_bytes >= _BLOCK_BYTES:
+            self._decode_block()
+
+    def _walk(self, records: bytes, start: int, stop: int, messages: bool) -> dict[int, np.ndarray]:
+        """Read records in ``records[start:stop]`` one by one; returns message offsets by channel."""
+        view = memoryview(records)
+        found: dict[int, list[int]] = {}
+        pos = start
+        while pos + 9 <= stop:
+            opcode = records[pos]
+            (length,) = struct.unpack_from("<Q", view, pos + 1)
+            if opcode == _OP_MESSAGE and messages:
+                (cid,) = struct.unpack_from("<H", view, pos + 9)
+                found.setdefault(cid, []).append(pos)
+            elif opcode != _OP_MESSAGE:
+                self._top_level(opcode, view[pos + 9 : pos + 9 + length])
+            pos += 9 + length
+        return {cid: np.array(offs, dtype=np.uint64) for cid, offs in found.items()}
+
+    def _decode_block(self) -> None:
+        """Decode the queued chunks: fixed-layout channels in bulk, the rest one by one."""
+        if not self.block:
+            return
+        base = 0
+        joined: dict[str, list[np.ndarray]] = {}
+        for records, index in self.block:
+            for cid, offs in index.items():
+                channel = self.channels.get(cid)
+                if channel is None:
+                    continue
+                if channel.topic in _FIXED_TOPICS:
+                    joined.setdefault(channel.topic, []).append(offs.astype(np.int64) + base)
+                else:
+                    for off in offs.tolist():
+                        (length,) = struct.unpack_from("<Q", records, off + 1)
+                        (log,) = struct.unpack_from("<Q", records, off + 15)
+                        self._other(channel, log, records[off + _MSG_PREFIX : off + 9 + length])
+            base += len(records)
+        if joined:
+            buf = np.frombuffer(b"".join(r for r, _ in self.block), dtype=np.uint8)
+            for topic, parts in joined.items():
+                self._decode_fixed(topic, buf, np.concatenate(parts))
+        self.block, self.block_bytes = [], 0
+
+    def _decode_fixed(self, topic: str, buf: np.ndarray, offsets: np.ndarray) -> None:
+        """Decode all records of a fixed-layout topic at ``offsets`` of ``buf`` at once."""
+        lengths = _u64_at(buf, offsets.astype(np.uint64) + 1).astype(np.int64)
+        data_len = lengths - (_MSG_PREFIX - 9)
+        frame_len = _u32_at(buf, offsets + _MSG_PREFIX + 12, valid=data_len >= 16)
+        # The common frame_id length decides the layout; anything else takes the reference path.
+        common = int(np.bincount(frame_len).argmax()) if len(frame_len) else 1
+        frame_id = b"x" * max(common - 1, 0)
+        dtype = np.dtype(_MSG_PREFIX_DTYPE + _FIXED_TOPICS[topic](frame_id).descr)
+        fits = (frame_len == common) & (data_len == dtype.itemsize - _MSG_PREFIX)
+        rows = _gather(buf, offsets[fits], dtype.itemsize).view(dtype).reshape(-1)
+        encap = rows["encapsulation"]
+        little = (encap[:, 0] == 0) & (encap[:, 1] == 1)
+        fixed = self.fixed[topic]
+        fixed.stamp.append(cdr.stamp_from_rows(rows[little]))
+        fixed.log.append(rows["log_time"][little].astype(np.int64))
+        if topic == topics.IMU:
+            fixed.a.append(rows["linear_acceleration"][little])
+            fixed.b.append(rows["angular_velocity"][little])
+        else:
+            fixed.a.append(rows["magnetic_field"][little])
+        slow = np.concatenate([offsets[~fits], offsets[fits][~little]])
+        for off in slow.tolist():
+            cid = int(_u16(buf, off + 9))
+            log = int(_u64_at(buf, np.array([off + 15], dtype=np.uint64))[0])
+            length = int(lengths[offsets == off][0])
+            self._other(
+                self.channels[cid], log, buf[off + _MSG_PREFIX : off + 9 + length].tobytes()
+            )
+
+    def _other(self, channel: _Channel, log_ns: int, data: bytes) -> None:
+        if channel.topic in _FIXED_TOPICS:  # a record that does not fit the fixed layout
+            self._decode_reference(channel, log_ns, data)
+            return
+        self.other.setdefault(channel.topic, []).append((log_ns, data))
+        self.channels_by_topic[channel.topic] = channel
+
+    channels_by_topic: dict[str, _Channel]
+
+    def _decode_reference(self, channel: _Channel, log_ns: int, data: bytes) -> None:
+        msg = channel.decode(data)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        fixed = self.fixed[channel.topic]
+        fixed.stamp.append(np.array([stamp], dtype=np.int64))
+        fixed.log.append(np.array([log_ns], dtype=np.int64))
+        if channel.topic == topics.IMU:
+            fixed.a.append(_vec(msg.linear_acceleration))
+            fixed.b.append(_vec(msg.angular_velocity))
+        else:
+            fixed.a.append(_vec(msg.magnetic_field))
+
+
+def _vec(v: Any) -> np.ndarray:
+    return np.array([[v.x, v.y, v.z]], dtype=np.float64)
+
+
+def _gather(buf: np.ndarray, offsets: np.ndarray, size: int) -> np.ndarray:
+    """Rows ``buf[o : o + size]`` for every offset, as one contiguous (n, size) uint8 array."""
+    if len(buf) < size:
+        return np.zeros((0, size), dtype=np.uint8)
+    windows = np.lib.stride_tricks.as_strided(
+        buf, shape=(len(buf) - size + 1, size), strides=(1, 1)
+    )
+    return windows[offsets.astype(np.intp)]
+
+
+def _u64_at(buf: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    return _gather(buf, offsets, 8).copy().view("<u8").reshape(-1)
+
+
+def _u32_at(buf: np.ndarray, offsets: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(offsets), dtype=np.int64)
+    ok = valid & (offsets + 4 <= len(buf))
+    out[ok] = _gather(buf, offsets[ok], 4).copy().view("<u4").reshape(-1)
+    return out
+
+
+def _u16(buf: np.ndarray, off: int) -> int:
+    return int(buf[off]) | int(buf[off + 1]) << 8
+
+
+def _sorted(stamp: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
+    if len(stamp) > 1 and np.any(np.diff(stamp) < 0):
+        order = np.argsort(stamp, kind="stable")
+        return (stamp[order], *(c[order] for c in columns))
+    return (stamp, *columns)
+
+
+def _concat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.zeros(shape, dtype=dtype)
+
+
+def read_session(path: str | Path, *, raw_bytes: bool = False) -> Session:
+    """Read a session file into per-topic arrays (see :mod:`imulog.schemas.session`).
+
+    A truncated file (a recorder killed mid-write) is read up to its last complete chunk and
+    ``session.loss`` says what was lost. ``raw_bytes`` also decodes ``/imu/raw_bytes``.
+
+    Raises:
+        SessionFileError: the file is missing, empty, not MCAP, or has no ``/imu/data_raw`` frames.
+    """
+    path = Path(path)
+    try:
+        f = open(path, "rb")  # noqa: SIM115 - closed below
+    except OSError as err:
+        raise SessionFileError(path, f"cannot open: {err.strerror or err}") from err
+    with f:
+        size = path.stat().st_size
+        if size == 0:
+            raise SessionFileError(path, "empty file")
+        reader = _SessionReader(path)
+        reader.channels_by_topic = {}
+        try:
+            reader.read(f, size)
+        except (struct.error, UnicodeDecodeError, ValueError, IndexError) as err:
+            raise SessionFileError(path, f"malformed MCAP record ({err})") from err
+    return _assemble(reader, raw_bytes)
+
+
+def _assemble(reader: _SessionReader, raw_bytes: bool) -> Session:
+    path = reader.path
+    imu_channels = [c for c in reader.channels.values() if c.topic == topics.IMU]
+    if not imu_channels:
+        extra = "" if reader.chunks else " and no complete chunk"
+        raise SessionFileError(path, f"no {topics.IMU} topic{extra} (not an imulog session?)")
+    imu_f = reader.fixed[topics.IMU]
+    stamp, log, sf, gyro = _sorted(
+        _concat(imu_f.stamp, (0,), np.int64), _concat(imu_f.log, (0,), np.int64),
+        _concat(imu_f.a, (0, 3), np.float64), _concat(imu_f.b, (0, 3), np.float64),
+    )  # fmt: skip
+    if len(stamp) == 0:
+        raise SessionFileError(
+            path,
+            f"no {topics.IMU} messages" + (f" ({reader.loss.describe()})" if reader.loss else ""),
+        )
+    mag_f = reader.fixed[topics.MAG]
+    mstamp, mlog, field_ = _sorted(
+        _concat(mag_f.stamp, (0,), np.int64), _concat(mag_f.log, (0,), np.int64),
+        _concat(mag_f.a, (0, 3), np.float64),
+    )  # fmt: skip
+    session = Session(
+        metadata=SessionMetadata.from_record(reader.metadata or {}),
+        imu=ImuFrames(stamp, sf, gyro, log),
+        mag=MagFrames(mstamp, field_, mlog),
+        path=path,
+        loss=reader.loss,
+    )
+    for topic, items in reader.other.items():
+        channel = reader.channels_by_topic[topic]
+        if topic in topics.SPEED_TOPICS or topic in topics.DISTANCE_TOPICS:
+            decoded = [(log, channel.decode(d)) for log, d in items]
+            cols = _reading_columns(
+                decoded, "speed" if topic in topics.SPEED_TOPICS else "distance"
+            )
+            if topic in topics.SPEED_TOPICS:
+                session.speed[topic] = SpeedReadings(cols[0], cols[2], cols[3], cols[4], cols[1])
+            else:
+                session.distance[topic] = DistanceReadings(
+                    cols[0], cols[2], cols[3], cols[4], cols[1]
+                )
+        elif topic == topics.EVENTS:
+            decoded = [(log, channel.decode(d)) for log, d in items]
+            s = np.array([_stamp(m) for _, m in decoded], dtype=np.int64)
+            lg = np.array([lg for lg, _ in decoded], dtype=np.int64)
+            order = np.argsort(s, kind="stable")
+            session.events = Events(
+                s[order], np.array([m.kind for _, m in decoded], dtype=object)[order],
+                np.array([m.label for _, m in decoded], dtype=object)[order],
+                np.array([m.text for _, m in decoded], dtype=object)[order], lg[order],
+            )  # fmt: skip
+        elif topic == topics.RAW_BYTES and raw_bytes:
+            decoded = [(log, channel.decode(d)) for log, d in items]
+            session.raw_bytes = RawByteBlocks(
+                [_stamp(m) for _, m in decoded], [m.port for _, m in decoded],
+                [bytes(m.data) for _, m in decoded], [lg for lg, _ in decoded],
+            )  # fmt: skip
+    return session
+
+
+def _stamp(msg: Any) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _reading_columns(decoded: list[tuple[int, Any]], value: str) -> tuple[np.ndarray, ...]:
+    stamp = np.array([_stamp(m) for _, m in decoded], dtype=np.int64)
+    order = np.argsort(stamp, kind="stable")
+    log = np.array([lg for lg, _ in decoded], dtype=np.int64)[order]
+    values = np.array([getattr(m, value) for _, m in decoded], dtype=np.float64)[order]
+    res = np.array([m.resolution for _, m in decoded], dtype=np.float64)[order]
+    source = np.array([m.source for _, m in decoded], dtype=object)[order]
+    return stamp[order], log, values, res, source

@@ -1,0 +1,306 @@
+"""In-memory form of a session: per-topic columnar arrays and the ``imulog.session`` metadata.
+
+Shapes and units: ``stamp_ns`` and ``log_ns`` are int64 (n,) ns since the Unix epoch (UTC);
+vectors are float64 (n, 3) in the sensor frame, SI units. Strings are numpy arrays of ``str``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from imulog.schemas import topics
+
+_EMPTY_NS = np.zeros(0, dtype=np.int64)
+
+
+def _ns(values: object) -> np.ndarray:
+    return np.asarray(values, dtype=np.int64).reshape(-1)
+
+
+def _vec3(values: object, name: str) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim == 1 and arr.size == 3:
+        arr = arr.reshape(1, 3)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (n, 3), got {arr.shape}")
+    return arr
+
+
+def _strings(values: object, n: int) -> np.ndarray:
+    if isinstance(values, str):
+        return np.full(n, values, dtype=object)
+    arr = np.asarray(list(values), dtype=object)
+    if arr.shape != (n,):
+        raise ValueError(f"expected {n} strings, got {arr.shape}")
+    return arr
+
+
+def _check_lengths(obj: object, names: tuple[str, ...]) -> None:
+    n = len(getattr(obj, names[0]))
+    for name in names[1:]:
+        if len(getattr(obj, name)) != n:
+            raise ValueError(
+                f"{type(obj).__name__}.{name} has {len(getattr(obj, name))} rows, "
+                f"{names[0]} has {n}"
+            )
+
+
+@dataclass
+class ImuFrames:
+    """Raw IMU frames as the sensor reports them, before any calibration.
+
+    ``specific_force`` in m/s^2 (an axis pointing up reads +g), ``angular_rate`` in rad/s.
+    """
+
+    stamp_ns: np.ndarray
+    specific_force: np.ndarray
+    angular_rate: np.ndarray
+    log_ns: np.ndarray = field(default_factory=lambda: _EMPTY_NS)
+
+    def __post_init__(self) -> None:
+        self.stamp_ns = _ns(self.stamp_ns)
+        self.specific_force = _vec3(self.specific_force, "specific_force")
+        self.angular_rate = _vec3(self.angular_rate, "angular_rate")
+        self.log_ns = self.stamp_ns.copy() if len(self.log_ns) == 0 else _ns(self.log_ns)
+        _check_lengths(self, ("stamp_ns", "specific_force", "angular_rate", "log_ns"))
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+    @classmethod
+    def empty(cls) -> ImuFrames:
+        return cls(_EMPTY_NS, np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+@dataclass
+class MagFrames:
+    """Magnetometer frames, ``magnetic_field`` in tesla."""
+
+    stamp_ns: np.ndarray
+    magnetic_field: np.ndarray
+    log_ns: np.ndarray = field(default_factory=lambda: _EMPTY_NS)
+
+    def __post_init__(self) -> None:
+        self.stamp_ns = _ns(self.stamp_ns)
+        self.magnetic_field = _vec3(self.magnetic_field, "magnetic_field")
+        self.log_ns = self.stamp_ns.copy() if len(self.log_ns) == 0 else _ns(self.log_ns)
+        _check_lengths(self, ("stamp_ns", "magnetic_field", "log_ns"))
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+    @classmethod
+    def empty(cls) -> MagFrames:
+        return cls(_EMPTY_NS, np.zeros((0, 3)))
+
+
+@dataclass
+class SpeedReadings:
+    """Readings of a speed reference: ``speed`` and ``resolution`` in m/s."""
+
+    stamp_ns: np.ndarray
+    speed: np.ndarray
+    resolution: np.ndarray
+    source: np.ndarray
+    log_ns: np.ndarray = field(default_factory=lambda: _EMPTY_NS)
+
+    def __post_init__(self) -> None:
+        self.stamp_ns = _ns(self.stamp_ns)
+        n = len(self.stamp_ns)
+        self.speed = np.asarray(self.speed, dtype=np.float64).reshape(-1)
+        self.resolution = np.broadcast_to(
+            np.asarray(self.resolution, dtype=np.float64), (n,)
+        ).copy()
+        self.source = _strings(self.source, n)
+        self.log_ns = self.stamp_ns.copy() if len(self.log_ns) == 0 else _ns(self.log_ns)
+        _check_lengths(self, ("stamp_ns", "speed", "resolution", "source", "log_ns"))
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+    @classmethod
+    def empty(cls) -> SpeedReadings:
+        return cls(_EMPTY_NS, np.zeros(0), np.zeros(0), [])
+
+
+@dataclass
+class DistanceReadings:
+    """Readings of an odometer or trip meter: ``distance`` and ``resolution`` in m."""
+
+    stamp_ns: np.ndarray
+    distance: np.ndarray
+    resolution: np.ndarray
+    source: np.ndarray
+    log_ns: np.ndarray = field(default_factory=lambda: _EMPTY_NS)
+
+    def __post_init__(self) -> None:
+        self.stamp_ns = _ns(self.stamp_ns)
+        n = len(self.stamp_ns)
+        self.distance = np.asarray(self.distance, dtype=np.float64).reshape(-1)
+        self.resolution = np.broadcast_to(
+            np.asarray(self.resolution, dtype=np.float64), (n,)
+        ).copy()
+        self.source = _strings(self.source, n)
+        self.log_ns = self.stamp_ns.copy() if len(self.log_ns) == 0 else _ns(self.log_ns)
+        _check_lengths(self, ("stamp_ns", "distance", "resolution", "source", "log_ns"))
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+    @classmethod
+    def empty(cls) -> DistanceReadings:
+        return cls(_EMPTY_NS, np.zeros(0), np.zeros(0), [])
+
+
+@dataclass
+class Events:
+    """Marks on the timeline. ``kind``: ``phase`` (label ``static``, ``accelerate``, ``cruise``,
+    ``brake``), ``position`` (label ``x_up`` ... ``z_down``, one per held calibration position,
+    stamped at its start; ``text`` may carry ``end=<ns>``), ``note``, ``gap``."""
+
+    stamp_ns: np.ndarray
+    kind: np.ndarray
+    label: np.ndarray
+    text: np.ndarray
+    log_ns: np.ndarray = field(default_factory=lambda: _EMPTY_NS)
+
+    def __post_init__(self) -> None:
+        self.stamp_ns = _ns(self.stamp_ns)
+        n = len(self.stamp_ns)
+        self.kind = _strings(self.kind, n)
+        self.label = _strings(self.label, n)
+        self.text = _strings(self.text, n)
+        self.log_ns = self.stamp_ns.copy() if len(self.log_ns) == 0 else _ns(self.log_ns)
+        _check_lengths(self, ("stamp_ns", "kind", "label", "text", "log_ns"))
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+    @classmethod
+    def empty(cls) -> Events:
+        return cls(_EMPTY_NS, [], [], [])
+
+
+@dataclass
+class RawByteBlocks:
+    """Blocks of the untouched byte stream, as read from ``port``."""
+
+    stamp_ns: np.ndarray
+    port: np.ndarray
+    data: list[bytes]
+    log_ns: np.ndarray = field(default_factory=lambda: _EMPTY_NS)
+
+    def __post_init__(self) -> None:
+        self.stamp_ns = _ns(self.stamp_ns)
+        self.port = _strings(self.port, len(self.stamp_ns))
+        self.data = [bytes(d) for d in self.data]
+        self.log_ns = self.stamp_ns.copy() if len(self.log_ns) == 0 else _ns(self.log_ns)
+        _check_lengths(self, ("stamp_ns", "port", "data", "log_ns"))
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+    @classmethod
+    def empty(cls) -> RawByteBlocks:
+        return cls(_EMPTY_NS, [], [])
+
+
+_FLOAT_KEYS = ("rate_hz", "latitude_deg", "height_m")
+
+
+@dataclass
+class SessionMetadata:
+    """The ``imulog.session`` metadata record. ``latitude_deg``/``height_m`` are ``None`` when the
+    session does not say where it was recorded."""
+
+    kind: str = "drive"  # "drive" | "calibration"
+    vehicle: str = ""
+    sensor: str = ""
+    protocol: str = ""
+    rate_hz: float | None = None
+    latitude_deg: float | None = None
+    height_m: float | None = None
+    started_at: str = ""  # ISO 8601 UTC
+    imulog_version: str = ""
+    notes: str = ""
+    extra: dict[str, str] = field(default_factory=dict)
+
+    def to_record(self) -> dict[str, str]:
+        """The metadata as the string map stored in MCAP. Unknown values are written as ``""``."""
+        out = {}
+        for f in dataclasses.fields(self):
+            if f.name == "extra":
+                continue
+            value = getattr(self, f.name)
+            out[f.name] = (
+                "" if value is None else (repr(value) if isinstance(value, float) else str(value))
+            )
+        out.update(self.extra)
+        return out
+
+    @classmethod
+    def from_record(cls, record: dict[str, str]) -> SessionMetadata:
+        known = {f.name for f in dataclasses.fields(cls)} - {"extra"}
+        values: dict[str, object] = {}
+        for key in known & record.keys():
+            raw = record[key]
+            if key in _FLOAT_KEYS:
+                try:
+                    values[key] = float(raw) if raw.strip() else None
+                except ValueError:
+                    values[key] = None
+            else:
+                values[key] = raw
+        values["extra"] = {k: v for k, v in record.items() if k not in known}
+        return cls(**values)  # type: ignore[arg-type]
+
+
+@dataclass
+class ReadLoss:
+    """What a truncated file lost: everything from ``offset`` on (``lost_bytes`` bytes), which is
+    the incomplete record after the last complete chunk. ``complete_chunks`` were read."""
+
+    offset: int
+    lost_bytes: int
+    complete_chunks: int
+    reason: str
+
+    def describe(self) -> str:
+        return (
+            f"truncated: read {self.complete_chunks} complete chunks; lost {self.lost_bytes} "
+            f"bytes from offset {self.offset} ({self.reason})"
+        )
+
+
+@dataclass
+class Session:
+    """One recorded session, as read from (or to be written to) one MCAP file."""
+
+    metadata: SessionMetadata
+    imu: ImuFrames
+    mag: MagFrames = field(default_factory=MagFrames.empty)
+    speed: dict[str, SpeedReadings] = field(default_factory=dict)
+    distance: dict[str, DistanceReadings] = field(default_factory=dict)
+    events: Events = field(default_factory=Events.empty)
+    raw_bytes: RawByteBlocks = field(default_factory=RawByteBlocks.empty)
+    path: Path | None = None
+    loss: ReadLoss | None = None
+
+    @property
+    def start_ns(self) -> int:
+        return int(self.imu.stamp_ns[0]) if len(self.imu) else 0
+
+    @property
+    def duration_s(self) -> float:
+        return (
+            (int(self.imu.stamp_ns[-1]) - int(self.imu.stamp_ns[0])) / 1e9
+            if len(self.imu) > 1
+            else 0.0
+        )
+
+    def speed_topics(self) -> list[str]:
+        """Speed reference topics present, in the order of ``topics.SPEED_TOPICS``."""
+        return [t for t in topics.SPEED_TOPICS if t in self.speed and len(self.speed[t])]

@@ -1,0 +1,120 @@
+"""Truncated files read up to their last complete chunk; bad files give one-line errors."""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import make_session
+from imulog.schemas import SessionFileError, read_session, write_session
+
+OP_CHUNK = 0x06
+
+
+def chunk_ends(data: bytes) -> list[int]:
+    """File offsets just past each chunk record, with its message indexes."""
+    pos, ends, last_chunk_end = 8, [], None
+    while pos + 9 <= len(data):
+        opcode = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if opcode == 0x0F:  # data end
+            break
+        if opcode != 0x07 and last_chunk_end is not None:
+            ends.append(last_chunk_end)
+            last_chunk_end = None
+        pos += 9 + length
+        if opcode in (OP_CHUNK, 0x07):
+            last_chunk_end = pos
+    if last_chunk_end is not None:
+        ends.append(last_chunk_end)
+    return ends
+
+
+def test_truncated_at_random_offsets_loads_every_complete_chunk(tmp_path):
+    session = make_session(n=3000)
+    full = tmp_path / "full.mcap"
+    write_session(full, session, chunk_seconds=1.0)
+    data = full.read_bytes()
+    ends = chunk_ends(data)
+    assert len(ends) >= 40
+    rng = np.random.default_rng(20)
+    cut_path = tmp_path / "cut.mcap"
+    for cut in rng.integers(ends[0], len(data) - 1, 20).tolist():
+        cut_path.write_bytes(data[:cut])
+        back = read_session(cut_path)
+        complete = [e for e in ends if e <= cut]
+        # Every frame in a chunk that ended before the cut is there, in order and exact.
+        expected = sum(1 for _ in complete) * 60  # 1 s chunks of 60 Hz IMU frames
+        n = len(back.imu)
+        assert n >= min(expected, len(session.imu)) - 60
+        np.testing.assert_array_equal(back.imu.specific_force, session.imu.specific_force[:n])
+        np.testing.assert_array_equal(back.imu.stamp_ns, session.imu.stamp_ns[:n])
+        assert back.loss is not None and back.loss.lost_bytes == cut - back.loss.offset
+        assert back.loss.complete_chunks >= len(complete) - 1
+        assert "truncated" in back.loss.describe()
+
+
+def test_truncated_exactly_after_a_chunk_keeps_all_its_frames(tmp_path):
+    session = make_session(n=1200)
+    full = tmp_path / "full.mcap"
+    write_session(full, session, chunk_seconds=1.0)
+    data = full.read_bytes()
+    end = chunk_ends(data)[4]
+    for cut in (
+        end,
+        end - 3,
+        end + 9,
+    ):  # after its indexes, inside its indexes, after the next header
+        (tmp_path / "cut.mcap").write_bytes(data[:cut])
+        back = read_session(tmp_path / "cut.mcap")
+        assert len(back.imu) >= 4 * 60
+        np.testing.assert_array_equal(
+            back.imu.angular_rate, session.imu.angular_rate[: len(back.imu)]
+        )
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"", "empty file"),
+        (b"time,ax,ay,az\n0,1,2,3\n", "not an MCAP file"),
+        (b"\x89MCAP0\r\n", "no /imu/data_raw topic"),
+    ],
+)
+def test_bad_files_give_one_line_errors(tmp_path, content, message):
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(SessionFileError, match=message) as info:
+        read_session(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_wrong_schema_on_the_imu_topic(tmp_path):
+    from mcap_ros2.writer import Writer
+
+    path = tmp_path / "wrong.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef("std_msgs/msg/String", "string data\n")
+        w.write_message("/imu/data_raw", schema, {"data": "hello"}, log_time=1)
+        w.finish()
+    with pytest.raises(SessionFileError, match="expected sensor_msgs/msg/Imu"):
+        read_session(path)
+
+
+@pytest.mark.parametrize("content", [b"", b"not mcap at all", b"\x89MCAP0\r\n\x01\x05"])
+def test_cli_reports_bad_files_without_traceback(tmp_path, content):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(content)
+    good = tmp_path / "good.mcap"
+    write_session(good, make_session(n=120))
+    result = subprocess.run([sys.executable, "-m", "imulog.cli", "info", str(bad), str(good)],
+                            capture_output=True, text=True)  # fmt: skip
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"imulog: error: {bad}: ")
+    assert str(good) in result.stdout  # the good file is still shown

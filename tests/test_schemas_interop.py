@@ -1,0 +1,115 @@
+"""Files we write open in Foxglove's reader and in rerun; files others write open in ours."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import SAMPLES, T0_NS, conformance, make_session
+from imulog.schemas import read_session, topics, write_session
+from imulog.schemas.definitions import schema_text
+from mcap_ros2.writer import Writer
+
+
+def test_written_session_and_samples_pass_foxglove_conformance(tmp_path):
+    path = tmp_path / "all_topics.mcap"
+    write_session(path, make_session(n=1200))
+    files = [path, *sorted(SAMPLES.glob("*.mcap"))]
+    result = conformance(files)
+    assert result.returncode == 0, result.stdout + result.stderr
+    reports = [json.loads(line) for line in result.stdout.splitlines() if line.startswith("{")]
+    assert len(reports) == len(files) and all(r["ok"] for r in reports)
+    first = reports[0]
+    assert first["profile"] == "ros2" and first["metadata"] == ["imulog.session"]
+    assert first["topics"][topics.IMU] == {"type": topics.IMU_TYPE, "messages": 1200}
+    assert set(first["topics"]) == set(topics.TOPIC_TYPES) - {topics.OBD_SPEED}
+
+
+def test_rerun_reads_accelerometer_scalars_from_imu_data_raw(tmp_path):
+    rerun = shutil.which("rerun")
+    if rerun is None:
+        pytest.skip("the rerun CLI (rerun-sdk) is not on PATH")
+    from rerun.chunk import RrdReader
+
+    session = make_session(n=300)
+    mcap_path, rrd_path = tmp_path / "s.mcap", tmp_path / "s.rrd"
+    write_session(mcap_path, session)
+    subprocess.run([rerun, "mcap", "convert", str(mcap_path), "-o", str(rrd_path)], check=True,
+                   capture_output=True, timeout=300)  # fmt: skip
+    names, rows = None, []
+    for chunk in RrdReader(rrd_path).stream():
+        if str(chunk.entity_path) != topics.IMU:
+            continue
+        batch = chunk.to_record_batch()
+        if "SeriesLines:names" in batch.schema.names:
+            names = batch.column("SeriesLines:names")[0].as_py()
+        if "Scalars:scalars" in batch.schema.names:
+            stamps = batch.column("ros2_timestamp").cast("int64").to_pylist()
+            values = batch.column("Scalars:scalars").to_pylist()
+            rows.extend(zip(stamps, values, strict=True))
+    assert names is not None
+    acc = [names.index(f"accelerometer/{a}") for a in "xyz"]
+    rows.sort()
+    assert [s for s, _ in rows] == session.imu.stamp_ns.tolist()
+    np.testing.assert_array_equal(
+        [[v[i] for i in acc] for _, v in rows], session.imu.specific_force
+    )
+
+
+def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path):
+    """A third party (plain mcap_ros2.writer, its own encoder) writing our topics and types."""
+    path = tmp_path / "third_party.mcap"
+    n = 120
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schemas = {
+            t: w.register_msgdef(t, schema_text(t)) for t in set(topics.TOPIC_TYPES.values())
+        }
+        w._writer.add_metadata("imulog.session", {"kind": "calibration", "latitude_deg": "45.0"})
+        for i in range(n):
+            stamp = T0_NS + i * 16_666_667
+            header = {
+                "stamp": {"sec": stamp // 10**9, "nanosec": stamp % 10**9},
+                "frame_id": "imu_link",
+            }
+            imu = {"header": header, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                   "orientation_covariance": [-1.0] + [0.0] * 8,
+                   "angular_velocity": {"x": 0.01, "y": -0.02, "z": 0.03 * i},
+                   "angular_velocity_covariance": [0.0] * 9,
+                   "linear_acceleration": {"x": 0.1 * i, "y": 0.2, "z": 9.8},
+                   "linear_acceleration_covariance": [0.0] * 9}  # fmt: skip
+            w.write_message(
+                topics.IMU, schemas[topics.IMU_TYPE], imu, log_time=stamp + 1000, publish_time=stamp
+            )  # noqa: E501
+            mag = {"header": header, "magnetic_field": {"x": 2e-5, "y": 0.0, "z": -4e-5 - i * 1e-9},
+                   "magnetic_field_covariance": [0.0] * 9}  # fmt: skip
+            w.write_message(topics.MAG, schemas[topics.MAG_TYPE], mag, log_time=stamp + 1000)
+            if i % 30 == 0:
+                plain = {"stamp": header["stamp"], "frame_id": ""}
+                w.write_message(topics.OBD_SPEED, schemas[topics.SPEED_TYPE],
+                                {"header": plain, "speed": i / 10, "resolution": 1 / 3.6, "source": "elm327"},
+                                log_time=stamp)  # fmt: skip
+                w.write_message(topics.EVENTS, schemas[topics.EVENT_TYPE],
+                                {"header": plain, "kind": "position", "label": "x_up", "text": f"rep={i}"},
+                                log_time=stamp)  # fmt: skip
+                w.write_message(topics.ODOMETER, schemas[topics.DISTANCE_TYPE],
+                                {"header": plain, "distance": 1000.0 + i, "resolution": 100.0, "source": "elm327"},
+                                log_time=stamp)  # fmt: skip
+                w.write_message(topics.RAW_BYTES, schemas[topics.RAW_BYTES_TYPE],
+                                {"header": plain, "port": "/dev/ttyUSB0", "data": bytes([i, 1, 2])},
+                                log_time=stamp)  # fmt: skip
+        w.finish()
+    s = read_session(path, raw_bytes=True)
+    assert s.metadata.kind == "calibration" and s.metadata.latitude_deg == 45.0
+    np.testing.assert_array_equal(s.imu.specific_force[:, 0], 0.1 * np.arange(n))
+    np.testing.assert_array_equal(s.imu.log_ns - s.imu.stamp_ns, 1000)
+    np.testing.assert_array_equal(s.mag.magnetic_field[:, 2], -4e-5 - np.arange(n) * 1e-9)
+    np.testing.assert_array_equal(s.speed[topics.OBD_SPEED].speed, [0.0, 3.0, 6.0, 9.0])
+    np.testing.assert_array_equal(
+        s.distance[topics.ODOMETER].distance, [1000.0, 1030.0, 1060.0, 1090.0]
+    )
+    assert list(s.events.text) == ["rep=0", "rep=30", "rep=60", "rep=90"]
+    assert s.raw_bytes.data == [bytes([i, 1, 2]) for i in (0, 30, 60, 90)]
