@@ -211,25 +211,15 @@ class _SessionReader:
 
     # -- chunks -----------------------------------------------------------------------------
     def _add_chunk(self, records: bytes, index: dict[int, np.ndarray]) -> None:
-        """Queue a chunk for block decoding, after reading its schema and channel records."""
-        buf = np.frombuffer(records, dtype=np.uint8)
-        offsets = np.sort(np.concatenate(list(index.values()))) if index else np.zeros(0, np.uint64)
-        if len(offsets):
-            lengths = _u64_at(buf, offsets + 1)
-            ends = offsets + 9 + lengths
-            starts = np.concatenate([[0], ends]).astype(np.int64)
-            stops = np.concatenate([offsets, [len(records)]]).astype(np.int64)
-            gaps = np.flatnonzero(starts != stops)
-            for g in gaps.tolist():
-                self._walk(records, int(starts[g]), int(stops[g]), messages=False)
-        else:  # no message index (a writer that writes none, or indexes lost): walk it all
+        """Queue a chunk for block decoding. Without message indexes, find its messages by walking."""
+        if not index:  # a writer that writes none, or the indexes were cut off
             index = self._walk(records, 0, len(records), messages=True)
         self.block.append((records, index))
         self.block_bytes += len(records)
         if self.block_bytes >= _BLOCK_BYTES:
             self._decode_block()
 
-    def _walk(self, records: bytes, start: int, stop: int, messages: bool) -> dict[int, np.ndarray]:
+    def _walk(self, records: bytes | memoryview, start: int, stop: int, messages: bool) -> dict[int, np.ndarray]:
         """Read records in ``records[start:stop]`` one by one; returns message offsets by channel."""
         view = memoryview(records)
         found: dict[int, list[int]] = {}
@@ -249,6 +239,8 @@ class _SessionReader:
         """Decode the queued chunks: fixed-layout channels in bulk, the rest one by one."""
         if not self.block:
             return
+        buf = np.frombuffer(b"".join(r for r, _ in self.block), dtype=np.uint8)
+        self._read_unindexed(buf)
         base = 0
         joined: dict[str, list[np.ndarray]] = {}
         for records, index in self.block:
@@ -265,10 +257,28 @@ class _SessionReader:
                         self._other(channel, log, records[off + _MSG_PREFIX : off + 9 + length])
             base += len(records)
         if joined:
-            buf = np.frombuffer(b"".join(r for r, _ in self.block), dtype=np.uint8)
             for topic, parts in joined.items():
                 self._decode_fixed(topic, buf, np.concatenate(parts))
         self.block, self.block_bytes = [], 0
+
+    def _read_unindexed(self, buf: np.ndarray) -> None:
+        """Read the records between indexed messages (schemas, channels) of the queued chunks.
+
+        The chunks lie back to back in ``buf`` and their records tile it, so every stretch not
+        covered by an indexed message record holds whole records of other kinds.
+        """
+        bases = np.cumsum([0] + [len(r) for r, _ in self.block[:-1]])
+        parts = [
+            o.astype(np.int64) + b
+            for (_, idx), b in zip(self.block, bases, strict=True)
+            for o in idx.values()
+        ]
+        offsets = np.sort(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+        ends = offsets + 9 + _u64_at(buf, offsets.astype(np.uint64) + 1).astype(np.int64)
+        starts = np.concatenate([[0], ends])
+        stops = np.concatenate([offsets, [len(buf)]])
+        for g in np.flatnonzero(starts != stops).tolist():
+            self._walk(buf.data, int(starts[g]), int(stops[g]), messages=False)
 
     def _decode_fixed(self, topic: str, buf: np.ndarray, offsets: np.ndarray) -> None:
         """Decode all records of a fixed-layout topic at ``offsets`` of ``buf`` at once."""
