@@ -41,7 +41,7 @@ _MSG_PREFIX = 1 + 8 + 2 + 4 + 8 + 8
 _MSG_PREFIX_DTYPE = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
                      ("log_time", "<u8"), ("publish_time", "<u8")]  # fmt: skip
 #: Decompressed bytes gathered before a block of chunks is decoded (bounds memory on long files).
-_BLOCK_BYTES = 32 * 1024 * 1024
+_BLOCK_BYTES = 8 * 1024 * 1024
 _FIXED_TOPICS = {topics.IMU: cdr.imu_dtype, topics.MAG: cdr.mag_dtype}
 _EXPECTED_TYPES = {
     t: (topics.TOPIC_TYPES[t], topics.TOPIC_TYPES[t].replace("/msg/", "/")) for t in _FIXED_TOPICS
@@ -219,7 +219,9 @@ class _SessionReader:
         if self.block_bytes >= _BLOCK_BYTES:
             self._decode_block()
 
-    def _walk(self, records: bytes | memoryview, start: int, stop: int, messages: bool) -> dict[int, np.ndarray]:
+    def _walk(
+        self, records: bytes | memoryview, start: int, stop: int, messages: bool
+    ) -> dict[int, np.ndarray]:
         """Read records in ``records[start:stop]`` one by one; returns message offsets by channel."""
         view = memoryview(records)
         found: dict[int, list[int]] = {}
@@ -281,34 +283,40 @@ class _SessionReader:
             self._walk(buf.data, int(starts[g]), int(stops[g]), messages=False)
 
     def _decode_fixed(self, topic: str, buf: np.ndarray, offsets: np.ndarray) -> None:
-        """Decode all records of a fixed-layout topic at ``offsets`` of ``buf`` at once."""
-        lengths = _u64_at(buf, offsets.astype(np.uint64) + 1).astype(np.int64)
-        data_len = lengths - (_MSG_PREFIX - 9)
-        frame_len = _u32_at(buf, offsets + _MSG_PREFIX + 12, valid=data_len >= 16)
-        # The common frame_id length decides the layout; anything else takes the reference path.
-        common = int(np.bincount(frame_len).argmax()) if len(frame_len) else 1
-        frame_id = b"x" * max(common - 1, 0)
-        dtype = np.dtype(_MSG_PREFIX_DTYPE + _FIXED_TOPICS[topic](frame_id).descr)
-        fits = (frame_len == common) & (data_len == dtype.itemsize - _MSG_PREFIX)
-        rows = _gather(buf, offsets[fits], dtype.itemsize).view(dtype).reshape(-1)
+        """Decode all records of a fixed-layout topic at ``offsets`` of ``buf`` at once.
+
+        The layout is set by the first record's ``frame_id`` length; every record is gathered as
+        if it had that layout and then checked (record length, ``frame_id`` length, little-endian
+        CDR). Records that fail the check take the reference path.
+        """
+        first = int(offsets[0]) + _MSG_PREFIX + 12
+        common = int.from_bytes(buf[first : first + 4].tobytes(), "little")
+        dtype = np.dtype(_MSG_PREFIX_DTYPE + _FIXED_TOPICS[topic](b"x" * max(common - 1, 0)).descr)
+        inside = offsets + dtype.itemsize <= len(buf)
+        rows = _gather(buf, offsets[inside], dtype.itemsize).view(dtype).reshape(-1)
         encap = rows["encapsulation"]
-        little = (encap[:, 0] == 0) & (encap[:, 1] == 1)
+        fits = (
+            (rows["length"] == dtype.itemsize - 9)
+            & (rows["frame_id_length"] == common)
+            & (encap[:, 0] == 0)
+            & (encap[:, 1] == 1)
+        )
+        if not fits.all():
+            rows = rows[fits]
         fixed = self.fixed[topic]
-        fixed.stamp.append(cdr.stamp_from_rows(rows[little]))
-        fixed.log.append(rows["log_time"][little].astype(np.int64))
+        fixed.stamp.append(cdr.stamp_from_rows(rows))
+        fixed.log.append(rows["log_time"].astype(np.int64))
         if topic == topics.IMU:
-            fixed.a.append(rows["linear_acceleration"][little])
-            fixed.b.append(rows["angular_velocity"][little])
+            fixed.a.append(rows["linear_acceleration"])
+            fixed.b.append(rows["angular_velocity"])
         else:
-            fixed.a.append(rows["magnetic_field"][little])
-        slow = np.concatenate([offsets[~fits], offsets[fits][~little]])
+            fixed.a.append(rows["magnetic_field"])
+        slow = np.concatenate([offsets[~inside], offsets[inside][~fits]])
         for off in slow.tolist():
-            cid = int(_u16(buf, off + 9))
-            log = int(_u64_at(buf, np.array([off + 15], dtype=np.uint64))[0])
-            length = int(lengths[offsets == off][0])
-            self._other(
-                self.channels[cid], log, buf[off + _MSG_PREFIX : off + 9 + length].tobytes()
-            )
+            head = buf[off : off + _MSG_PREFIX].tobytes()
+            _op, length, cid, _seq, log = struct.unpack_from("<BQHIQ", head)
+            data = buf[off + _MSG_PREFIX : off + 9 + length].tobytes()
+            self._other(self.channels[cid], log, data)
 
     def _other(self, channel: _Channel, log_ns: int, data: bytes) -> None:
         if channel.topic in _FIXED_TOPICS:  # a record that does not fit the fixed layout
@@ -348,17 +356,6 @@ def _gather(buf: np.ndarray, offsets: np.ndarray, size: int) -> np.ndarray:
 
 def _u64_at(buf: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return _gather(buf, offsets, 8).copy().view("<u8").reshape(-1)
-
-
-def _u32_at(buf: np.ndarray, offsets: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    out = np.zeros(len(offsets), dtype=np.int64)
-    ok = valid & (offsets + 4 <= len(buf))
-    out[ok] = _gather(buf, offsets[ok], 4).copy().view("<u4").reshape(-1)
-    return out
-
-
-def _u16(buf: np.ndarray, off: int) -> int:
-    return int(buf[off]) | int(buf[off + 1]) << 8
 
 
 def _sorted(stamp: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
