@@ -18,6 +18,8 @@ from typing import Any, BinaryIO
 
 import numpy as np
 import zstandard
+from mcap_ros2._dynamic import generate_dynamic
+
 from imulog.schemas import cdr, topics
 from imulog.schemas.errors import SessionFileError
 from imulog.schemas.session import (
@@ -31,7 +33,6 @@ from imulog.schemas.session import (
     SessionMetadata,
     SpeedReadings,
 )
-from mcap_ros2._dynamic import generate_dynamic
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_HEADER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x03, 0x04, 0x05, 0x06

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from imulog.schemas import topics
 
 _EMPTY_NS = np.zeros(0, dtype=np.int64)

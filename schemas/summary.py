@@ -6,6 +6,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
+
 from imulog.schemas import topics
 from imulog.schemas.session import Session
 

@@ -8,12 +8,13 @@ from types import TracebackType
 from typing import BinaryIO
 
 import numpy as np
+from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
 from imulog.schemas import cdr, topics
 from imulog.schemas.definitions import schema_text
 from imulog.schemas.errors import SessionFileError
 from imulog.schemas.session import Session, SessionMetadata
-from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
-from mcap.writer import CompressionType, Writer
 
 _FRAME_ID = topics.IMU_FRAME_ID.encode()
 _LIBRARY = "imulog"

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from imulog.schemas import topics
 from imulog.schemas.session import (
     DistanceReadings,

@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 from conftest import make_session
+
 from imulog.schemas import SessionFileError, read_session, write_session
 
 OP_CHUNK = 0x06

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from imulog.schemas import gravity, topics
 from imulog.schemas.definitions import schema_text
 

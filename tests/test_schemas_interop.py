@@ -9,9 +9,10 @@ import subprocess
 import numpy as np
 import pytest
 from conftest import SAMPLES, T0_NS, conformance, make_session
+from mcap_ros2.writer import Writer
+
 from imulog.schemas import read_session, topics, write_session
 from imulog.schemas.definitions import schema_text
-from mcap_ros2.writer import Writer
 
 
 def test_written_session_and_samples_pass_foxglove_conformance(tmp_path):

@@ -7,10 +7,11 @@ import pytest
 from conftest import T0_NS, make_session
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from imulog.schemas import read_session, topics, write_session
-from imulog.schemas.session import ImuFrames, MagFrames, Session, SessionMetadata
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+
+from imulog.schemas import read_session, topics, write_session
+from imulog.schemas.session import ImuFrames, MagFrames, Session, SessionMetadata
 
 
 def assert_sessions_equal(a: Session, b: Session) -> None:
@@ -118,8 +119,9 @@ def test_fast_reader_equals_reference_hypothesis(tmp_path, n, values, rate, chun
 
 def test_other_frame_id_takes_the_reference_path(tmp_path):
     """A third-party IMU with another frame_id (and one odd message) still reads exactly."""
-    from imulog.schemas.definitions import schema_text
     from mcap_ros2.writer import Writer
+
+    from imulog.schemas.definitions import schema_text
 
     path = tmp_path / "third_party.mcap"
     with open(path, "wb") as f:

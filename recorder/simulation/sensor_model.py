@@ -1,0 +1,158 @@
+"""Error models of a low-cost MEMS IMU: accelerometer, gyroscope and magnetometer.
+
+Accelerometer, per the paper's equation 1 extended by a misalignment matrix::
+
+    acc_out = diag(1 + scale_factor) @ misalignment @ f + bias(t) + vibration + noise
+
+with ``f`` the true specific force in the sensor frame (m/s^2; an axis pointing up reads +g) and
+``bias(t) = bias + turn_on + random_walk(t)``. The defaults are the paper's Table 1 (MotionNode).
+Gyroscope: ``omega_out = omega + gyro_bias + noise`` (rad/s). Magnetometer: ``B + noise`` (T).
+
+White noise is given as a density (unit/sqrt(Hz)) so that a session at any rate has the same
+noise per unit bandwidth: the standard deviation of one sample is ``density * sqrt(rate_hz)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+
+#: Table 1 of the paper (MotionNode accelerometer): mean bias (m/s^2) and scale factor per axis.
+TABLE1_BIAS = (-0.1418, 0.2275, -0.1060)
+TABLE1_SCALE_FACTOR = (-0.0043, -0.00079, -0.0019)
+#: Table 1 deviations (over the repeated calibration days) of bias (m/s^2) and scale factor.
+TABLE1_BIAS_DEVIATION = (0.0014, 0.0023, 0.0020)
+TABLE1_SCALE_FACTOR_DEVIATION = (9.6177e-5, 4.98e-4, 1.6733e-4)
+
+#: Default white noise of the accelerometer: 0.02 m/s^2 per sample at 60 Hz (2.6e-3
+#: m/s^2/sqrt(Hz), about 260 micro-g/sqrt(Hz), typical of low-cost MEMS parts).
+DEFAULT_ACCEL_NOISE_DENSITY = 0.02 / np.sqrt(60.0)
+#: Default gyro white noise: 0.003 rad/s per sample at 60 Hz.
+DEFAULT_GYRO_NOISE_DENSITY = 0.003 / np.sqrt(60.0)
+
+
+def _identity() -> list[list[float]]:
+    return np.eye(3).tolist()
+
+
+@dataclass(frozen=True)
+class SensorParameters:
+    """Parameters of the simulated IMU. Accelerometer in m/s^2, gyroscope in rad/s, field in T.
+
+    ``bias_random_walk`` in m/s^2/sqrt(s) (the bias drifts by that much in one second, as a 1-sigma
+    random walk). ``turn_on_bias_sigma``: the standard deviation of the offset drawn once per day
+    (the day-to-day turn-on repeatability; Table 1's deviations). ``misalignment``: 3x3 matrix
+    applied before the scale factors (identity = no misalignment). Vibration: ``engine_vibration``
+    (m/s^2 rms, engine running, vehicle at rest) plus ``road_vibration_per_speed`` (m/s^2 rms per
+    m/s of speed), weighted per vehicle axis by ``vibration_axis_weights``.
+    """
+
+    bias: tuple[float, float, float] = TABLE1_BIAS
+    scale_factor: tuple[float, float, float] = TABLE1_SCALE_FACTOR
+    misalignment: list[list[float]] = field(default_factory=_identity)
+    noise_density: float = float(DEFAULT_ACCEL_NOISE_DENSITY)
+    bias_random_walk: float = 2.0e-5
+    turn_on_bias_sigma: tuple[float, float, float] = TABLE1_BIAS_DEVIATION
+    gyro_bias: tuple[float, float, float] = (0.008, -0.005, 0.003)
+    gyro_noise_density: float = float(DEFAULT_GYRO_NOISE_DENSITY)
+    gyro_turn_on_sigma: float = 0.001
+    mag_noise: float = 0.2e-6
+    engine_vibration: float = 0.03
+    road_vibration_per_speed: float = 0.004
+    vibration_axis_weights: tuple[float, float, float] = (0.5, 0.4, 1.0)
+
+    def __post_init__(self) -> None:
+        m = np.asarray(self.misalignment, dtype=float)
+        if m.shape != (3, 3):
+            raise ValueError(f"misalignment must be 3x3, got shape {m.shape}")
+        for name in ("bias", "scale_factor", "turn_on_bias_sigma", "gyro_bias"):
+            if len(getattr(self, name)) != 3:
+                raise ValueError(f"{name} must have 3 values (x, y, z)")
+
+    def scale_misalignment_matrix(self) -> np.ndarray:
+        """``diag(1 + scale_factor) @ misalignment`` (3, 3): what maps true to measured force."""
+        return np.diag(1.0 + np.asarray(self.scale_factor)) @ np.asarray(self.misalignment)
+
+    def to_json_dict(self) -> dict[str, object]:
+        """The parameters as plain JSON-able values."""
+        out = {
+            k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()
+        }
+        out["scale_misalignment_matrix"] = self.scale_misalignment_matrix().tolist()
+        return out
+
+
+def white_noise(rng: np.random.Generator, n: int, density: float, rate_hz: float) -> np.ndarray:
+    """(n, 3) white noise with ``density`` (unit/sqrt(Hz)) sampled at ``rate_hz``."""
+    return rng.standard_normal((n, 3)) * (density * np.sqrt(rate_hz))
+
+
+def random_walk(
+    rng: np.random.Generator, t_s: np.ndarray, sigma: float, step_s: float = 1.0
+) -> np.ndarray:
+    """(n, 3) random walk at times ``t_s`` (s since the start), 0 at the start, that grows by
+    ``sigma`` (unit/sqrt(s)) per sqrt(second). It steps once every ``step_s`` seconds and holds
+    in between (a bias drifts far slower than the sample rate; the held values keep the truth
+    table small)."""
+    knot = np.floor(np.asarray(t_s) / step_s).astype(np.int64)
+    steps = rng.standard_normal((int(knot[-1]) + 1, 3)) * (sigma * np.sqrt(step_s))
+    steps[0] = 0.0
+    return np.cumsum(steps, axis=0)[knot]
+
+
+def band_limited_unit_noise(rng: np.random.Generator, n: int, rate_hz: float) -> np.ndarray:
+    """(n, 3) zero-mean noise of unit rms per axis, band-passed to 3-25 Hz (road and engine
+    vibration band; clipped below Nyquist). White if the rate is too low for the band."""
+    white = rng.standard_normal((n, 3))
+    high = min(25.0, 0.45 * rate_hz)
+    if high <= 4.0 or n < 30:
+        return white
+    sos = signal.butter(4, [3.0, high], btype="bandpass", fs=rate_hz, output="sos")
+    filtered = signal.sosfilt(sos, white, axis=0)
+    rms = np.sqrt(np.mean(filtered**2, axis=0))
+    return filtered / np.where(rms > 0, rms, 1.0)
+
+
+def vibration(
+    rng: np.random.Generator,
+    speed: np.ndarray,
+    engine_on: bool,
+    params: SensorParameters,
+    rate_hz: float,
+    vehicle_to_sensor: np.ndarray,
+) -> np.ndarray:
+    """(n, 3) vibration in the sensor frame (m/s^2): engine (when on) plus road (grows with
+    ``speed``, m/s), per vehicle axis weights, rotated by ``vehicle_to_sensor`` (3, 3)."""
+    amplitude = params.engine_vibration * float(engine_on) + params.road_vibration_per_speed * speed
+    unit = band_limited_unit_noise(rng, len(speed), rate_hz) * np.asarray(
+        params.vibration_axis_weights
+    )
+    return (unit * amplitude[:, None]) @ vehicle_to_sensor.T
+
+
+def accelerometer_output(
+    specific_force: np.ndarray,
+    bias: np.ndarray,
+    params: SensorParameters,
+    disturbance: np.ndarray,
+) -> np.ndarray:
+    """Measured specific force (n, 3), m/s^2: ``K @ f + bias + disturbance`` per sample, with
+    ``K = diag(1 + SF) @ misalignment``; ``bias`` (n, 3) and ``disturbance`` (noise and vibration,
+    (n, 3)) in m/s^2."""
+    return specific_force @ params.scale_misalignment_matrix().T + bias + disturbance
+
+
+def earth_magnetic_field(latitude_deg: float, heading_deg: float) -> np.ndarray:
+    """Earth's field (T) in a level frame (x forward, y left, z up) of a vehicle heading
+    ``heading_deg`` clockwise from north, from a centred dipole: total intensity
+    ``30 uT * sqrt(1 + 3 sin^2(lat))`` and inclination ``atan(2 tan(lat))`` (field points down in
+    the north). Riga (56.95 N): about 53 uT at 72 deg inclination (IGRF: 51 uT, 72.5 deg)."""
+    lat = np.radians(latitude_deg)
+    total = 30e-6 * np.sqrt(1.0 + 3.0 * np.sin(lat) ** 2)
+    inclination = np.arctan(2.0 * np.tan(lat))
+    psi = np.radians(heading_deg)
+    north = np.array([np.cos(psi), np.sin(psi), 0.0])
+    return total * (np.cos(inclination) * north + np.sin(inclination) * np.array([0.0, 0.0, -1.0]))
