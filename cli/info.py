@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+
 from imulog.cli.common import EXIT_USER_ERROR
 from imulog.schemas import read_session
 from imulog.schemas.errors import ImulogError

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import reports_errors
+from imulog.cli.serve import SERVE_OPTION_NAMES, serve_options, serve_session
 from imulog.recorder.simulation import SimulatedSession, write_simulation
 from imulog.recorder.simulation import simulate as simulate_sessions
 from imulog.recorder.simulation.scenarios import SCENARIOS
@@ -53,7 +54,7 @@ def output_paths(scenario: str, output: Path, sims: list[SimulatedSession]) -> l
     "-o",
     "--output",
     type=click.Path(path_type=Path),
-    required=True,
+    default=None,  # required unless --serve (recorder helper)
     help="Session file (.mcap); for 'paper' a folder.",
 )
 @click.option("--seed", type=int, help="Random seed (default 0).")
@@ -73,13 +74,19 @@ def output_paths(scenario: str, output: Path, sims: list[SimulatedSession]) -> l
 @click.option("--stop-time", type=float, help="drive: length of each extra stop, s (default 20).")
 @click.option("--repetitions", type=int, help="calibration/paper: repetitions (default 5).")
 @click.option("--hold", type=float, help="calibration/paper: hold per position, s (default 60).")
+@serve_options
 @reports_errors
-def simulate(scenario: str, output: Path, **options: object) -> None:
+def simulate(scenario: str, output: Path | None, **options: object) -> None:
     """Simulate SCENARIO (calibration, drive or paper) with known truth.
 
     Writes the session (MCAP) and its truth beside it (<file>.truth.parquet).
     """
+    served = {k: options.pop(k) for k in SERVE_OPTION_NAMES}  # --serve (recorder helper)
+    if output is None and not served["serve"]:
+        raise InputError("-o/--output", "required (unless --serve)")
     sims = simulate_sessions(scenario, **scenario_options(**options))
+    if served["serve"]:
+        return serve_session(sims[0], **served)
     for sim, path in zip(sims, output_paths(scenario, output, sims), strict=True):
         mcap_path, truth = write_simulation(sim, path)
         click.echo(

@@ -195,19 +195,25 @@ class SessionWriter:
         self._chunk_start_ns = None
 
     def close(self) -> None:
-        """Write the summary and footer and close the file. Safe to call twice."""
+        """Write the summary and footer and close the file. Safe to call twice.
+
+        Raises:
+            SessionFileError: the end of the file could not be written (a full disk, say); what
+                was written before stays readable up to its last complete chunk.
+        """
         if self._closed:
             return
         self._closed = True
         try:
-            self._mcap.finish()
-            self._file.flush()
-            if self._fsync:
-                os.fsync(self._file.fileno())
+            try:
+                self._mcap.finish()
+                self._file.flush()
+                if self._fsync:
+                    os.fsync(self._file.fileno())
+            finally:
+                self._file.close()
         except OSError as err:
             raise SessionFileError(self.path, f"cannot finish: {err.strerror or err}") from err
-        finally:
-            self._file.close()
 
     def __enter__(self) -> SessionWriter:
         return self

@@ -1,0 +1,816 @@
+"""CSV logs -> a session, driven by a small TOML mapping file (``imulog import csv``).
+
+The importer is a source of sessions, like the recorder: it reads the CSV files a mapping names,
+converts units to SI, rotates the sensor axes into the vehicle frame (x forward, y left, z up) when
+the mapping says how the sensor sits, and returns a :class:`~imulog.schemas.session.Session`.
+Nothing is resampled: the IMU keeps its own timestamps and rate, every reference keeps its own.
+
+The mapping format is documented for users in ``docs/import.md``. In short::
+
+    [session]   kind, vehicle, sensor, latitude_deg, height_m, notes, source, licence
+    [time]      column, unit (s | ms | us | ns), utc_offset_s
+    [imu]       axes = ["x", "-y", "-z"] or rotation = [[...], [...], [...]], match_tolerance_s
+    [imu.accel] file, columns (3), unit (m/s^2 | g | mg), scale, offset
+    [imu.gyro]  file, columns (3), unit (rad/s | deg/s | mrad/s), scale, offset
+    [mag]       file, columns (3), unit (T | mT | uT | nT | G | mG), scale, offset
+    [[speed]]   topic (obd | gps | speedometer), file, column, unit (m/s | km/h | knots | mph),
+                resolution, source, where = { column = "value" }
+    [[distance]] topic (odometer), file, column, unit (m | km | mi), resolution, source
+
+Every stream may override ``time_column``, ``time_unit`` and ``utc_offset_s``. Raw values become
+``(raw - offset) * scale`` in ``unit``. File paths are relative to the mapping file unless
+``data_dir`` is given.
+
+Errors: a bad mapping file or CSV raises :class:`~imulog.schemas.errors.InputError` whose message is
+one line naming the file, the line and (for a CSV) the column.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from decimal import Decimal
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _dist_version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pcsv
+
+from imulog.schemas import topics
+from imulog.schemas.earth import STANDARD_GRAVITY
+from imulog.schemas.errors import InputError
+from imulog.schemas.session import (
+    DistanceReadings,
+    ImuFrames,
+    MagFrames,
+    Session,
+    SessionMetadata,
+    SpeedReadings,
+)
+
+#: Optional ``format`` marker of a mapping file.
+MAPPING_FORMAT = "imulog.csv-mapping/1"
+
+# ---- units: name -> factor to SI -----------------------------------------------------------------
+ACCEL_UNITS = {"m/s^2": 1.0, "m/s2": 1.0, "mps2": 1.0, "g": STANDARD_GRAVITY,
+               "mg": STANDARD_GRAVITY / 1000}  # fmt: skip
+GYRO_UNITS = {"rad/s": 1.0, "radps": 1.0, "mrad/s": 1e-3, "deg/s": math.pi / 180,
+              "dps": math.pi / 180}  # fmt: skip
+MAG_UNITS = {"T": 1.0, "mT": 1e-3, "uT": 1e-6, "µT": 1e-6, "nT": 1e-9, "G": 1e-4, "gauss": 1e-4,
+             "mG": 1e-7}  # fmt: skip
+SPEED_UNITS = {"m/s": 1.0, "mps": 1.0, "km/h": 1 / 3.6, "kmh": 1 / 3.6, "kph": 1 / 3.6,
+               "knots": 1852 / 3600, "kn": 1852 / 3600, "mph": 0.44704}  # fmt: skip
+DISTANCE_UNITS = {"m": 1.0, "km": 1000.0, "mi": 1609.344, "ft": 0.3048}
+#: Time units: name -> nanoseconds per unit (integers, so the conversion is exact).
+TIME_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "µs": 1_000, "ns": 1}
+
+SPEED_TOPIC_NAMES = {"speedometer": topics.SPEEDOMETER, "obd": topics.OBD_SPEED,
+                     "gps": topics.GPS_SPEED}  # fmt: skip
+DISTANCE_TOPIC_NAMES = {"odometer": topics.ODOMETER}
+
+_AXIS = {"x": 0, "y": 1, "z": 2}
+_KINDS = ("drive", "calibration")
+
+_SESSION_KEYS = {"kind", "vehicle", "sensor", "protocol", "latitude_deg", "height_m", "notes",
+                 "source", "licence", "license", "started_at"}  # fmt: skip
+_TIME_KEYS = {"column", "unit", "utc_offset_s"}
+_STREAM_KEYS = {"file", "columns", "unit", "scale", "offset", "time_column", "time_unit",
+                "utc_offset_s", "delimiter", "header", "drop_empty"}  # fmt: skip
+_IMU_KEYS = {"axes", "rotation", "match_tolerance_s", "accel", "gyro"}
+_REF_KEYS = (_STREAM_KEYS - {"columns"}) | {"column", "topic", "resolution", "source", "where"}
+_TOP_KEYS = {"format", "session", "time", "imu", "mag", "speed", "distance"}
+
+
+# ---- the mapping ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TimeSpec:
+    """The time column: name, nanoseconds per unit, and the offset (ns) that makes it UTC."""
+
+    column: str | int
+    ns_per_unit: int
+    utc_offset_ns: int
+    utc_known: bool
+
+
+@dataclass(frozen=True)
+class Stream:
+    """Columns of one CSV file that make one stream: SI value = ``(raw - offset) * scale * factor``.
+
+    ``columns``: names (or 1-based numbers when the file has no header); ``scale``/``offset`` (k,)
+    per column; ``factor`` the unit's factor to SI; ``where`` keeps only rows whose column equals
+    the given text; ``label`` names the mapping table, for messages.
+    """
+
+    label: str
+    file: Path
+    columns: tuple[str | int, ...]
+    factor: float
+    scale: np.ndarray
+    offset: np.ndarray
+    time: TimeSpec
+    delimiter: str = ","
+    header: bool = True
+    drop_empty: bool = False
+    where: tuple[tuple[str | int, str], ...] = ()
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A speed or distance reference: its topic, its stream, resolution (SI) and source text."""
+
+    topic: str
+    stream: Stream
+    resolution: float
+    source: str
+
+
+@dataclass
+class Mapping:
+    """A parsed mapping file. ``rotation`` (3, 3) takes sensor axes to vehicle axes:
+    ``v_vehicle = rotation @ v_sensor``."""
+
+    path: Path
+    metadata: dict[str, Any]
+    accel: Stream
+    gyro: Stream
+    rotation: np.ndarray
+    match_tolerance_ns: int
+    mag: Stream | None = None
+    mag_rotation: np.ndarray | None = None
+    speed: list[Reference] = field(default_factory=list)
+    distance: list[Reference] = field(default_factory=list)
+
+
+class _Text:
+    """Finds the line of a table or key in the mapping's text, for error messages (best effort:
+    dotted keys and inline tables fall back to the table's header line)."""
+
+    _HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
+
+    def __init__(self, path: Path, text: str) -> None:
+        self.path = path
+        self.lines = text.splitlines()
+
+    def line(self, table: str, key: str | None = None, index: int = 0) -> int | None:
+        current, count, found_header = "", -1, None
+        for no, raw in enumerate(self.lines, start=1):
+            m = self._HEADER.match(raw)
+            if m:
+                current = m.group(2).replace(" ", "")
+                if current == table:
+                    count += 1
+                    if count == index:
+                        found_header = no
+                        if key is None:
+                            return no
+                continue
+            if found_header is not None and current == table and count == index and key and \
+                    re.match(rf"^\s*\"?{re.escape(key)}\"?\s*=", raw):  # fmt: skip
+                return no
+            if (
+                table == ""
+                and current == ""
+                and key
+                and re.match(rf"^\s*{re.escape(key)}\s*=", raw)
+            ):
+                return no
+        return found_header
+
+    def error(self, table: str, key: str | None, reason: str, index: int = 0) -> InputError:
+        line = self.line(f"{table}.{key}" if table else str(key)) if key else None
+        if line is None or (key and self.line(table, key, index) != self.line(table, None, index)):
+            line = self.line(table, key, index)
+        where = f"{self.path}:{line}" if line else str(self.path)
+        what = f"[{table}]" if table else "top level"
+        if key:
+            what += f" {key}"
+        return InputError(where, f"{what}: {reason}")
+
+
+def _is_num(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _check_keys(text: _Text, table: str, doc: dict, allowed: set[str], index: int = 0) -> None:
+    for key in doc:
+        if key not in allowed:
+            raise text.error(table, key, f"unknown key (expected one of: "
+                                         f"{', '.join(sorted(allowed))})", index)  # fmt: skip
+
+
+def _unit(text: _Text, table: str, doc: dict, units: dict[str, float], index: int = 0) -> float:
+    if "unit" not in doc:
+        raise text.error(table, None, f"missing key 'unit' (one of: {', '.join(units)})", index)
+    name = doc["unit"]
+    if name not in units:
+        raise text.error(
+            table, "unit", f"unknown unit {name!r} (one of: {', '.join(units)})", index
+        )
+    return units[name]
+
+
+def _per_column(text: _Text, table: str, doc: dict, key: str, k: int, default: float,
+                index: int = 0) -> np.ndarray:  # fmt: skip
+    value = doc.get(key, default)
+    if _is_num(value):
+        return np.full(k, float(value))
+    if isinstance(value, list) and len(value) == k and all(_is_num(v) for v in value):
+        return np.array(value, dtype=np.float64)
+    raise text.error(
+        table, key, f"expected a number or a list of {k} numbers, got {value!r}", index
+    )
+
+
+def _offset_ns(value: object) -> int:
+    """Seconds (TOML number) to integer ns, through the shortest decimal of the float."""
+    return int((Decimal(repr(float(value))) * 1_000_000_000).to_integral_value())
+
+
+def _time_spec(text: _Text, table: str, doc: dict, default: TimeSpec | None,
+               index: int = 0) -> TimeSpec:  # fmt: skip
+    column = doc.get("time_column", default.column if default else None)
+    if column is None:
+        raise text.error(table, None, "no time column: give [time] column or time_column", index)
+    unit = doc.get("time_unit")
+    if unit is not None and unit not in TIME_UNITS:
+        raise text.error(table, "time_unit", f"unknown unit {unit!r} (one of: "
+                                             f"{', '.join(TIME_UNITS)})", index)  # fmt: skip
+    ns = TIME_UNITS[unit] if unit else (default.ns_per_unit if default else TIME_UNITS["s"])
+    if "utc_offset_s" in doc:
+        if not _is_num(doc["utc_offset_s"]):
+            raise text.error(table, "utc_offset_s", "expected a number of seconds", index)
+        return TimeSpec(column, ns, _offset_ns(doc["utc_offset_s"]), True)
+    if default is not None:
+        return TimeSpec(column, ns, default.utc_offset_ns, default.utc_known)
+    return TimeSpec(column, ns, 0, False)
+
+
+def _file(text: _Text, table: str, doc: dict, base: Path, index: int = 0) -> Path:
+    name = doc.get("file")
+    if not isinstance(name, str) or not name:
+        raise text.error(table, "file" if "file" in doc else None,
+                         "missing or empty key 'file' (a CSV path)", index)  # fmt: skip
+    return base / name
+
+
+def _columns(text: _Text, table: str, doc: dict, k: int, header: bool,
+             index: int = 0) -> tuple[str | int, ...]:  # fmt: skip
+    key = "columns" if k > 1 else "column"
+    value = doc.get(key)
+    if value is None:
+        raise text.error(table, None, f"missing key {key!r}", index)
+    cols = value if isinstance(value, list) else [value]
+    if len(cols) != k:
+        raise text.error(table, key, f"expected {k} column(s), got {len(cols)}", index)
+    want = int if not header else str
+    if not all(isinstance(c, want) and not isinstance(c, bool) for c in cols):
+        kind = "column numbers (1-based; the file has no header)" if not header else "column names"
+        raise text.error(table, key, f"expected {kind}, got {value!r}", index)
+    if not header and any(c < 1 for c in cols):  # type: ignore[operator]
+        raise text.error(table, key, "column numbers start at 1", index)
+    return tuple(cols)
+
+
+def _stream(text: _Text, table: str, doc: object, k: int, units: dict[str, float], base: Path,
+            time: TimeSpec | None, allowed: set[str], index: int = 0) -> Stream:  # fmt: skip
+    if not isinstance(doc, dict):
+        raise text.error(table, None, "expected a table", index)
+    _check_keys(text, table, doc, allowed, index)
+    header = doc.get("header", True)
+    if not isinstance(header, bool):
+        raise text.error(table, "header", "expected true or false", index)
+    delimiter = doc.get("delimiter", ",")
+    if not isinstance(delimiter, str) or len(delimiter) != 1:
+        raise text.error(table, "delimiter", "expected one character", index)
+    spec = _time_spec(text, table, doc, time, index)
+    if isinstance(spec.column, int) == header:
+        raise text.error(table, "time_column", "give a column name (or a 1-based number with "
+                                               "header = false)", index)  # fmt: skip
+    where: list[tuple[str | int, str]] = []
+    for col, value in (doc.get("where") or {}).items():
+        where.append((col if header else int(col), str(value)))
+    return Stream(
+        label=table,
+        file=_file(text, table, doc, base, index),
+        columns=_columns(text, table, doc, k, header, index),
+        factor=_unit(text, table, doc, units, index),
+        scale=_per_column(text, table, doc, "scale", k, 1.0, index),
+        offset=_per_column(text, table, doc, "offset", k, 0.0, index),
+        time=spec,
+        delimiter=delimiter,
+        header=header,
+        drop_empty=bool(doc.get("drop_empty", False)),
+        where=tuple(where),
+    )
+
+
+def axis_map_rotation(axes: list[str]) -> np.ndarray:
+    """Rotation (3, 3) from an axis map: ``axes[i]`` is the vehicle axis (``"x"``, ``"-y"``, ...)
+    that sensor axis i points along, e.g. ``["x", "-y", "-z"]`` for a [forward, right, down]
+    sensor. Column i of the result is that unit vector, so ``v_vehicle = R @ v_sensor``.
+
+    Raises:
+        ValueError: not three distinct axes, or a reflection (a left-handed map).
+    """
+    if len(axes) != 3:
+        raise ValueError(f"expected 3 axes, got {len(axes)}")
+    R = np.zeros((3, 3))
+    for i, a in enumerate(axes):
+        s = str(a).strip().lower()
+        sign = -1.0 if s.startswith("-") else 1.0
+        name = s.lstrip("+-")
+        if name not in _AXIS:
+            raise ValueError(f"{a!r} is not an axis (x, y, z with an optional sign)")
+        R[_AXIS[name], i] = sign
+    if not np.allclose(np.abs(R).sum(axis=0), 1) or not np.allclose(np.abs(R).sum(axis=1), 1):
+        raise ValueError(f"{axes} does not name each vehicle axis once")
+    if np.linalg.det(R) < 0:
+        raise ValueError(f"{axes} is a reflection (left-handed): flip the sign of one axis")
+    return R
+
+
+def checked_rotation(matrix: object, tolerance: float = 1e-3) -> np.ndarray:
+    """A rotation matrix (3, 3) given by rows ``matrix`` (vehicle from sensor), made exactly
+    orthonormal (nearest rotation, by SVD) when it is within ``tolerance`` of one.
+
+    Raises:
+        ValueError: not 3x3, not orthonormal within ``tolerance``, or a reflection.
+    """
+    R = np.asarray(matrix, dtype=np.float64)
+    if R.shape != (3, 3) or not np.isfinite(R).all():
+        raise ValueError(f"expected 3 rows of 3 numbers, got shape {R.shape}")
+    err = np.abs(R @ R.T - np.eye(3)).max()
+    if err > tolerance:
+        raise ValueError(f"rows are not orthonormal (|R R^T - I| = {err:.2g} > {tolerance})")
+    u, _, vt = np.linalg.svd(R)
+    R = u @ vt
+    if np.linalg.det(R) < 0:
+        raise ValueError("is a reflection (determinant -1): flip the sign of one row")
+    return R
+
+
+def _rotation(text: _Text, table: str, doc: dict) -> np.ndarray:
+    if "axes" in doc and "rotation" in doc:
+        raise text.error(table, "rotation", "give either axes or rotation, not both")
+    try:
+        if "axes" in doc:
+            axes = doc["axes"]
+            if not isinstance(axes, list):
+                raise ValueError(f'expected a list like ["x", "-y", "-z"], got {axes!r}')
+            return axis_map_rotation(axes)
+        if "rotation" in doc:
+            return checked_rotation(doc["rotation"])
+    except (ValueError, TypeError) as err:
+        raise text.error(table, "axes" if "axes" in doc else "rotation", str(err)) from err
+    return np.eye(3)
+
+
+def _reference(text: _Text, table: str, doc: object, index: int, base: Path, time: TimeSpec,
+               names: dict[str, str], units: dict[str, float]) -> Reference:  # fmt: skip
+    if not isinstance(doc, dict):
+        raise text.error(table, None, "expected a table", index)
+    _check_keys(text, table, doc, _REF_KEYS, index)
+    topic = doc.get("topic")
+    full = names.get(topic, topic if topic in names.values() else None)  # type: ignore[arg-type]
+    if full is None:
+        raise text.error(table, "topic" if "topic" in doc else None,
+                         f"topic must be one of {', '.join(names)} (or the full topic name), "
+                         f"got {topic!r}", index)  # fmt: skip
+    stream = _stream(text, table, doc, 1, units, base, time, _REF_KEYS, index)
+    resolution = doc.get("resolution", 0.0)
+    if not _is_num(resolution) or resolution < 0:
+        raise text.error(
+            table, "resolution", "expected a number >= 0 (in the column's unit)", index
+        )
+    source = doc.get("source", topic)
+    return Reference(full, stream, float(resolution) * stream.scale[0] * stream.factor, str(source))
+
+
+def load_mapping(path: str | Path, data_dir: str | Path | None = None) -> Mapping:
+    """Read and check a mapping file. CSV paths are relative to ``data_dir`` or, by default, to
+    the mapping file's folder.
+
+    Raises:
+        InputError: the file cannot be read, is not TOML, or says something invalid (names the
+            file, the line and the key).
+    """
+    path = Path(path)
+    try:
+        raw = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise InputError(str(path), f"cannot read mapping ({err.strerror or err})") from err
+    except UnicodeDecodeError as err:
+        raise InputError(str(path), f"mapping is not UTF-8 text ({err.reason})") from err
+    try:
+        doc = tomllib.loads(raw)
+    except tomllib.TOMLDecodeError as err:
+        m = re.search(r"\(at line (\d+), column (\d+)\)", str(err))
+        where = f"{path}:{m.group(1)}" if m else str(path)
+        msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(err))
+        col = f" (column {m.group(2)})" if m else ""
+        raise InputError(where, f"not valid TOML: {msg}{col}") from err
+    text = _Text(path, raw)
+    base = Path(data_dir) if data_dir is not None else path.parent
+    _check_keys(text, "", doc, _TOP_KEYS)
+    if "format" in doc and doc["format"] != MAPPING_FORMAT:
+        raise text.error("", "format", f"expected {MAPPING_FORMAT!r}, got {doc['format']!r}")
+
+    session = doc.get("session", {})
+    if not isinstance(session, dict):
+        raise text.error("session", None, "expected a table")
+    _check_keys(text, "session", session, _SESSION_KEYS)
+    kind = session.get("kind", "drive")
+    if kind not in _KINDS:
+        raise text.error("session", "kind", f"expected one of {', '.join(_KINDS)}, got {kind!r}")
+    for key in ("latitude_deg", "height_m"):
+        if key in session and not _is_num(session[key]):
+            raise text.error("session", key, f"expected a number, got {session[key]!r}")
+    if "latitude_deg" in session and not -90 <= session["latitude_deg"] <= 90:
+        raise text.error("session", "latitude_deg", "must be within -90 .. 90 degrees")
+
+    tdoc = doc.get("time", {})
+    if not isinstance(tdoc, dict):
+        raise text.error("time", None, "expected a table")
+    _check_keys(text, "time", tdoc, _TIME_KEYS)
+    time = None
+    if "unit" in tdoc and tdoc["unit"] not in TIME_UNITS:
+        raise text.error("time", "unit", f"unknown unit {tdoc['unit']!r} (one of: "
+                                         f"{', '.join(TIME_UNITS)})")  # fmt: skip
+    if "utc_offset_s" in tdoc and not _is_num(tdoc["utc_offset_s"]):
+        raise text.error("time", "utc_offset_s", "expected a number of seconds")
+    if "column" in tdoc and not isinstance(tdoc["column"], str | int):
+        raise text.error("time", "column", "expected a column name (or a 1-based number)")
+    if tdoc:
+        time = _time_spec(text, "time", {"time_column": tdoc.get("column"),
+                                         "time_unit": tdoc.get("unit"),
+                                         **({"utc_offset_s": tdoc["utc_offset_s"]}
+                                            if "utc_offset_s" in tdoc else {})}, None)  # fmt: skip
+
+    imu = doc.get("imu")
+    if not isinstance(imu, dict):
+        raise text.error("imu", None, "missing [imu] table (with [imu.accel] and [imu.gyro])")
+    _check_keys(text, "imu", imu, _IMU_KEYS)
+    for part in ("accel", "gyro"):
+        if part not in imu:
+            raise text.error("imu", None, f"missing [imu.{part}] table")
+    accel = _stream(text, "imu.accel", imu["accel"], 3, ACCEL_UNITS, base, time, _STREAM_KEYS)
+    gyro = _stream(text, "imu.gyro", imu["gyro"], 3, GYRO_UNITS, base, time, _STREAM_KEYS)
+    rotation = _rotation(text, "imu", imu)
+    tol = imu.get("match_tolerance_s", 0.0)
+    if not _is_num(tol) or tol < 0:
+        raise text.error(
+            "imu", "match_tolerance_s", f"expected a number of seconds >= 0, got {tol!r}"
+        )
+
+    mapping = Mapping(path, dict(session), accel, gyro, rotation, _offset_ns(tol))
+    if "mag" in doc:
+        mag = doc["mag"]
+        if not isinstance(mag, dict):
+            raise text.error("mag", None, "expected a table")
+        mapping.mag = _stream(text, "mag", {k: v for k, v in mag.items() if k not in
+                                            ("axes", "rotation")}, 3, MAG_UNITS, base, time,
+                              _STREAM_KEYS)  # fmt: skip
+        mapping.mag_rotation = _rotation(text, "mag", mag) if ("axes" in mag or "rotation" in mag) \
+            else rotation  # fmt: skip
+    for key, names, units, out in (("speed", SPEED_TOPIC_NAMES, SPEED_UNITS, mapping.speed),
+                                   ("distance", DISTANCE_TOPIC_NAMES, DISTANCE_UNITS,
+                                    mapping.distance)):  # fmt: skip
+        entries = doc.get(key, [])
+        if not isinstance(entries, list):
+            raise text.error("", key, f"expected [[{key}]] tables")
+        for i, entry in enumerate(entries):
+            ref = _reference(text, key, entry, i, base, time, names, units)  # type: ignore[arg-type]
+            if any(r.topic == ref.topic for r in out):
+                raise text.error(key, "topic", f"{ref.topic} is given twice", i)
+            out.append(ref)
+    return mapping
+
+
+# ---- reading CSV ---------------------------------------------------------------------------------
+_NUMBER = r"^\s*[-+]?((\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|nan|NaN|inf|Inf|infinity)\s*$"
+
+
+def _data_lines(path: Path, header: bool) -> list[int]:
+    """Physical line numbers (1-based) of the data rows of ``path`` (non-empty lines after the
+    header); used only to name the line in an error."""
+    with open(path, "rb") as fh:
+        lines = fh.read().splitlines()
+    numbers = [i + 1 for i, line in enumerate(lines) if line.strip()]
+    return numbers[1:] if header else numbers
+
+
+def _key(col: str | int) -> str:
+    """Column key in the Arrow table: the name, or pyarrow's ``f<i>`` for 1-based number i."""
+    return col if isinstance(col, str) else f"f{col - 1}"
+
+
+def _name(stream: Stream, col: str | int) -> str:
+    return f"column {col!r}" if stream.header else f"column {col}"
+
+
+def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | int],
+                time_int: bool) -> tuple[pa.Table, list[str]]:  # fmt: skip
+    """Read the needed columns of the stream's file; numeric columns as float64 (the time column
+    as int64 when ``time_int``). Returns the table (columns keyed by str) and the keys in order."""
+    path = stream.file
+    if not path.is_file():
+        raise InputError(str(path), f"CSV file not found (named in [{stream.label}] file)")
+    invalid: list[pcsv.InvalidRow] = []
+
+    def on_invalid(row: pcsv.InvalidRow) -> str:
+        invalid.append(row)
+        return "skip"
+
+    read = pcsv.ReadOptions(autogenerate_column_names=not stream.header, use_threads=True)
+    parse = pcsv.ParseOptions(delimiter=stream.delimiter, invalid_row_handler=on_invalid)
+    try:
+        header = pcsv.open_csv(path, read_options=read, parse_options=parse).schema.names
+    except (pa.ArrowInvalid, OSError) as err:
+        raise InputError(f"{path}:1", f"cannot read CSV header ({err})") from err
+    invalid.clear()
+
+    key = _key
+    for col in [stream.time.column, *numeric, *text_cols]:
+        if key(col) not in header:
+            have = ", ".join(header[:12]) + (" ..." if len(header) > 12 else "")
+            what = f"no column {col!r} (columns: {have})" if stream.header else \
+                f"no column {col}: the file has {len(header)} columns"  # fmt: skip
+            raise InputError(f"{path}:1", f"{what} (named in [{stream.label}])")
+    types = {key(c): pa.float64() for c in numeric}
+    types[key(stream.time.column)] = pa.int64() if time_int else pa.float64()
+    for c in text_cols:
+        types[key(c)] = pa.string()
+    wanted = list(
+        dict.fromkeys([key(stream.time.column), *map(key, numeric), *map(key, text_cols)])
+    )
+    convert = pcsv.ConvertOptions(include_columns=wanted, column_types=types,
+                                  null_values=["", "NA", "N/A", "null", "NULL", "None"],
+                                  strings_can_be_null=False)  # fmt: skip
+    try:
+        table = pcsv.read_csv(path, read_options=read, parse_options=parse, convert_options=convert)
+    except pa.ArrowInvalid as err:
+        # a value that is not a number: find its row with every column read as text
+        names = {key(c): c for c in [stream.time.column, *numeric, *text_cols]}
+        _diagnose(stream, [k for k in wanted if types[k] != pa.string()], names)
+        raise InputError(str(path), f"cannot parse CSV ({err})") from err
+    except OSError as err:
+        raise InputError(str(path), f"cannot read CSV ({err.strerror or err})") from err
+    if invalid:
+        raw = invalid[0].text
+        with open(path, "rb") as fh:
+            lines = fh.read().decode("utf-8", "replace").splitlines()
+        line = next((i + 1 for i, s in enumerate(lines) if s == raw), None)
+        where = f"{path}:{line}" if line else str(path)
+        raise InputError(where, f"expected {invalid[0].expected_columns} fields, got "
+                                f"{invalid[0].actual_columns}: {raw[:60]!r}")  # fmt: skip
+    return table, wanted
+
+
+def _diagnose(stream: Stream, wanted: list[str], names: dict[str, str | int]) -> None:
+    """Raise the InputError naming the first value of ``wanted`` columns that is not a number."""
+    read = pcsv.ReadOptions(autogenerate_column_names=not stream.header)
+    parse = pcsv.ParseOptions(delimiter=stream.delimiter, invalid_row_handler=lambda r: "skip")
+    convert = pcsv.ConvertOptions(include_columns=wanted,
+                                  column_types={k: pa.string() for k in wanted},
+                                  null_values=[], strings_can_be_null=False)  # fmt: skip
+    table = pcsv.read_csv(stream.file, read_options=read, parse_options=parse,
+                          convert_options=convert)  # fmt: skip
+    nulls = {"", "NA", "N/A", "null", "NULL", "None"}
+    for k in wanted:
+        col = table[k]
+        ok = pc.or_(pc.match_substring_regex(col, _NUMBER), pc.is_in(col, pa.array(sorted(nulls))))
+        bad = np.flatnonzero(~ok.to_numpy(zero_copy_only=False))
+        if len(bad):
+            row = int(bad[0])
+            line = _data_lines(stream.file, stream.header)[row]
+            raise InputError(f"{stream.file}:{line}", f"{_name(stream, names.get(k, k))}: "
+                                                      f"{col[row].as_py()!r} is not a number")  # fmt: skip
+
+
+def _fail_at(stream: Stream, row: int, col: str | int, reason: str) -> InputError:
+    line = _data_lines(stream.file, stream.header)[row]
+    return InputError(f"{stream.file}:{line}", f"{_name(stream, col)}: {reason}")
+
+
+@dataclass
+class _Read:
+    """One stream read from its CSV: stamps (n,) int64 ns, values (n, k) SI, and the rows kept."""
+
+    stamp_ns: np.ndarray
+    values: np.ndarray
+    rows: np.ndarray
+
+
+def to_stamp_ns(values: np.ndarray, ns_per_unit: int, offset_ns: int) -> np.ndarray:
+    """Integer ns stamps from a time column (n,) in a unit of ``ns_per_unit`` ns, plus
+    ``offset_ns``. Float values are split into whole units and a fraction so that epoch-sized
+    stamps keep sub-microsecond precision."""
+    if values.dtype.kind in "iu":
+        return values.astype(np.int64) * ns_per_unit + offset_ns
+    whole = np.floor(values)
+    return (whole.astype(np.int64) * ns_per_unit
+            + np.round((values - whole) * ns_per_unit).astype(np.int64) + offset_ns)  # fmt: skip
+
+
+def read_stream(stream: Stream) -> _Read:
+    """Read one stream: SI values ``(raw - offset) * scale * factor`` (n, k) and ns stamps (n,).
+
+    Raises:
+        InputError: missing file or column, a value that is not a number, an empty value (unless
+            ``drop_empty``), a time that does not increase (names the file, line and column).
+    """
+    where_cols = [c for c, _ in stream.where]
+    time_int = stream.time.ns_per_unit == 1
+    table, _ = _read_table(stream, list(stream.columns), where_cols, time_int)
+    n = table.num_rows
+    keep = np.ones(n, dtype=bool)
+    for col, value in stream.where:
+        keep &= pc.equal(table[_key(col)], value).to_numpy(zero_copy_only=False)
+    value_keys = [_key(c) for c in stream.columns]
+    tkey = _key(stream.time.column)
+    cols = [tkey, *value_keys]
+    names = [stream.time.column, *stream.columns]
+    empty = np.column_stack([table[c].is_null().to_numpy(zero_copy_only=False) for c in cols])
+    if stream.drop_empty:
+        keep &= ~empty.any(axis=1)
+    bad = empty & keep[:, None]
+    if bad.any():
+        row, j = np.argwhere(bad)[0]
+        raise _fail_at(stream, int(row), names[j], "empty value (set drop_empty = true to skip "
+                                                   "such rows)")  # fmt: skip
+    rows = np.flatnonzero(keep)
+    if not len(rows):
+        raise InputError(str(stream.file), f"no rows left for [{stream.label}]"
+                                           + (f" after where {dict(stream.where)}" if stream.where
+                                              else ""))  # fmt: skip
+    t = table[tkey].to_numpy(zero_copy_only=False)[rows]
+    raw = np.column_stack([table[c].to_numpy(zero_copy_only=False) for c in value_keys])[rows]
+    finite = np.isfinite(raw)
+    if t.dtype.kind == "f":
+        finite = np.column_stack([np.isfinite(t), finite])
+    else:
+        finite = np.column_stack([np.ones(len(t), bool), finite])
+    if not finite.all():
+        r, j = np.argwhere(~finite)[0]
+        raise _fail_at(stream, int(rows[r]), names[j], "not a finite number")
+    stamp = to_stamp_ns(t, stream.time.ns_per_unit, stream.time.utc_offset_ns)
+    back = np.flatnonzero(np.diff(stamp) <= 0)
+    if len(back):
+        r = int(back[0]) + 1
+        raise _fail_at(stream, int(rows[r]), stream.time.column,
+                       f"time does not increase ({t[r]!r} after {t[r - 1]!r})")  # fmt: skip
+    values = (raw - stream.offset) * stream.scale * stream.factor
+    return _Read(stamp, values, rows)
+
+
+def match_stamps(
+    a_ns: np.ndarray, b_ns: np.ndarray, tolerance_ns: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(ia, ib)`` pairing increasing stamps ``a_ns`` (n,) and ``b_ns`` (m,) int64 ns:
+    equal stamps with ``tolerance_ns = 0``, else each ``a`` with the nearest ``b`` no further than
+    ``tolerance_ns`` (a ``b`` taken by two ``a`` goes to the nearer one). Unpaired samples are
+    left out; nothing is interpolated."""
+    if tolerance_ns <= 0:
+        _, ia, ib = np.intersect1d(a_ns, b_ns, assume_unique=True, return_indices=True)
+        return ia, ib
+    if not len(a_ns) or not len(b_ns):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    j = np.clip(np.searchsorted(b_ns, a_ns), 1, len(b_ns) - 1) if len(b_ns) > 1 else \
+        np.zeros(len(a_ns), np.int64)  # fmt: skip
+    if len(b_ns) > 1:
+        left = j - 1
+        j = np.where(np.abs(b_ns[left] - a_ns) <= np.abs(b_ns[j] - a_ns), left, j)
+    d = np.abs(b_ns[j] - a_ns)
+    ok = d <= tolerance_ns
+    ia, ib, d = np.flatnonzero(ok), j[ok], d[ok]
+    # one a per b: keep the nearest (stable order by distance, then first occurrence per b)
+    order = np.lexsort((d, ib))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = ib[order][1:] != ib[order][:-1]
+    chosen = np.sort(order[first])
+    return ia[chosen], ib[chosen]
+
+
+# ---- the session ---------------------------------------------------------------------------------
+def _version() -> str:
+    try:
+        return _dist_version("imulog")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def _iso(ns: int) -> str:
+    dt = datetime.fromtimestamp(ns // 1_000_000_000, tz=UTC)
+    return dt.strftime("%Y-%m-%dT%H:%M:%S") + f".{(ns % 1_000_000_000) // 1_000_000:03d}Z"
+
+
+def _merge_imu(mapping: Mapping, notes: list[str]) -> ImuFrames:
+    acc = read_stream(mapping.accel)
+    if mapping.gyro.file == mapping.accel.file and mapping.gyro.time == mapping.accel.time and \
+            mapping.gyro.where == mapping.accel.where:  # fmt: skip
+        gyr = read_stream(mapping.gyro)
+        if not np.array_equal(acc.rows, gyr.rows):
+            ia, ig = match_stamps(acc.stamp_ns, gyr.stamp_ns)
+        else:
+            ia = ig = np.arange(len(acc.stamp_ns))
+    else:
+        gyr = read_stream(mapping.gyro)
+        ia, ig = match_stamps(acc.stamp_ns, gyr.stamp_ns, mapping.match_tolerance_ns)
+        if not len(ia):
+            raise InputError(
+                str(mapping.path),
+                f"[imu] no accelerometer stamp in "
+                f"{mapping.accel.file.name} matches a gyro stamp in "
+                f"{mapping.gyro.file.name} (set match_tolerance_s)",
+            )
+        lost_a, lost_g = len(acc.stamp_ns) - len(ia), len(gyr.stamp_ns) - len(ig)
+        if lost_a or lost_g:
+            notes.append(f"accelerometer and gyro merged by timestamp (tolerance "
+                         f"{mapping.match_tolerance_ns / 1e9:g} s): dropped {lost_a} accelerometer "
+                         f"and {lost_g} gyro samples without a partner")  # fmt: skip
+        if len(ia) < 0.5 * min(len(acc.stamp_ns), len(gyr.stamp_ns)):
+            raise InputError(str(mapping.path), f"[imu] only {len(ia)} of {len(acc.stamp_ns)} "
+                                                f"accelerometer stamps match a gyro stamp: the "
+                                                f"files do not share timestamps (set "
+                                                f"match_tolerance_s)")  # fmt: skip
+        shift = np.abs(gyr.stamp_ns[ig] - acc.stamp_ns[ia]).max() if len(ia) else 0
+        if shift:
+            notes.append(f"gyro stamps differ from the accelerometer's by up to {shift / 1e3:.1f} "
+                         f"us; the accelerometer's stamps are kept")  # fmt: skip
+    R = mapping.rotation
+    return ImuFrames(acc.stamp_ns[ia], acc.values[ia] @ R.T, gyr.values[ig] @ R.T)
+
+
+def import_mapping(mapping: Mapping) -> Session:
+    """The session described by a mapping: IMU (accelerometer and gyro merged by timestamp),
+    magnetometer, speed and distance references, and the metadata.
+
+    Raises:
+        InputError: a CSV that is missing, malformed, or does not fit the mapping.
+    """
+    notes: list[str] = []
+    imu = _merge_imu(mapping, notes)
+    mag = MagFrames.empty()
+    if mapping.mag is not None:
+        m = read_stream(mapping.mag)
+        mag = MagFrames(m.stamp_ns, m.values @ mapping.mag_rotation.T)  # type: ignore[union-attr]
+    speed: dict[str, SpeedReadings] = {}
+    for ref in mapping.speed:
+        r = read_stream(ref.stream)
+        speed[ref.topic] = SpeedReadings(r.stamp_ns, r.values[:, 0], ref.resolution, ref.source)
+    distance: dict[str, DistanceReadings] = {}
+    for ref in mapping.distance:
+        r = read_stream(ref.stream)
+        distance[ref.topic] = DistanceReadings(r.stamp_ns, r.values[:, 0], ref.resolution,
+                                               ref.source)  # fmt: skip
+    s = mapping.metadata
+    if not mapping.accel.time.utc_known:
+        notes.append("the mapping gives no utc_offset_s: stamps are the log's own clock, not UTC")
+    if not np.allclose(mapping.rotation, np.eye(3)):
+        notes.append(
+            "axes rotated from the sensor frame to the vehicle frame (x forward, y left, "
+            "z up) by the mapping: R = "
+            + np.array2string(mapping.rotation, precision=4, separator=", ").replace("\n", "")
+        )
+    attribution = []
+    if s.get("source"):
+        attribution.append(f"source: {s['source']}")
+    licence = s.get("licence", s.get("license"))
+    if licence:
+        attribution.append(f"licence: {licence}")
+    text = [str(s["notes"]).strip()] if s.get("notes") else []
+    text += attribution + [f"imported with imulog import csv from {mapping.path.name}"] + notes
+    dt = np.diff(imu.stamp_ns)
+    metadata = SessionMetadata(
+        kind=s.get("kind", "drive"),
+        vehicle=str(s.get("vehicle", "")),
+        sensor=str(s.get("sensor", "")),
+        protocol=str(s.get("protocol", "csv")),
+        rate_hz=float(1e9 / np.median(dt)) if len(dt) else None,
+        latitude_deg=float(s["latitude_deg"]) if "latitude_deg" in s else None,
+        height_m=float(s["height_m"]) if "height_m" in s else None,
+        started_at=str(
+            s.get("started_at")
+            or (_iso(int(imu.stamp_ns[0])) if mapping.accel.time.utc_known else "")
+        ),
+        imulog_version=_version(),
+        notes="; ".join(text),
+        extra={
+            k: str(v)
+            for k, v in (("attribution.source", s.get("source")), ("attribution.licence", licence))
+            if v
+        },  # fmt: skip
+    )
+    return Session(metadata, imu, mag, speed, distance)
+
+
+def import_csv(mapping_path: str | Path, data_dir: str | Path | None = None) -> Session:
+    """Read the mapping file ``mapping_path`` and the CSV files it names into a session."""
+    return import_mapping(load_mapping(mapping_path, data_dir))

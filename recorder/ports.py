@@ -1,0 +1,214 @@
+"""Ports: opening a device by path or URL, and reader threads that keep it open across unplugging.
+
+The runner owns the port (pyserial's ``ReaderThread`` habit): a :class:`PortReader` opens the port,
+reads whatever arrives in bounded chunks, stamps each chunk with the host clock and hands it to a
+sink. It never interprets a byte; the parsers in :mod:`imulog.recorder.drivers` do that, in the
+recording loop. When the port vanishes (a USB cable pulled, a pseudo-terminal's master closed, a TCP
+peer gone) the reader reports a :class:`PortLost`, reopens the same path with exponential backoff and
+reports a :class:`PortRestored` carrying the gap.
+
+Ports open through :func:`serial.serial_for_url`, so device paths, ``socket://host:port``,
+``loop://`` and ``spy://`` all work; a bare ``host:port`` (MotionNode's Motion Service) becomes
+``socket://host:port``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import serial
+
+from imulog.schemas.errors import DeviceError
+
+#: Largest chunk one read returns (bytes): bounds the memory a burst can take.
+MAX_READ = 4096
+#: Read timeout (s): how long a read waits for the first byte (also how fast a stop is noticed).
+READ_TIMEOUT_S = 0.05
+
+_HOST_PORT = re.compile(r"^[A-Za-z0-9_.\-]+:\d{1,5}$|^\[[0-9A-Fa-f:]+\]:\d{1,5}$")
+
+
+def port_url(spec: str) -> str:
+    """The pyserial URL for a port given on the command line.
+
+    ``/dev/ttyUSB0``, ``COM3`` and URLs (``socket://...``, ``loop://``) are returned unchanged; a
+    bare ``host:port`` becomes ``socket://host:port``.
+    """
+    if "://" in spec:
+        return spec
+    if _HOST_PORT.match(spec) and not spec.upper().startswith("COM"):
+        return f"socket://{spec}"
+    return spec
+
+
+def utc_ns() -> int:
+    """Host UTC now (ns since the Unix epoch)."""
+    return time.time_ns()
+
+
+class HostClock:
+    """Host time in UTC ns that never steps: ``time.monotonic_ns()`` anchored to UTC once.
+
+    NTP may step the wall clock while a drive is being recorded; stamps must not jump with it.
+    """
+
+    def __init__(self) -> None:
+        self._offset = time.time_ns() - time.monotonic_ns()
+
+    def now(self) -> int:
+        return time.monotonic_ns() + self._offset
+
+
+def open_port(
+    spec: str, baudrate: int = 115200, timeout: float = READ_TIMEOUT_S
+) -> serial.SerialBase:
+    """Open ``spec`` (a path or URL, see :func:`port_url`) for reading and writing.
+
+    Raises:
+        DeviceError: the port does not exist or cannot be opened (names the port and the reason).
+    """
+    try:
+        return serial.serial_for_url(
+            port_url(spec), baudrate=baudrate, timeout=timeout, write_timeout=1.0
+        )
+    except (serial.SerialException, OSError, ValueError) as err:
+        raise DeviceError(spec, f"cannot open: {error_reason(err)}") from err
+
+
+def error_reason(err: BaseException) -> str:
+    """The first line of what the OS (or pyserial) said."""
+    text = str(err).strip() or type(err).__name__
+    return text.splitlines()[0]
+
+
+@dataclass(frozen=True)
+class Backoff:
+    """Reopen delays: ``first`` s, doubling up to ``maximum`` s."""
+
+    first: float = 0.1
+    maximum: float = 2.0
+
+    def delays(self):
+        delay = self.first
+        while True:
+            yield delay
+            delay = min(delay * 2.0, self.maximum)
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Bytes read from ``port`` in one read; ``host_ns`` is when the read returned (UTC ns)."""
+
+    port: str
+    host_ns: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class PortLost:
+    """``port`` stopped answering at ``host_ns``: ``reason`` is what the OS said."""
+
+    port: str
+    host_ns: int
+    reason: str
+
+
+@dataclass(frozen=True)
+class PortRestored:
+    """``port`` is open again at ``host_ns`` after a gap that began at ``lost_ns``."""
+
+    port: str
+    host_ns: int
+    lost_ns: int
+
+    @property
+    def gap_s(self) -> float:
+        return (self.host_ns - self.lost_ns) / 1e9
+
+
+PortItem = Chunk | PortLost | PortRestored
+
+
+class PortReader(threading.Thread):
+    """Reads ``spec`` until ``stop`` is set; hands every chunk and every loss/restore to ``sink``.
+
+    The port is opened by :meth:`open_first` in the caller's thread so a wrong path fails at once
+    with a :class:`DeviceError`. After that the thread only reads and queues; when the port
+    vanishes it reopens it with :class:`Backoff` until ``stop`` is set.
+    """
+
+    def __init__(
+        self,
+        spec: str,
+        sink: Callable[[PortItem], None],
+        stop: threading.Event,
+        *,
+        baudrate: int = 115200,
+        clock: HostClock | None = None,
+        backoff: Backoff = Backoff(),
+        name: str | None = None,
+    ) -> None:  # noqa: B008
+        super().__init__(name=name or f"read {spec}", daemon=True)
+        self.spec = spec
+        self.sink = sink
+        self.stop = stop
+        self.baudrate = baudrate
+        self.clock = clock or HostClock()
+        self.backoff = backoff
+        self.port: serial.SerialBase | None = None
+        self.bytes_read = 0
+        self.reconnects = 0
+
+    def open_first(self) -> None:
+        """Open the port now (raises :class:`DeviceError`)."""
+        self.port = open_port(self.spec, self.baudrate)
+
+    def run(self) -> None:
+        try:
+            self._run()
+        finally:
+            self._close()
+
+    def _run(self) -> None:
+        if self.port is None:
+            self.open_first()
+        while not self.stop.is_set():
+            port = self.port
+            assert port is not None
+            try:
+                data = port.read(min(max(port.in_waiting, 1), MAX_READ))
+            except (serial.SerialException, OSError) as err:
+                lost_ns = self.clock.now()
+                self._close()
+                self.sink(PortLost(self.spec, lost_ns, error_reason(err)))
+                if not self._reopen():
+                    return
+                self.reconnects += 1
+                self.sink(PortRestored(self.spec, self.clock.now(), lost_ns))
+                continue
+            if data:
+                self.bytes_read += len(data)
+                self.sink(Chunk(self.spec, self.clock.now(), data))
+
+    def _reopen(self) -> bool:
+        """Reopen with backoff; False when stopped first."""
+        for delay in self.backoff.delays():
+            if self.stop.wait(delay):
+                return False
+            try:
+                self.port = open_port(self.spec, self.baudrate)
+                return True
+            except DeviceError:
+                continue
+        return False  # pragma: no cover - delays() never ends
+
+    def _close(self) -> None:
+        if self.port is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                self.port.close()
+            self.port = None

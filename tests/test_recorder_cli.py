@@ -1,0 +1,217 @@
+"""``imulog record`` as a user runs it: a subprocess reading an emulator on a real pty, stdin on a
+pty for keyboard annotations; stopped by SIGINT/SIGTERM, killed by SIGKILL, or hitting a full disk.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import resource
+import shutil
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from recorder_support import (
+    emulator_for,
+    imulog_command,
+    recording_started,
+    spawn_recorder,
+    synthetic_session,
+    wait_until,
+)
+
+from imulog.schemas import topics
+from imulog.schemas.reader import read_session
+
+REPO = Path(__file__).resolve().parents[1]
+CONFORMANCE = REPO.parent / "shared" / "tools" / "mcap-conformance" / "check.sh"
+
+
+class StderrLines:
+    """Collects a subprocess's stderr lines in a thread (so a test can wait for one)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        for raw in proc.stderr:
+            self.lines.append(raw.decode("utf-8", "replace").rstrip("\n"))
+
+    def has(self, text: str) -> bool:
+        return any(text in line for line in self.lines)
+
+    def join(self) -> str:
+        self._thread.join(5)
+        return "\n".join(self.lines)
+
+
+@pytest.fixture
+def imu_stream():
+    """An imucsv emulator at 10x with a long session (it outlasts every test here)."""
+    session = synthetic_session(n=60 * 120, seed=5)  # 120 s of session: 12 s at 10x
+    emu = emulator_for("imucsv", session, rate=10.0)
+    yield session, emu
+    emu.stop()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_keyboard_annotations_and_clean_stop(tmp_path, imu_stream, sig):
+    """Annotations typed on a terminal land on their topics, stamped when typed; SIGINT and
+    SIGTERM finish the file (summary, indexes, footer)."""
+    _, emu = imu_stream
+    out = tmp_path / "typed.mcap"
+    master, slave = os.openpty()
+    proc = spawn_recorder(
+        ["-o", str(out), "--device", emu.address, "--protocol", "imucsv"], stdin=slave
+    )
+    os.close(slave)
+    err = StderrLines(proc)
+    try:
+        wait_until(lambda: err.has("keys:"), 10, "the recorder to start")
+        wait_until(recording_started(out), 5, "the first chunk")
+        typed = []
+        for text, expect in [
+            ("57\r", "speedometer 57 km/h"),
+            ("o 12345.6\r", "odometer 12345.6"),
+            ("m  pothole at the bridge\r", "note pothole at the bridge"),
+            ("s", "phase static"),
+            ("a", "phase accelerate"),
+            ("c", "phase cruise"),
+            ("b", "phase brake"),
+            ("xyz\r", "unknown"),
+        ]:
+            before = time.time_ns()
+            os.write(master, text.encode())
+            wait_until(lambda e=expect: err.has(e), 5, f"the recorder to take {text!r}")
+            typed.append((before, time.time_ns()))
+        proc.send_signal(sig)
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        os.close(master)
+    log = err.join()
+    assert "Traceback" not in log
+    assert "recorded " in log.splitlines()[-1]
+    got = read_session(out)
+    assert got.loss is None  # complete: summary and footer written
+    speed = got.speed[topics.SPEEDOMETER]
+    assert len(speed) == 1
+    assert speed.speed[0] == pytest.approx(57 / 3.6)
+    assert speed.resolution[0] == pytest.approx(1 / 3.6)
+    assert typed[0][0] <= speed.stamp_ns[0] <= typed[0][1]
+    odo = got.distance[topics.ODOMETER]
+    assert odo.distance[0] == pytest.approx(12_345_600.0) and odo.resolution[0] == 100.0
+    assert typed[1][0] <= odo.stamp_ns[0] <= typed[1][1]
+    ev = got.events
+    rows = list(zip(ev.kind, ev.label, ev.text, strict=True))
+    assert rows == [
+        ("note", "", "pothole at the bridge"),
+        ("phase", "static", ""),
+        ("phase", "accelerate", ""),
+        ("phase", "cruise", ""),
+        ("phase", "brake", ""),
+    ]
+    for k, (before, after) in enumerate(typed[2:7]):
+        assert before <= ev.stamp_ns[k] <= after
+    assert len(got.imu) > 100
+
+
+def test_sigkill_loses_at_most_the_last_second_and_recover_conforms(tmp_path, imu_stream):
+    session, emu = imu_stream
+    out = tmp_path / "killed.mcap"
+    proc = spawn_recorder(
+        ["-o", str(out), "--device", emu.address, "--protocol", "imucsv", "--quiet"]
+    )
+    try:
+        wait_until(recording_started(out), 10, "the recording to start")
+        time.sleep(random.uniform(1.6, 3.0))  # a random moment, > 1.5 s of data
+        kill_at = time.monotonic()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    sent_at = np.array(emu.sent_at[: len(emu.sent)])
+    old = np.array(emu.sent)[sent_at < kill_at - 1.5]
+    assert len(old) > 60
+    got = read_session(out)
+    assert got.loss is not None  # no footer: it was killed
+    # Every frame sent more than 1.5 s before the kill is in the file, in order.
+    assert len(got.imu) >= len(old)
+    np.testing.assert_allclose(
+        got.imu.specific_force[: len(old)], session.imu.specific_force[old], rtol=1e-6
+    )
+
+    rec = subprocess.run(
+        imulog_command("recover", str(out)), capture_output=True, text=True, timeout=60
+    )
+    assert rec.returncode == 0, rec.stderr
+    copy = tmp_path / "killed.recovered.mcap"
+    assert str(copy) in rec.stdout and "lost" in rec.stdout
+    again = read_session(copy)
+    assert again.loss is None and len(again.imu) == len(got.imu)
+    if shutil.which("node") is None or not CONFORMANCE.exists():
+        pytest.skip("node or the mcap-conformance tool is absent: conformance not checked")
+    check = subprocess.run(
+        [str(CONFORMANCE), str(copy)], capture_output=True, text=True, timeout=300
+    )
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def _limit_file_size(limit: int):
+    def preexec() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # write() then fails with EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return preexec
+
+
+def test_full_disk_stops_with_a_clear_message_and_a_readable_file(tmp_path, imu_stream):
+    _, emu = imu_stream
+    out = tmp_path / "full.mcap"
+    proc = spawn_recorder(
+        ["-o", str(out), "--device", emu.address, "--protocol", "imucsv"],
+        preexec_fn=_limit_file_size(150_000),
+    )
+    try:
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    stderr = stderr.decode()
+    assert proc.returncode == 2, stderr
+    assert "Traceback" not in stderr
+    last = stderr.strip().splitlines()[-1]
+    assert last.startswith("imulog: error: ") and str(out) in last
+    assert "too large" in last.lower() and "recover" in last
+    got = read_session(out)
+    assert len(got.imu) > 100
+    assert out.stat().st_size <= 150_000
+
+
+def test_bad_port_is_one_line(tmp_path):
+    proc = subprocess.run(
+        imulog_command(
+            "record",
+            "-o",
+            str(tmp_path / "x.mcap"),
+            "--device",
+            str(tmp_path / "no-such-tty"),
+            "--protocol",
+            "imucsv",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "no-such-tty" in proc.stderr
+    assert not (tmp_path / "x.mcap").exists()
