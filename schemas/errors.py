@@ -17,6 +17,9 @@ class SessionFileError(ImulogError):
         self.reason = reason
         super().__init__(f"{self.path}: {reason}")
 
+    def __reduce__(self) -> tuple:  # picklable, so it crosses process pools
+        return type(self), (self.path, self.reason)
+
 
 class DeviceError(ImulogError):
     """A port or device that cannot be opened or read: names the port and what is wrong."""
@@ -26,6 +29,9 @@ class DeviceError(ImulogError):
         self.reason = reason
         super().__init__(f"{port}: {reason}")
 
+    def __reduce__(self) -> tuple:
+        return type(self), (self.port, self.reason)
+
 
 class InputError(ImulogError):
     """Bad user input (a mapping file, a CSV, an option): names where and what is wrong."""
@@ -34,3 +40,6 @@ class InputError(ImulogError):
         self.where = where
         self.reason = reason
         super().__init__(f"{where}: {reason}")
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.where, self.reason)

@@ -1,0 +1,176 @@
+"""``imulog process DIR -o OUT``: every drive below DIR to calibrated velocity and distance."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import multiprocessing
+import os
+import sys
+from pathlib import Path
+
+import click
+
+from imulog.cli.common import EXIT_PARTIAL, fail, reports_errors
+from imulog.pipeline import columns as cols
+from imulog.pipeline.integrate import METHODS, ZUPT
+from imulog.pipeline.runner import FAILED, SKIPPED, FileResult, Params, RunReport, process_folder
+
+_PHASES = {"inspect": "reading", "calibrate": "calibrating", "process": "processing"}
+
+
+class _Progress:
+    """One status line on stderr, rewritten in place; nothing at all when stderr is not a tty."""
+
+    def __init__(self) -> None:
+        self.enabled = sys.stderr.isatty()
+        self.width = 0
+
+    def __call__(self, phase: str, done: int, total: int, result: FileResult | None) -> None:
+        if not self.enabled:
+            return
+        name = result.drive_id if result is not None else ""
+        line = f"{_PHASES.get(phase, phase)} {done}/{total} {name}"[:78]
+        click.echo("\r" + line.ljust(self.width), nl=False, err=True)
+        self.width = len(line)
+
+    def close(self) -> None:
+        if self.enabled and self.width:
+            click.echo("\r" + " " * self.width + "\r", nl=False, err=True)
+
+
+def _num(value: object, fmt: str) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return format(value, fmt)
+
+
+def summary_lines(report: RunReport) -> list[str]:
+    """The summary as a text table: one line per drive."""
+    header = ("drive", "calibration", "method", "distance m", "odometer m", "error m", "error %",
+              "rmse spd m/s", "max km/h", "")  # fmt: skip
+    rows = [header]
+    by_id = {r.drive_id: r for r in report.results}
+    # started_at stays out: a nanosecond timestamp does not fit a Python datetime
+    for row in report.summary.drop_columns([cols.STARTED_AT]).to_pylist():
+        res = by_id.get(row[cols.DRIVE_ID])
+        cal = row[cols.CALIBRATION_SOURCE] or ""
+        cal = Path(cal).name if cal not in ("", "in-run") else cal
+        odo = row[cols.ODOMETER_DELTA]
+        odo_text = (
+            "-" if odo is None else f"{odo:.0f} ±{_num(row[cols.ODOMETER_RESOLUTION], '.0f')}"
+        )
+        # RMSE against the first speed reference present (speedometer, then OBD, then GPS)
+        rmse = next((row[c] for _, c in cols.RMSE_COLUMNS if row[c] is not None), None)
+        max_speed = row[cols.MAX_SPEED]
+        rows.append((
+            row[cols.DRIVE_ID], cal, row[cols.METHOD], _num(row[cols.DISTANCE], ".1f"), odo_text,
+            _num(row[cols.DISTANCE_ERROR], "+.1f"), _num(row[cols.DISTANCE_ERROR_PERCENT], "+.2f"),
+            _num(rmse, ".2f"), _num(None if max_speed is None else max_speed * 3.6, ".1f"),
+            "(up to date)" if res is not None and res.status == SKIPPED else "",
+        ))  # fmt: skip
+    widths = [max(len(str(r[i])) for r in rows) for i in range(len(header))]
+    return [
+        "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows
+    ]
+
+
+@click.command("process")
+@click.argument("folder", type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=Path("results"),
+    show_default=True,
+    help="Output folder.",
+)
+@click.option(
+    "--calibration",
+    "calibration_file",
+    type=click.Path(path_type=Path),
+    help="Calibration for every drive: an MCAP calibration session, or the file "
+    "'imulog calibrate -o' wrote (.json or .parquet). Default: pair each drive with "
+    "the latest calibration session in FOLDER recorded before it.",
+)
+@click.option(
+    "--method",
+    type=click.Choice(METHODS),
+    default=ZUPT,
+    show_default=True,
+    help="paper: plain integration (the paper's eq. 6); zupt: zero velocity at stops, "
+    "drift between stops removed.",
+)
+@click.option(
+    "--align/--no-align",
+    default=True,
+    show_default=True,
+    help="Level the sensor with the gravity seen at the start (mounting alignment).",
+)
+@click.option(
+    "--matrix/--per-axis",
+    "use_matrix",
+    default=False,
+    show_default=True,
+    help="Apply the full 3x3 calibration matrix instead of per-axis bias and SF.",
+)
+@click.option(
+    "-j",
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Parallel jobs (default: all cores).",
+)
+@click.option("--force", is_flag=True, help="Redo drives whose outputs are up to date.")
+@reports_errors
+def process(folder: Path, output: Path, calibration_file: Path | None, method: str, align: bool,
+            use_matrix: bool, jobs: int | None, force: bool) -> None:  # fmt: skip
+    """Process every session (*.mcap) below FOLDER into Parquet under OUTPUT.
+
+    Writes OUTPUT/<drive>/{calibration,corrected,integrated,comparison}.parquet and
+    OUTPUT/summary.parquet (columns: docs/outputs.md), and prints the summary.
+    """
+    if calibration_file is not None and not calibration_file.is_file():
+        fail(f"{calibration_file}: no such calibration file")
+    params = Params(method=method, align=align, use_matrix=use_matrix)
+    jobs = jobs or os.cpu_count() or 1
+    progress = _Progress()
+    executor = None
+    if jobs > 1:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["imulog.pipeline.runner"])  # workers start with it imported
+        executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+    try:
+        report = process_folder(folder, output, params, calibration=calibration_file,
+                                executor=executor, force=force, progress=progress)  # fmt: skip
+    finally:
+        progress.close()
+        if executor is not None:
+            executor.shutdown(cancel_futures=True)
+    _report(report, output)
+
+
+def _report(report: RunReport, output: Path) -> None:
+    drives = report.drives
+    if drives:
+        for line in summary_lines(report):
+            click.echo(line)
+    for res in report.results:
+        if res.status != FAILED:
+            for note in dict.fromkeys(res.notes):
+                click.echo(f"note: {res.drive_id}: {note}")
+    for note in report.notes:
+        click.echo(f"note: {note}")
+    done = sum(r.status != FAILED and r.status != SKIPPED for r in drives)
+    skipped = sum(r.status == SKIPPED for r in drives)
+    cals = sum(r.kind == "calibration" and r.status != FAILED for r in report.results)
+    click.echo(f"{len(drives)} drive(s) in {report.summary_path} ({done} processed, {skipped} up "
+               f"to date), {cals} calibration session(s), {len(report.failed)} failed")  # fmt: skip
+    for res in report.failed:
+        click.echo(f"imulog: error: {res.reason}", err=True)
+    if not report.results:
+        click.echo(
+            f"no *.mcap sessions found below the input folder; {output} has an empty summary"
+        )
+    if report.failed:
+        sys.exit(EXIT_PARTIAL)

@@ -1,0 +1,235 @@
+"""The accelerometer calibration as a value: what ``estimate`` produces and ``correct`` applies.
+
+Model (sensor frame, SI): per axis ``out = (1 + scale_factor) a + bias``; full model
+``out = matrix @ a + matrix_bias`` with ``matrix`` (3, 3) whose diagonal is ``1 + SF`` and whose
+off-diagonal terms are the misalignment / cross-axis sensitivity.
+
+Stored as the ``calibration`` table (one row per axis, :data:`imulog.pipeline.columns.CALIBRATION`)
+in Parquet, or as JSON (the same numbers plus the per-repetition estimates and notes). Either file
+is accepted by ``imulog process --calibration``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from imulog.pipeline import columns as cols
+from imulog.pipeline.errors import CalibrationError
+
+#: ``method`` values.
+SIX_POSITION = "six-position"
+IN_RUN = "in-run"
+#: JSON ``format`` marker.
+JSON_FORMAT = "imulog.calibration/1"
+
+
+def _vec(value: object, default: float = math.nan) -> np.ndarray:
+    if value is None:
+        return np.full(3, default)
+    return np.array([default if v is None else v for v in value], dtype=np.float64).reshape(3)
+
+
+@dataclass
+class Calibration:
+    """One accelerometer calibration. Vectors are (3,) per sensor axis x, y, z; NaN = unknown.
+
+    ``bias`` m/s^2, ``scale_factor`` dimensionless, their ``*_deviation`` the sample standard
+    deviation over ``repetitions``; ``matrix`` (3, 3) and ``matrix_bias`` (3,) m/s^2 the full model,
+    ``residual`` (3,) m/s^2 its RMS misfit over the holds; ``gravity`` the g used (m/s^2);
+    ``source`` the session or file it came from; ``source_sha256`` that file's hash; ``start_ns``
+    when the calibration session started.
+    """
+
+    bias: np.ndarray
+    scale_factor: np.ndarray
+    bias_deviation: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    scale_factor_deviation: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    repetitions: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=np.int64))
+    matrix: np.ndarray = field(default_factory=lambda: np.full((3, 3), math.nan))
+    matrix_bias: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    residual: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    gravity: float = math.nan
+    source: str = ""
+    source_sha256: str = ""
+    method: str = SIX_POSITION
+    start_ns: int | None = None
+    notes: list[str] = field(default_factory=list)
+    repetition_table: pa.Table | None = None
+
+    def __post_init__(self) -> None:
+        self.bias = _vec(self.bias)
+        self.scale_factor = _vec(self.scale_factor)
+        self.bias_deviation = _vec(self.bias_deviation)
+        self.scale_factor_deviation = _vec(self.scale_factor_deviation)
+        self.repetitions = np.asarray(self.repetitions, dtype=np.int64).reshape(3)
+        self.matrix = np.asarray(self.matrix, dtype=np.float64).reshape(3, 3)
+        self.matrix_bias = _vec(self.matrix_bias)
+        self.residual = _vec(self.residual)
+
+    @classmethod
+    def none(cls) -> Calibration:
+        """No calibration: bias 0, scale factor 0 (the drive falls back to its in-run bias)."""
+        return cls(np.zeros(3), np.zeros(3), source=IN_RUN, method=IN_RUN)
+
+    @property
+    def has_matrix(self) -> bool:
+        return bool(np.isfinite(self.matrix).all() and np.isfinite(self.matrix_bias).all())
+
+    # ---- the calibration table -----------------------------------------------------------------
+    def to_table(self, in_run_bias: np.ndarray | None = None,
+                 metadata: dict[str, str] | None = None) -> pa.Table:  # fmt: skip
+        """The ``calibration`` table (3 rows); ``in_run_bias`` (3,) m/s^2 for a drive."""
+        data: dict[str, object] = {
+            cols.AXIS: list(cols.AXES),
+            cols.BIAS: self.bias,
+            cols.SCALE_FACTOR: self.scale_factor,
+            cols.BIAS_DEVIATION: self.bias_deviation,
+            cols.SCALE_FACTOR_DEVIATION: self.scale_factor_deviation,
+            cols.REPETITIONS: self.repetitions,
+            cols.MATRIX_BIAS: self.matrix_bias,
+            cols.RESIDUAL: self.residual,
+            cols.GRAVITY: np.full(3, self.gravity),
+            cols.IN_RUN_BIAS: _vec(in_run_bias),
+            cols.SOURCE: [self.source] * 3,
+            cols.METHOD: [self.method] * 3,
+        }
+        for j in range(3):
+            data[cols.MATRIX[j]] = self.matrix[:, j]
+        meta = {"imulog.calibration_source_sha256": self.source_sha256,
+                "imulog.calibration_start_ns": "" if self.start_ns is None else str(self.start_ns),
+                "imulog.notes": json.dumps(self.notes), **(metadata or {})}  # fmt: skip
+        return cols.CALIBRATION.table(data, meta)
+
+    @classmethod
+    def from_table(cls, table: pa.Table, where: str = "calibration table") -> Calibration:
+        """Read back a ``calibration`` table (as written by :meth:`to_table`)."""
+        missing = [n for n in cols.CALIBRATION.names if n not in table.column_names]
+        if missing or table.num_rows != 3:
+            raise CalibrationError(where, f"not a calibration table (missing {missing}, "
+                                          f"{table.num_rows} rows)")  # fmt: skip
+        axes = table[cols.AXIS].to_pylist()
+        if axes != list(cols.AXES):
+            raise CalibrationError(where, f"axis rows are {axes}, expected x, y, z")
+
+        def col(name: str) -> np.ndarray:
+            return np.array(
+                [math.nan if v is None else v for v in table[name].to_pylist()], dtype=np.float64
+            )
+
+        meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+        start = meta.get("imulog.calibration_start_ns", "")
+        return cls(
+            bias=col(cols.BIAS),
+            scale_factor=col(cols.SCALE_FACTOR),
+            bias_deviation=col(cols.BIAS_DEVIATION),
+            scale_factor_deviation=col(cols.SCALE_FACTOR_DEVIATION),
+            repetitions=np.nan_to_num(col(cols.REPETITIONS)).astype(np.int64),
+            matrix=np.column_stack([col(m) for m in cols.MATRIX]),
+            matrix_bias=col(cols.MATRIX_BIAS),
+            residual=col(cols.RESIDUAL),
+            gravity=float(col(cols.GRAVITY)[0]),
+            source=str(table[cols.SOURCE][0].as_py() or ""),
+            source_sha256=meta.get("imulog.calibration_source_sha256", ""),
+            method=str(table[cols.METHOD][0].as_py() or SIX_POSITION),
+            start_ns=int(start) if start else None,
+            notes=json.loads(meta.get("imulog.notes", "[]")),
+        )
+
+    # ---- JSON ---------------------------------------------------------------------------------
+    def to_json(self) -> str:
+        def nums(a: np.ndarray) -> list:
+            return [None if not np.isfinite(v) else float(v) for v in np.asarray(a).ravel()]
+
+        doc = {
+            "format": JSON_FORMAT,
+            "source": self.source,
+            "source_sha256": self.source_sha256,
+            "method": self.method,
+            "start_ns": self.start_ns,
+            "gravity": None if not np.isfinite(self.gravity) else self.gravity,
+            "axes": list(cols.AXES),
+            "bias": nums(self.bias),
+            "scale_factor": nums(self.scale_factor),
+            "bias_deviation": nums(self.bias_deviation),
+            "scale_factor_deviation": nums(self.scale_factor_deviation),
+            "repetitions": [int(v) for v in self.repetitions],
+            "matrix": [nums(row) for row in self.matrix],
+            "matrix_bias": nums(self.matrix_bias),
+            "residual": nums(self.residual),
+            "notes": self.notes,
+            "per_repetition": (self.repetition_table.to_pylist()
+                               if self.repetition_table is not None else []),
+        }  # fmt: skip
+        return json.dumps(doc, indent=2) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str, where: str = "calibration JSON") -> Calibration:
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise CalibrationError(where, f"not JSON ({err})") from err
+        if not isinstance(doc, dict) or doc.get("format") != JSON_FORMAT:
+            raise CalibrationError(where, f"not an imulog calibration (no format {JSON_FORMAT!r})")
+        try:
+            cal = cls(
+                bias=_vec(doc["bias"]),
+                scale_factor=_vec(doc["scale_factor"]),
+                bias_deviation=_vec(doc.get("bias_deviation")),
+                scale_factor_deviation=_vec(doc.get("scale_factor_deviation")),
+                repetitions=doc.get("repetitions", [0, 0, 0]),
+                matrix=np.array([_vec(r) for r in doc["matrix"]])
+                if doc.get("matrix")
+                else np.full((3, 3), math.nan),
+                matrix_bias=_vec(doc.get("matrix_bias")),
+                residual=_vec(doc.get("residual")),
+                gravity=math.nan if doc.get("gravity") is None else float(doc["gravity"]),
+                source=str(doc.get("source", "")),
+                source_sha256=str(doc.get("source_sha256", "")),
+                method=str(doc.get("method", SIX_POSITION)),
+                start_ns=doc.get("start_ns"),
+                notes=list(doc.get("notes", [])),
+            )
+        except (KeyError, TypeError, ValueError) as err:
+            raise CalibrationError(where, f"bad calibration JSON ({err})") from err
+        if doc.get("per_repetition"):
+            cal.repetition_table = pa.Table.from_pylist(
+                doc["per_repetition"], schema=cols.REPETITION_TABLE.schema()
+            )
+        return cal
+
+    # ---- files --------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        """Write to ``path``: JSON for ``.json``, the calibration table for ``.parquet``
+        (atomically)."""
+        from imulog.pipeline import parquet_io
+
+        path = Path(path)
+        if path.suffix == ".json":
+            parquet_io.atomic_write_bytes(path, self.to_json().encode())
+        elif path.suffix == ".parquet":
+            parquet_io.write_table(path, self.to_table())
+        else:
+            raise CalibrationError(path, "calibration files end in .json or .parquet")
+
+    @classmethod
+    def load_file(cls, path: str | Path) -> Calibration:
+        """Read a calibration file written by :meth:`save` (or a drive's ``calibration.parquet``)."""
+        path = Path(path)
+        try:
+            if path.suffix == ".json":
+                return cls.from_json(path.read_text(), str(path))
+            if path.suffix == ".parquet":
+                return cls.from_table(pq.read_table(path), str(path))
+        except OSError as err:
+            raise CalibrationError(path, f"cannot read ({err.strerror or err})") from err
+        except pa.ArrowInvalid as err:
+            raise CalibrationError(path, f"not a readable Parquet file ({err})") from err
+        raise CalibrationError(path, "calibration files end in .json or .parquet (or give an "
+                                     "MCAP calibration session)")  # fmt: skip

@@ -1,0 +1,381 @@
+"""Every column the pipeline writes: name, Arrow type, unit and meaning, defined once.
+
+The same definitions give the Parquet schemas (each field carries ``unit`` and ``description`` in
+its field metadata) and the tables of ``docs/outputs.md`` (:func:`markdown`). Stages refer to
+columns through the name constants below, never through string literals.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+# ---- names -----------------------------------------------------------------------------------
+STAMP_NS = "stamp_ns"
+TIME_S = "time_s"
+START_INDEX = "start_index"
+END_INDEX = "end_index"
+START_NS = "start_ns"
+END_NS = "end_ns"
+DURATION_S = "duration_s"
+SAMPLES = "samples"
+POSITION = "position"
+REPETITION = "repetition"
+MEAN = ("mean_x", "mean_y", "mean_z")
+STD = ("std_x", "std_y", "std_z")
+
+AXIS = "axis"
+BIAS = "bias"
+SCALE_FACTOR = "scale_factor"
+BIAS_DEVIATION = "bias_deviation"
+SCALE_FACTOR_DEVIATION = "scale_factor_deviation"
+REPETITIONS = "repetitions"
+MATRIX = ("matrix_x", "matrix_y", "matrix_z")
+MATRIX_BIAS = "matrix_bias"
+RESIDUAL = "residual"
+GRAVITY = "gravity"
+IN_RUN_BIAS = "in_run_bias"
+SOURCE = "source"
+METHOD = "method"
+UP_MEAN = "up_mean"
+DOWN_MEAN = "down_mean"
+UP_SAMPLES = "up_samples"
+DOWN_SAMPLES = "down_samples"
+
+ACC = ("acc_x", "acc_y", "acc_z")
+RATE = ("rate_x", "rate_y", "rate_z")
+STATIC = "static"
+
+ACCELERATION = "acceleration"
+VELOCITY = "velocity"
+DISTANCE = "distance"
+ZERO_VELOCITY = "zero_velocity"
+VELOCITY_UNCORRECTED = "velocity_uncorrected"
+
+TOPIC = "topic"
+QUANTITY = "quantity"
+REFERENCE = "reference"
+RESOLUTION = "resolution"
+ESTIMATE = "estimate"
+ERROR = "error"
+
+#: Values of the ``quantity`` column of the comparison table.
+SPEED_QUANTITY = "speed"
+DISTANCE_QUANTITY = "distance"
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column: ``name``, Arrow ``type``, ``unit`` ("" when dimensionless or not a number) and
+    what it means for a user."""
+
+    name: str
+    type: pa.DataType
+    unit: str
+    description: str
+
+    def field(self) -> pa.Field:
+        meta = {"unit": self.unit, "description": self.description}
+        return pa.field(self.name, self.type, nullable=True, metadata=meta)
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """One output table: its ``name`` (``<name>.parquet``), what one row is, and its columns."""
+
+    name: str
+    row: str
+    description: str
+    columns: tuple[Column, ...]
+
+    @property
+    def file_name(self) -> str:
+        return f"{self.name}.parquet"
+
+    @property
+    def names(self) -> list[str]:
+        return [c.name for c in self.columns]
+
+    def schema(self, metadata: Mapping[str, str] | None = None) -> pa.Schema:
+        meta = {"imulog.table": self.name, **(metadata or {})}
+        return pa.schema([c.field() for c in self.columns], metadata=meta)
+
+    def table(
+        self, data: Mapping[str, object], metadata: Mapping[str, str] | None = None
+    ) -> pa.Table:
+        """Build the table from ``data`` (column name -> array-like). Every column must be given;
+        NaN in a float column and ``None`` anywhere become null."""
+        missing = [n for n in self.names if n not in data]
+        extra = [n for n in data if n not in self.names]
+        if missing or extra:
+            raise ValueError(
+                f"table {self.name}: missing columns {missing}, unknown columns {extra}"
+            )
+        arrays = [_array(data[c.name], c.type) for c in self.columns]
+        return pa.Table.from_arrays(arrays, schema=self.schema(metadata))
+
+
+def _array(values: object, typ: pa.DataType) -> pa.Array:
+    if isinstance(values, pa.Array | pa.ChunkedArray):
+        return values.cast(typ) if values.type != typ else values
+    if pa.types.is_floating(typ):
+        arr = np.asarray(
+            [np.nan if v is None else v for v in values] if isinstance(values, list) else values,
+            dtype=np.float64,
+        ).reshape(-1)
+        return pa.array(arr, type=typ, mask=np.isnan(arr))
+    if isinstance(values, np.ndarray) and values.dtype != object:
+        return pa.array(values, type=typ)
+    return pa.array(list(values), type=typ)  # type: ignore[call-overload]
+
+
+def _c(name: str, typ: pa.DataType, unit: str, description: str) -> Column:
+    return Column(name, typ, unit, description)
+
+
+F64, I64, STR, BOOL = pa.float64(), pa.int64(), pa.string(), pa.bool_()
+TS = pa.timestamp("ns", tz="UTC")
+
+_STAMP = _c(STAMP_NS, I64, "ns", "Sample time, nanoseconds since the Unix epoch (UTC).")
+_TIME = _c(TIME_S, F64, "s", "Seconds since the first IMU sample of the session.")
+
+STATIC_INTERVALS = TableSpec(
+    name="static_intervals",
+    row="one interval in which the sensor was at rest",
+    description="What the static-interval detector found (not written per drive; the `static` "
+    "column of `corrected` marks the same samples).",
+    columns=(
+        _c(START_INDEX, I64, "", "Index of the first IMU sample of the interval."),
+        _c(END_INDEX, I64, "", "Index one past the last IMU sample of the interval."),
+        _c(START_NS, I64, "ns", "Time of the first sample (ns since the Unix epoch, UTC)."),
+        _c(END_NS, I64, "ns", "Time of the last sample (ns since the Unix epoch, UTC)."),
+        _c(DURATION_S, F64, "s", "Duration, last minus first sample time."),
+        _c(SAMPLES, I64, "", "Number of IMU samples in the interval."),
+        _c(POSITION, STR, "", "Calibration position (`x_up` ... `z_down`), from `/events` or from "
+           "the gravity direction; null for drives."),
+        _c(REPETITION, I64, "", "Repetition number of this position (1, 2, ...); null for drives."),
+        *(_c(MEAN[i], F64, "m/s^2", f"Mean raw specific force on the sensor's {a} axis.")
+          for i, a in enumerate(AXES)),
+        *(_c(STD[i], F64, "m/s^2", f"Standard deviation of the raw specific force on the {a} axis.")
+          for i, a in enumerate(AXES)),
+    ),
+)  # fmt: skip
+
+CALIBRATION = TableSpec(
+    name="calibration",
+    row="one accelerometer axis (x, y, z)",
+    description="The accelerometer calibration used for a drive (or written by `imulog calibrate "
+    "-o cal.parquet`). Model per axis: `out = (1 + scale_factor) a + bias`; full model: "
+    "`out = M a + matrix_bias` with `M` the rows `matrix_x/y/z`.",
+    columns=(
+        _c(AXIS, STR, "", "Sensor axis: `x`, `y` or `z`."),
+        _c(BIAS, F64, "m/s^2", "Bias, the mean over repetitions of `(E_up + E_down) / 2` (0 when no "
+           "calibration was available)."),
+        _c(SCALE_FACTOR, F64, "", "Scale factor, the mean over repetitions of "
+           "`(E_up - E_down) / (2 g) - 1` (0 when no calibration was available)."),
+        _c(BIAS_DEVIATION, F64, "m/s^2", "Sample standard deviation of the bias over the "
+           "repetitions (the paper's Table 1 'deviation'); null with fewer than two."),
+        _c(SCALE_FACTOR_DEVIATION, F64, "", "Sample standard deviation of the scale factor over "
+           "the repetitions; null with fewer than two."),
+        _c(REPETITIONS, I64, "", "Number of complete up/down repetitions of this axis."),
+        *(_c(MATRIX[j], F64, "", f"Column {a} of this axis's row of the 3x3 scale/misalignment "
+             f"matrix M (least squares over all holds): the response of this axis to specific "
+             f"force along true {a}.")
+          for j, a in enumerate(AXES)),
+        _c(MATRIX_BIAS, F64, "m/s^2", "Bias of this axis in the full-matrix model."),
+        _c(RESIDUAL, F64, "m/s^2", "RMS over the holds of the full-matrix model's residual on "
+           "this axis (hold mean minus `M g_true + matrix_bias`)."),
+        _c(GRAVITY, F64, "m/s^2", "g used: International Gravity Formula (GRS80) at the "
+           "calibration session's latitude and height, or the default site when it does not say."),
+        _c(IN_RUN_BIAS, F64, "m/s^2", "For a drive: the residual bias found in its first static "
+           "interval after calibration and alignment, in the vehicle frame, and removed. On x and "
+           "y it cannot be told from a tilt of the sensor; with alignment it is 0 there."),
+        _c(SOURCE, STR, "", "Where the calibration came from: the calibration session or file, or "
+           "`in-run` when the drive's own static periods were all there was."),
+        _c(METHOD, STR, "", "`six-position` (up/down holds) or `in-run`."),
+    ),
+)  # fmt: skip
+
+REPETITION_TABLE = TableSpec(
+    name="calibration_repetitions",
+    row="one repetition of the up/down pair of one axis",
+    description="The per-repetition estimates behind `calibration` (the paper's Fig. 2); printed "
+    "by `imulog calibrate`, stored in its JSON output.",
+    columns=(
+        _c(AXIS, STR, "", "Sensor axis: `x`, `y` or `z`."),
+        _c(REPETITION, I64, "", "Repetition number (1, 2, ...)."),
+        _c(UP_MEAN, F64, "m/s^2", "E_up: mean specific force on the axis while it pointed up."),
+        _c(DOWN_MEAN, F64, "m/s^2", "E_down: mean specific force on the axis while it pointed down."),
+        _c(UP_SAMPLES, I64, "", "Samples averaged for E_up."),
+        _c(DOWN_SAMPLES, I64, "", "Samples averaged for E_down."),
+        _c(BIAS, F64, "m/s^2", "`(E_up + E_down) / 2` (the paper's eq. 3, corrected)."),
+        _c(SCALE_FACTOR, F64, "", "`(E_up - E_down) / (2 g) - 1` (the paper's eq. 4, corrected)."),
+    ),
+)  # fmt: skip
+
+CORRECTED = TableSpec(
+    name="corrected",
+    row="one IMU sample",
+    description="Calibrated (and, unless `--no-align`, levelled) IMU samples in the vehicle frame "
+    "(x forward, y left, z up).",
+    columns=(
+        _STAMP,
+        _TIME,
+        *(_c(ACC[i], F64, "m/s^2", f"Corrected specific force along vehicle {a}: calibration "
+             f"applied, rotated by the mounting alignment, in-run residual bias removed.")
+          for i, a in enumerate(AXES)),
+        *(_c(RATE[i], F64, "rad/s", f"Angular rate about vehicle {a}, gyro bias from the first "
+             f"static interval removed.")
+          for i, a in enumerate(AXES)),
+        _c(STATIC, BOOL, "", "True where the static-interval detector found the sensor at rest."),
+    ),
+)  # fmt: skip
+
+INTEGRATED = TableSpec(
+    name="integrated",
+    row="one IMU sample",
+    description="Forward acceleration integrated to velocity and distance (the paper's eq. 6).",
+    columns=(
+        _STAMP,
+        _TIME,
+        _c(ACCELERATION, F64, "m/s^2", "Forward (x) acceleration that was integrated (`acc_x`)."),
+        _c(VELOCITY, F64, "m/s", "Estimated forward velocity. `paper`: cumulative trapezoid from "
+           "v = 0 at the first sample. `zupt`: zero in static intervals, with the drift between two "
+           "of them removed (linear in time)."),
+        _c(DISTANCE, F64, "m", "Estimated distance travelled, cumulative trapezoid of `velocity` "
+           "from 0 at the first sample."),
+        _c(ZERO_VELOCITY, BOOL, "", "True where the velocity was forced to zero (`zupt` only)."),
+        _c(VELOCITY_UNCORRECTED, F64, "m/s", "The plain cumulative trapezoid of `acceleration` "
+           "before any drift removal (equals `velocity` with `paper`)."),
+    ),
+)  # fmt: skip
+
+COMPARISON = TableSpec(
+    name="comparison",
+    row="one reading of one reference topic",
+    description="Every reference reading next to the estimate at its time.",
+    columns=(
+        _c(TOPIC, STR, "", "Reference topic (`/vehicle/speedometer`, `/vehicle/obd_speed`, "
+           "`/gps/speed`, `/vehicle/odometer`)."),
+        _c(QUANTITY, STR, "", "`speed` or `distance`."),
+        _c(SOURCE, STR, "", "The reading's source field (e.g. `keyboard`, `obd`, `simulated`)."),
+        _STAMP,
+        _TIME,
+        _c(REFERENCE, F64, "m/s or m", "The reference: a speed (m/s), or for the odometer the "
+           "reading minus the first odometer reading (m)."),
+        _c(RESOLUTION, F64, "m/s or m", "The reading's resolution (what the reference itself can "
+           "tell)."),
+        _c(ESTIMATE, F64, "m/s or m", "The estimate at the reading's time (linear interpolation): "
+           "velocity, or distance since the first odometer reading. Null outside the IMU span."),
+        _c(ERROR, F64, "m/s or m", "`estimate - reference`."),
+    ),
+)  # fmt: skip
+
+#: Reference topics with their own RMSE column in the summary: (topic, column name).
+RMSE_COLUMNS = (
+    ("/vehicle/speedometer", "rmse_speedometer"),
+    ("/vehicle/obd_speed", "rmse_obd_speed"),
+    ("/gps/speed", "rmse_gps_speed"),
+)
+
+DRIVE_ID = "drive_id"
+SOURCE_FILE = "source_file"
+SOURCE_SHA256 = "source_sha256"
+STARTED_AT = "started_at"
+RATE_HZ = "rate_hz"
+CALIBRATION_SOURCE = "calibration"
+CORRECTION = "correction"
+ALIGNED = "aligned"
+ALIGN_ROLL = "align_roll_deg"
+ALIGN_PITCH = "align_pitch_deg"
+BIAS_XYZ = ("bias_x", "bias_y", "bias_z")
+SF_XYZ = ("scale_factor_x", "scale_factor_y", "scale_factor_z")
+IN_RUN_XYZ = ("in_run_bias_x", "in_run_bias_y", "in_run_bias_z")
+STATIC_COUNT = "static_intervals"
+STATIC_S = "static_s"
+ODOMETER_DELTA = "odometer_delta"
+ODOMETER_RESOLUTION = "odometer_resolution"
+DISTANCE_OVER_ODOMETER = "distance_over_odometer"
+DISTANCE_ERROR = "distance_error"
+DISTANCE_ERROR_PERCENT = "distance_error_percent"
+MAX_SPEED = "max_speed"
+NOTES = "notes"
+VERSION = "imulog_version"
+
+SUMMARY = TableSpec(
+    name="summary",
+    row="one drive",
+    description="`OUT/summary.parquet`: one row per drive processed (or up to date) in the run.",
+    columns=(
+        _c(DRIVE_ID, STR, "", "The drive's path below the input folder, without `.mcap`; its "
+           "outputs are in `OUT/<drive_id>/`."),
+        _c(SOURCE_FILE, STR, "", "The session file."),
+        _c(SOURCE_SHA256, STR, "", "SHA-256 of the session file."),
+        _c(STARTED_AT, TS, "", "Time of the first IMU sample (UTC)."),
+        _c(DURATION_S, F64, "s", "Last minus first IMU sample time."),
+        _c(SAMPLES, I64, "", "Number of IMU samples."),
+        _c(RATE_HZ, F64, "Hz", "Mean IMU sample rate, `(samples - 1) / duration_s`."),
+        _c(CALIBRATION_SOURCE, STR, "", "Calibration used: the calibration session or file, or "
+           "`in-run` (no calibration: the drive's own static periods only)."),
+        _c(CORRECTION, STR, "", "`per-axis` (`(a_raw - bias) / (1 + SF)`), `matrix` (inverse "
+           "of the full 3x3 model) or `none`."),
+        _c(ALIGNED, BOOL, "", "Whether the mounting alignment (levelling with the gravity seen "
+           "in the first static interval) was applied."),
+        _c(ALIGN_ROLL, F64, "deg", "Roll of the sensor found by the alignment (rotation about x, "
+           "right-handed: positive left side up, where y reads +g sin(roll))."),
+        _c(ALIGN_PITCH, F64, "deg", "Pitch of the sensor found by the alignment (rotation about "
+           "y, right-handed: positive nose down, where x reads -g sin(pitch))."),
+        *(_c(BIAS_XYZ[i], F64, "m/s^2", f"Calibration bias applied on the sensor's {a} axis.")
+          for i, a in enumerate(AXES)),
+        *(_c(SF_XYZ[i], F64, "", f"Calibration scale factor applied on the sensor's {a} axis.")
+          for i, a in enumerate(AXES)),
+        *(_c(IN_RUN_XYZ[i], F64, "m/s^2", f"In-run residual bias removed along vehicle {a}.")
+          for i, a in enumerate(AXES)),
+        _c(METHOD, STR, "", "Integration method: `paper` or `zupt`."),
+        _c(STATIC_COUNT, I64, "", "Number of static intervals found."),
+        _c(STATIC_S, F64, "s", "Total time in static intervals."),
+        _c(DISTANCE, F64, "m", "Estimated distance at the end of the drive."),
+        _c(ODOMETER_DELTA, F64, "m", "Last minus first odometer reading; null without two "
+           "odometer readings."),
+        _c(ODOMETER_RESOLUTION, F64, "m", "Resolution of the odometer readings: the delta is "
+           "uncertain by about this much."),
+        _c(DISTANCE_OVER_ODOMETER, F64, "m", "Estimated distance between the times of the first "
+           "and the last odometer reading."),
+        _c(DISTANCE_ERROR, F64, "m", "`distance_over_odometer - odometer_delta`."),
+        _c(DISTANCE_ERROR_PERCENT, F64, "%", "`100 * distance_error / odometer_delta`."),
+        *(_c(name, F64, "m/s", f"RMS of `estimate - reference` over the `{topic}` readings; null "
+             f"without readings.")
+          for topic, name in RMSE_COLUMNS),
+        _c(MAX_SPEED, F64, "m/s", "Maximum estimated velocity."),
+        _c(NOTES, STR, "", "What the user should know about this drive (fallbacks, defaults "
+           "used), separated by `; `."),
+        _c(VERSION, STR, "", "imulog version that produced the outputs."),
+    ),
+)  # fmt: skip
+
+#: The tables written per drive, in the order they are written (``comparison`` last: its presence
+#: with matching provenance means the drive is complete).
+DRIVE_TABLES = (CALIBRATION, CORRECTED, INTEGRATED, COMPARISON)
+#: Every table documented in ``docs/outputs.md``.
+ALL_TABLES = (SUMMARY, CALIBRATION, CORRECTED, INTEGRATED, COMPARISON, REPETITION_TABLE,
+              STATIC_INTERVALS)  # fmt: skip
+
+
+def markdown(spec: TableSpec) -> str:
+    """The documentation table of one output, as in ``docs/outputs.md``."""
+    lines = [
+        f"### `{spec.file_name}`",
+        "",
+        f"{spec.description} One row per {spec.row}.",
+        "",
+        "| column | type | unit | meaning |",
+        "|---|---|---|---|",
+    ]
+    for c in spec.columns:
+        unit = c.unit.replace("|", "\\|") if c.unit else "-"
+        lines.append(f"| `{c.name}` | {c.type} | {unit} | {c.description} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,134 @@
+"""Atomic Parquet writes with provenance in the key-value metadata, and reading it back.
+
+A file is written to a temporary name in the same folder (``.<name>.<pid>.tmp``, which no
+``*.parquet`` glob matches), flushed to disk, then renamed over the target with ``os.replace``: a
+reader, or a run killed at any instant, sees either the old complete file or the new complete file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _dist_version
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from imulog.pipeline.errors import OutputError
+
+#: Key-value metadata keys of every output file.
+KEY_VERSION = "imulog.version"
+KEY_INPUT_SHA256 = "imulog.input_sha256"
+KEY_INPUT_FILE = "imulog.input_file"
+KEY_PARAMETERS = "imulog.parameters"
+KEY_SUMMARY = "imulog.summary"
+KEY_NOTES = "imulog.notes"
+TMP_SUFFIX = ".tmp"
+
+
+def imulog_version() -> str:
+    """The installed imulog version (provenance of every output)."""
+    try:
+        return _dist_version("imulog")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file, read in chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def parameters_json(parameters: Mapping[str, object]) -> str:
+    """Canonical JSON of the parameters (sorted keys), so equal parameters give equal text."""
+    return json.dumps(parameters, sort_keys=True, separators=(",", ":"))
+
+
+def _tmp_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    path = Path(path)
+    tmp = _tmp_path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise OutputError(path, f"cannot write ({err.strerror or err})") from err
+
+
+def write_table(
+    path: str | Path, table: pa.Table, metadata: Mapping[str, str] | None = None
+) -> None:
+    """Write ``table`` to ``path`` as Parquet (zstd), atomically, adding ``metadata`` to the
+    schema's key-value metadata (the field metadata - units, descriptions - is kept)."""
+    path = Path(path)
+    if metadata:
+        merged = {
+            **(table.schema.metadata or {}),
+            **{k.encode(): v.encode() for k, v in metadata.items()},
+        }
+        table = table.replace_schema_metadata(merged)
+    tmp = _tmp_path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as f:
+            pq.write_table(table, f, compression="zstd")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise OutputError(path, f"cannot write ({err.strerror or err})") from err
+
+
+def read_metadata(path: str | Path) -> dict[str, str] | None:
+    """The key-value metadata of a Parquet file (its footer only), or ``None`` when the file is
+    missing or not readable Parquet."""
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, pa.ArrowException):
+        return None
+    return {k.decode(): v.decode() for k, v in (schema.metadata or {}).items()}
+
+
+def remove_stale_temporaries(folder: str | Path) -> None:
+    """Delete temporary files that a killed run left in ``folder`` (those whose writer process,
+    named in the file name, is gone)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    for tmp in folder.glob(f".*{TMP_SUFFIX}"):
+        pid = tmp.name[: -len(TMP_SUFFIX)].rsplit(".", 1)[-1]
+        if pid.isdigit() and _alive(int(pid)):
+            continue
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

@@ -1,0 +1,565 @@
+"""The batch runner: a folder of sessions to Parquet, in parallel, skipping what is up to date.
+
+:func:`process_drive` composes the stages for one drive in memory (no I/O). :func:`process_folder`
+finds every ``*.mcap`` below a folder, estimates each calibration session, pairs each drive with the
+latest calibration recorded before it (or the one given), and runs the drives on any
+``concurrent.futures.Executor`` (a ``ProcessPoolExecutor`` locally; a Dask ``client.get_executor()``
+works the same, since every job is a top-level function of picklable arguments). Each output is
+written atomically, with provenance in its key-value metadata (input SHA-256, parameters as JSON,
+imulog version); a drive whose four outputs all carry the current provenance is skipped.
+
+Layout: ``OUT/<drive_id>/{calibration,corrected,integrated,comparison}.parquet`` for a drive,
+``OUT/<calibration_id>/calibration.parquet`` for a calibration session, ``OUT/summary.parquet``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import json
+import math
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from imulog.pipeline import columns as cols
+from imulog.pipeline import parquet_io as pio
+from imulog.pipeline.calibration import IN_RUN, Calibration
+from imulog.pipeline.compare import compare, figures
+from imulog.pipeline.correct import NONE, correct
+from imulog.pipeline.errors import CalibrationError, JobError, PipelineError
+from imulog.pipeline.estimate import calibrate_session, site_gravity
+from imulog.pipeline.integrate import METHODS, ZUPT, integrate
+from imulog.pipeline.static import StaticParams, detect_static, interval_mask, phase_mask
+from imulog.schemas import topics
+from imulog.schemas.errors import ImulogError
+from imulog.schemas.reader import read_session
+from imulog.schemas.session import Session
+
+DRIVE = "drive"
+CALIBRATION_KIND = "calibration"
+#: Result status of one file.
+DONE, SKIPPED, FAILED = "done", "skipped", "failed"
+KEY_KIND = "imulog.session_kind"
+KEY_START_NS = "imulog.start_ns"
+
+
+@dataclass(frozen=True)
+class Params:
+    """Processing parameters (all of them go into the outputs' provenance).
+
+    ``method``: ``zupt`` or ``paper``; ``align``: level the sensor with the static gravity;
+    ``use_matrix``: apply the full 3x3 calibration instead of per-axis bias and SF;
+    ``use_events``: let ``phase`` events restrict where a drive may be static; ``static``: the
+    static-interval detector's settings.
+    """
+
+    method: str = ZUPT
+    align: bool = True
+    use_matrix: bool = False
+    use_events: bool = True
+    static: StaticParams = field(default_factory=StaticParams)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# ---- one drive, in memory ------------------------------------------------------------------------
+@dataclass
+class DriveOutputs:
+    """The four tables of one drive, its summary row (column -> value) and notes."""
+
+    tables: dict[str, pa.Table]
+    summary: dict[str, Any]
+    notes: list[str]
+
+
+def reference_interval(static_intervals: pa.Table, n: int) -> np.ndarray:
+    """Bool (n,): the first static interval (the static initialisation), or nothing."""
+    mask = np.zeros(n, dtype=bool)
+    if static_intervals.num_rows:
+        mask[
+            static_intervals[cols.START_INDEX][0].as_py() : static_intervals[cols.END_INDEX][
+                0
+            ].as_py()
+        ] = True
+    return mask
+
+
+def process_drive(session: Session, calibration: Calibration | None, params: Params = Params(),  # noqa: B008
+                  drive_id: str = "", source_sha256: str = "") -> DriveOutputs:  # fmt: skip
+    """Every stage for one drive: static intervals, correction, integration, comparison.
+
+    ``calibration`` ``None`` means none is available: the in-run bias of the drive's first static
+    interval is all that is removed (and a note says so).
+
+    Raises:
+        PipelineError: the session has too few IMU samples.
+    """
+    where = drive_id or str(session.path or "drive")
+    imu = session.imu
+    n = len(imu)
+    if n < 2:
+        raise PipelineError(where, f"only {n} IMU sample(s)")
+    notes: list[str] = []
+    if session.loss is not None:
+        notes.append(session.loss.describe())
+    g, gnotes = site_gravity(session.metadata.latitude_deg, session.metadata.height_m)
+    notes += gnotes
+    if calibration is None:
+        calibration = Calibration.none()
+        notes.append("no calibration: in-run bias from the drive's first static interval only "
+                     "(scale factor not corrected)")  # fmt: skip
+    allowed = phase_mask(imu.stamp_ns, session.events) if params.use_events else None
+    intervals = detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate, params.static,
+                              allowed)  # fmt: skip
+    static = interval_mask(n, intervals)
+    reference = reference_interval(intervals, n)
+    if not intervals.num_rows:
+        notes.append(
+            "no static interval found: no alignment, no in-run bias"
+            + (", no zero-velocity update" if params.method == ZUPT else "")
+        )
+    elif intervals[cols.START_INDEX][0].as_py() > 0:
+        notes.append(
+            f"drive does not start at rest: first static interval at "
+            f"{(intervals[cols.START_NS][0].as_py() - session.start_ns) / 1e9:.1f} s"
+        )
+    if params.use_matrix and not calibration.has_matrix and calibration.method != IN_RUN:
+        notes.append("calibration has no 3x3 matrix: per-axis correction applied")
+    corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
+                   calibration, g, use_matrix=params.use_matrix, align=params.align)  # fmt: skip
+    acc = corr.table[cols.ACC[0]].to_numpy()
+    integ = integrate(imu.stamp_ns, acc, static, params.method)
+    velocity = integ[cols.VELOCITY].to_numpy()
+    distance = integ[cols.DISTANCE].to_numpy()
+    speeds = {t: session.speed[t] for t in session.speed_topics()}
+    odo = {t: d for t, d in session.distance.items() if len(d)}
+    comp = compare(imu.stamp_ns, velocity, distance, speeds, odo)
+    fig = figures(comp, velocity, distance)
+    if topics.ODOMETER not in odo or not np.isfinite(fig.odometer_delta):
+        notes.append("fewer than two odometer readings: no distance error")
+    duration = session.duration_s
+    summary: dict[str, Any] = {
+        cols.DRIVE_ID: drive_id,
+        cols.SOURCE_FILE: str(session.path or ""),
+        cols.SOURCE_SHA256: source_sha256,
+        cols.STARTED_AT: session.start_ns,
+        cols.DURATION_S: duration,
+        cols.SAMPLES: n,
+        cols.RATE_HZ: (n - 1) / duration if duration > 0 else math.nan,
+        cols.CALIBRATION_SOURCE: calibration.source,
+        cols.CORRECTION: corr.kind,
+        cols.ALIGNED: bool(params.align and np.isfinite(corr.roll_deg)),
+        cols.ALIGN_ROLL: corr.roll_deg,
+        cols.ALIGN_PITCH: corr.pitch_deg,
+        cols.METHOD: params.method,
+        cols.STATIC_COUNT: intervals.num_rows,
+        cols.STATIC_S: float(np.sum(intervals[cols.DURATION_S].to_numpy()))
+        if intervals.num_rows
+        else 0.0,
+        cols.DISTANCE: fig.distance,
+        cols.ODOMETER_DELTA: fig.odometer_delta,
+        cols.ODOMETER_RESOLUTION: fig.odometer_resolution,
+        cols.DISTANCE_OVER_ODOMETER: fig.distance_over_odometer,
+        cols.DISTANCE_ERROR: fig.distance_error,
+        cols.DISTANCE_ERROR_PERCENT: fig.distance_error_percent,
+        cols.MAX_SPEED: fig.max_speed,
+        cols.NOTES: "; ".join(notes),
+        cols.VERSION: pio.imulog_version(),
+    }
+    applied_bias = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.bias)
+    applied_sf = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.scale_factor)
+    if corr.kind == "matrix":
+        applied_bias = calibration.matrix_bias
+        applied_sf = np.diag(calibration.matrix) - 1
+    for i in range(3):
+        summary[cols.BIAS_XYZ[i]] = float(applied_bias[i])
+        summary[cols.SF_XYZ[i]] = float(applied_sf[i])
+        summary[cols.IN_RUN_XYZ[i]] = float(corr.in_run_bias[i])
+    for topic, name in cols.RMSE_COLUMNS:
+        summary[name] = fig.rmse.get(topic, math.nan)
+    tables = {
+        cols.CALIBRATION.name: calibration.to_table(corr.in_run_bias),
+        cols.CORRECTED.name: corr.table,
+        cols.INTEGRATED.name: integ,
+        cols.COMPARISON.name: comp,
+    }
+    return DriveOutputs(tables, summary, notes)
+
+
+def summary_table(
+    rows: Iterable[dict[str, Any]], metadata: dict[str, str] | None = None
+) -> pa.Table:
+    """The ``summary`` table from summary rows (as :func:`process_drive` makes them)."""
+    rows = list(rows)
+    data: dict[str, Any] = {name: [r.get(name) for r in rows] for name in cols.SUMMARY.names}
+    data[cols.STARTED_AT] = pa.array(data[cols.STARTED_AT], type=pa.int64()).cast(cols.TS)
+    return cols.SUMMARY.table(data, metadata)
+
+
+# ---- files and jobs ------------------------------------------------------------------------------
+@dataclass
+class FileResult:
+    """What happened to one file: ``status`` done / skipped / failed, with the reason when failed,
+    the summary row of a drive, and notes."""
+
+    path: str
+    drive_id: str
+    kind: str
+    status: str
+    reason: str = ""
+    summary: dict[str, Any] | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class FileInfo:
+    """A session found in the folder: its id, hash, kind and start time."""
+
+    path: str
+    drive_id: str
+    sha256: str
+    kind: str
+    start_ns: int
+
+
+def _start_ns(session: Session) -> int:
+    if session.metadata.started_at:
+        try:
+            when = datetime.fromisoformat(session.metadata.started_at.replace("Z", "+00:00"))
+            if when.tzinfo is not None:
+                return int(when.timestamp() * 1e9)
+        except ValueError:
+            pass
+    return session.start_ns
+
+
+def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
+    """Hash a session file and find its kind and start time: from the provenance of its outputs
+    when they are for this very file (no need to read it), else by reading it.
+
+    Raises:
+        SessionFileError: the file cannot be read as a session.
+    """
+    sha = pio.sha256_file(path)
+    folder = Path(out_dir) / drive_id
+    for spec in (cols.COMPARISON, cols.CALIBRATION):
+        meta = pio.read_metadata(folder / spec.file_name)
+        if (
+            meta
+            and meta.get(pio.KEY_INPUT_SHA256) == sha
+            and KEY_KIND in meta
+            and meta.get(KEY_START_NS)
+        ):
+            return FileInfo(path, drive_id, sha, meta[KEY_KIND], int(meta[KEY_START_NS]))
+    session = read_session(path)
+    kind = session.metadata.kind or DRIVE
+    return FileInfo(path, drive_id, sha, kind, _start_ns(session))
+
+
+def _provenance(
+    info: FileInfo, parameters: str, extra: dict[str, str] | None = None
+) -> dict[str, str]:
+    return {pio.KEY_INPUT_FILE: info.path, pio.KEY_INPUT_SHA256: info.sha256,
+            pio.KEY_PARAMETERS: parameters, pio.KEY_VERSION: pio.imulog_version(),
+            KEY_KIND: info.kind, KEY_START_NS: str(info.start_ns), **(extra or {})}  # fmt: skip
+
+
+def _up_to_date(
+    folder: Path, specs: Iterable[cols.TableSpec], info: FileInfo, parameters: str
+) -> dict | None:
+    """The metadata of the last output when every output carries the current provenance."""
+    meta = None
+    for spec in specs:
+        meta = pio.read_metadata(folder / spec.file_name)
+        if (meta is None or meta.get(pio.KEY_INPUT_SHA256) != info.sha256
+                or meta.get(pio.KEY_PARAMETERS) != parameters
+                or meta.get(pio.KEY_VERSION) != pio.imulog_version()):  # fmt: skip
+            return None
+    return meta
+
+
+def calibration_parameters(params: Params) -> str:
+    return pio.parameters_json(
+        {"stage": "calibration", "static": dataclasses.asdict(params.static)}
+    )
+
+
+def calibration_job(info: FileInfo, out_dir: str, params: Params,
+                    force: bool = False) -> tuple[Calibration, bool]:  # fmt: skip
+    """Estimate the calibration of one calibration session and write
+    ``OUT/<id>/calibration.parquet``; or load it when that is up to date (then the flag is True).
+
+    Raises:
+        ImulogError: the file cannot be read or gives no calibration.
+    """
+    folder = Path(out_dir) / info.drive_id
+    parameters = calibration_parameters(params)
+    if not force and _up_to_date(folder, [cols.CALIBRATION], info, parameters) is not None:
+        cal = Calibration.load_file(folder / cols.CALIBRATION.file_name)
+        cal.start_ns = info.start_ns
+        return cal, True
+    session = read_session(info.path)
+    cal = calibrate_session(session, params.static, source=info.path)
+    cal.source_sha256 = info.sha256
+    cal.start_ns = info.start_ns
+    pio.remove_stale_temporaries(folder)
+    pio.write_table(folder / cols.CALIBRATION.file_name, cal.to_table(),
+                    _provenance(info, parameters, {pio.KEY_NOTES: json.dumps(cal.notes)}))  # fmt: skip
+    return cal, False
+
+
+def drive_parameters(params: Params, calibration: Calibration | None) -> str:
+    cal = {"source": calibration.source, "sha256": calibration.source_sha256,
+           "method": calibration.method} if calibration is not None else None  # fmt: skip
+    return pio.parameters_json({"stage": "drive", **params.to_dict(), "calibration": cal})
+
+
+def drive_job(
+    info: FileInfo, out_dir: str, params: Params, calibration: Calibration | None
+) -> FileResult:
+    """Process one drive file and write its four outputs (atomically, ``comparison`` last).
+
+    Raises:
+        ImulogError: the file cannot be read or processed, or an output cannot be written.
+    """
+    folder = Path(out_dir) / info.drive_id
+    session = read_session(info.path)
+    out = process_drive(session, calibration, params, info.drive_id, info.sha256)
+    out.summary[cols.SOURCE_FILE] = info.path
+    parameters = drive_parameters(params, calibration)
+    prov = _provenance(info, parameters)
+    pio.remove_stale_temporaries(folder)
+    for spec in cols.DRIVE_TABLES:
+        extra = {pio.KEY_NOTES: json.dumps(out.notes)}
+        if spec is cols.COMPARISON:
+            extra[pio.KEY_SUMMARY] = json.dumps(_jsonable(out.summary))
+        pio.write_table(folder / spec.file_name, out.tables[spec.name], {**prov, **extra})
+    return FileResult(info.path, info.drive_id, DRIVE, DONE, summary=out.summary, notes=out.notes)
+
+
+def _jsonable(row: dict[str, Any]) -> dict[str, Any]:
+    return {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()
+    }
+
+
+# ---- the folder ----------------------------------------------------------------------------------
+@dataclass
+class RunReport:
+    """Everything a run did: one result per session file, and the summary table written."""
+
+    results: list[FileResult]
+    summary: pa.Table
+    summary_path: Path
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> list[FileResult]:
+        return [r for r in self.results if r.status == FAILED]
+
+    @property
+    def drives(self) -> list[FileResult]:
+        return [r for r in self.results if r.kind == DRIVE and r.status != FAILED]
+
+
+#: ``progress(phase, done, total, result_or_None)``: called after every job.
+Progress = Callable[[str, int, int, "FileResult | None"], None]
+
+
+def discover(input_path: str | Path, out_dir: str | Path | None = None) -> list[tuple[str, str]]:
+    """``(path, drive_id)`` of every ``*.mcap`` below ``input_path`` (or the file itself), sorted;
+    the id is the path below the folder without ``.mcap``. Files inside ``out_dir`` are skipped."""
+    root = Path(input_path)
+    if root.is_file():
+        return [(str(root), root.stem)]
+    if not root.is_dir():
+        raise PipelineError(root, "no such folder")
+    out = Path(out_dir).resolve() if out_dir is not None else None
+    found = []
+    for path in sorted(root.rglob("*.mcap")):
+        if not path.is_file() or (out is not None and out in path.resolve().parents):
+            continue
+        found.append((str(path), path.relative_to(root).with_suffix("").as_posix()))
+    return found
+
+
+def _reason(err: BaseException, path: str) -> str:
+    """One line naming the file and what is wrong."""
+    if isinstance(err, ImulogError):
+        text = str(err)
+    elif isinstance(err, cf.process.BrokenProcessPool):
+        text = "worker process died (out of memory or killed?)"
+    else:
+        text = f"internal error: {type(err).__name__}: {err}"
+    return text if path in text else f"{path}: {text}"
+
+
+def _guarded(fn: Callable[..., Any], *args: Any) -> Any:
+    """Run a job in a worker; an ``ImulogError`` comes back as a :class:`JobError` (which pickles
+    whatever the original error's constructor takes)."""
+    try:
+        return fn(*args)
+    except ImulogError as err:
+        raise JobError(str(err)) from None
+
+
+def _run(executor: cf.Executor | None, fn: Callable[..., Any],
+         jobs: list[tuple[Any, tuple]]) -> Iterator[tuple[Any, Any, BaseException | None]]:  # fmt: skip
+    """Run ``fn(*args)`` for each ``(key, args)``; yield ``(key, result, error)`` as each ends."""
+    if executor is None:
+        for key, args in jobs:
+            try:
+                result = fn(*args)
+            except Exception as err:  # noqa: BLE001 - a job's failure is reported, the batch goes on
+                yield key, None, err
+            else:
+                yield key, result, None
+        return
+    futures = {executor.submit(_guarded, fn, *args): key for key, args in jobs}
+    for fut in cf.as_completed(futures):
+        try:
+            yield futures[fut], fut.result(), None
+        except Exception as err:  # noqa: BLE001 - a job's failure is reported, the batch goes on
+            yield futures[fut], None, err
+
+
+def load_calibration(path: str | Path, params: Params = Params()) -> Calibration:  # noqa: B008
+    """A calibration given by the user: an MCAP calibration session (estimated now), or a file
+    written by ``imulog calibrate`` (JSON or Parquet) or a drive's ``calibration.parquet``.
+
+    Raises:
+        CalibrationError, SessionFileError: the file gives no calibration.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationError(path, "no such file")
+    if path.suffix == ".mcap":
+        cal = calibrate_session(read_session(path), params.static, source=str(path))
+        cal.source_sha256 = pio.sha256_file(path)
+        return cal
+    cal = Calibration.load_file(path)
+    cal.source = cal.source or str(path)
+    cal.source_sha256 = pio.sha256_file(path)
+    return cal
+
+
+def process_folder(
+    input_path: str | Path,
+    out_dir: str | Path,
+    params: Params = Params(),  # noqa: B008 - frozen dataclass
+    *,
+    calibration: Calibration | str | Path | None = None,
+    executor: cf.Executor | None = None,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> RunReport:
+    """Process every session below ``input_path`` into ``out_dir`` (see the module docstring).
+
+    ``calibration``: use this one for every drive instead of pairing with calibration sessions
+    (a :class:`Calibration`, or a file for :func:`load_calibration`).
+    ``executor``: where the jobs run (``None``: in this process, one after another). A bad file is
+    a failed :class:`FileResult`; the others carry on. ``OUT/summary.parquet`` gets one row per
+    drive that is done or up to date.
+
+    Raises:
+        PipelineError: ``input_path`` does not exist; CalibrationError: the calibration given is
+        unusable; OutputError: the summary cannot be written.
+    """
+    out = Path(out_dir)
+    found = discover(input_path, out)
+    if calibration is not None and not isinstance(calibration, Calibration):
+        calibration = load_calibration(calibration, params)
+    results: list[FileResult] = []
+    report_notes: list[str] = []
+
+    def tick(phase: str, done: int, total: int, result: FileResult | None) -> None:
+        if progress is not None:
+            progress(phase, done, total, result)
+
+    # 1. what is each file?
+    infos: list[FileInfo] = []
+    jobs = [((p, i), (p, i, str(out))) for p, i in found]
+    for k, ((path, drive_id), info, err) in enumerate(_run(executor, inspect_file, jobs), 1):
+        if err is not None:
+            res = FileResult(path, drive_id, "unknown", FAILED, _reason(err, path))
+            results.append(res)
+            tick("inspect", k, len(jobs), res)
+        else:
+            infos.append(info)
+            tick("inspect", k, len(jobs), None)
+    infos.sort(key=lambda i: (i.start_ns, i.drive_id))
+    cal_infos = [i for i in infos if i.kind == CALIBRATION_KIND]
+    drive_infos = [i for i in infos if i.kind != CALIBRATION_KIND]
+
+    # 2. calibration sessions
+    calibrations: list[tuple[int, Calibration]] = []
+    if calibration is None:
+        jobs = [(i, (i, str(out), params, force)) for i in cal_infos]
+        for k, (info, got, err) in enumerate(_run(executor, calibration_job, jobs), 1):
+            if err is not None:
+                res = FileResult(
+                    info.path, info.drive_id, CALIBRATION_KIND, FAILED, _reason(err, info.path)
+                )
+            else:
+                cal, cached = got
+                calibrations.append((info.start_ns, cal))
+                res = FileResult(info.path, info.drive_id, CALIBRATION_KIND,
+                                 SKIPPED if cached else DONE, notes=cal.notes)  # fmt: skip
+            results.append(res)
+            tick("calibrate", k, len(jobs), res)
+        calibrations.sort(key=lambda c: c[0])
+    elif cal_infos:
+        report_notes.append(f"--calibration given: {len(cal_infos)} calibration session(s) in the "
+                            f"folder not used")  # fmt: skip
+
+    # 3. drives
+    def paired(info: FileInfo) -> Calibration | None:
+        if calibration is not None:
+            return calibration
+        before = [c for start, c in calibrations if start <= info.start_ns]
+        return before[-1] if before else None
+
+    jobs = []
+    done_count = 0
+    for info in drive_infos:
+        cal = paired(info)
+        meta = None if force else _up_to_date(out / info.drive_id, cols.DRIVE_TABLES, info,
+                                              drive_parameters(params, cal))  # fmt: skip
+        if meta is not None and pio.KEY_SUMMARY in meta:
+            res = FileResult(info.path, info.drive_id, DRIVE, SKIPPED,
+                             summary=json.loads(meta[pio.KEY_SUMMARY]),
+                             notes=json.loads(meta.get(pio.KEY_NOTES, "[]")))  # fmt: skip
+            results.append(res)
+            done_count += 1
+            tick("process", done_count, len(drive_infos), res)
+        else:
+            jobs.append((info, (info, str(out), params, cal)))
+    for info, res, err in _run(executor, drive_job, jobs):
+        if err is not None:
+            res = FileResult(info.path, info.drive_id, DRIVE, FAILED, _reason(err, info.path))
+        results.append(res)
+        done_count += 1
+        tick("process", done_count, len(drive_infos), res)
+
+    # 4. summary
+    rows = sorted((r.summary for r in results if r.kind == DRIVE and r.summary is not None),
+                  key=lambda s: s[cols.DRIVE_ID])  # fmt: skip
+    summary = summary_table(rows)
+    summary_path = out / "summary.parquet"
+    pio.write_table(summary_path, summary, {
+        pio.KEY_VERSION: pio.imulog_version(),
+        pio.KEY_PARAMETERS: pio.parameters_json(params.to_dict()),
+    })  # fmt: skip
+    results.sort(key=lambda r: r.drive_id)
+    return RunReport(results, summary, summary_path, report_notes)

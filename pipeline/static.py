@@ -1,0 +1,178 @@
+"""Static-interval detector: where was the sensor at rest?
+
+A sample is static when the moving variance of the accelerometer *and* of the gyro around it are
+both below a threshold taken from the data's own noise: ``factor`` times a low ``quantile`` of the
+moving variance over the whole session (the quietest windows are the rest periods; a session whose
+rest periods fill at least ``quantile`` of its time is therefore measured against its own rest
+noise). Runs of static samples shorter than ``min_duration_s`` are dropped. Because the window is
+centred, an interval ends about half a window before the motion starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+from scipy.ndimage import uniform_filter1d
+
+from imulog.pipeline import columns as cols
+from imulog.schemas.session import Events
+
+#: Event kind and label that mark a static phase of a drive.
+PHASE_KIND = "phase"
+STATIC_PHASE = "static"
+
+
+@dataclass(frozen=True)
+class StaticParams:
+    """Detector settings. ``window_s``: moving-variance window (s); ``factor``: threshold over the
+    noise floor; ``quantile``: which low quantile of the moving variance is the noise floor;
+    ``min_duration_s``: shortest interval kept (s)."""
+
+    window_s: float = 2.0
+    factor: float = 2.0
+    quantile: float = 0.05
+    min_duration_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.window_s <= 0 or self.factor <= 1 or not 0 < self.quantile < 1:
+            raise ValueError(f"invalid static-detector parameters: {self}")
+
+
+def sample_rate(stamp_ns: np.ndarray) -> float:
+    """Median sample rate (Hz) of int64 ns stamps, shape (n,); 0 with fewer than two samples."""
+    if len(stamp_ns) < 2:
+        return 0.0
+    dt = np.median(np.diff(stamp_ns)) / 1e9
+    return float(1.0 / dt) if dt > 0 else 0.0
+
+
+def moving_variance(values: np.ndarray, window: int) -> np.ndarray:
+    """Sum over columns of the centred moving variance of ``values`` (n, k) over ``window``
+    samples; shape (n,), in the squared unit of ``values``."""
+    x = np.asarray(values, dtype=np.float64)
+    x = x - x.mean(axis=0) if len(x) else x
+    window = max(int(window), 1)
+    m = uniform_filter1d(x, window, axis=0, mode="nearest")
+    m2 = uniform_filter1d(x * x, window, axis=0, mode="nearest")
+    return np.maximum(m2 - m * m, 0.0).sum(axis=1)
+
+
+def static_mask(
+    specific_force: np.ndarray,
+    angular_rate: np.ndarray,
+    rate_hz: float,
+    params: StaticParams = StaticParams(),  # noqa: B008 - frozen dataclass
+    allowed: np.ndarray | None = None,
+) -> np.ndarray:
+    """Boolean (n,): the sample is at rest. ``specific_force`` (n, 3) m/s^2, ``angular_rate``
+    (n, 3) rad/s, ``rate_hz`` the sample rate. ``allowed`` (n,) bool, if given, restricts the
+    result (e.g. to the phases the operator marked ``static``)."""
+    n = len(specific_force)
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    window = max(int(round(params.window_s * rate_hz)), 3)
+    mask = np.ones(n, dtype=bool)
+    for values in (specific_force, angular_rate):
+        var = moving_variance(values, window)
+        floor = float(np.quantile(var, params.quantile))
+        # noise-free data: the floor is rounding error, relative to the data's overall spread
+        rounding = 1e-12 * float(np.sum(np.var(values, axis=0))) + 1e-30
+        mask &= var <= params.factor * max(floor, rounding)
+    if allowed is not None:
+        mask &= np.asarray(allowed, dtype=bool)
+    return mask
+
+
+def runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (exclusive) indices of the runs of True in ``mask`` (n,)."""
+    padded = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return edges[0::2], edges[1::2]
+
+
+def interval_table(
+    stamp_ns: np.ndarray,
+    specific_force: np.ndarray,
+    start: np.ndarray,
+    end: np.ndarray,
+    position: list[str | None] | None = None,
+    repetition: list[int | None] | None = None,
+) -> pa.Table:
+    """The ``static_intervals`` table for the intervals ``[start, end)`` (sample indices), with the
+    mean and standard deviation of ``specific_force`` (n, 3) m/s^2 over each."""
+    f = np.asarray(specific_force, dtype=np.float64)
+    ref = f.mean(axis=0) if len(f) else np.zeros(3)
+    d = f - ref
+    cs = np.vstack([np.zeros((1, 3)), np.cumsum(d, axis=0)])
+    cs2 = np.vstack([np.zeros((1, 3)), np.cumsum(d * d, axis=0)])
+    count = (end - start).astype(np.float64)[:, None]
+    mean = (cs[end] - cs[start]) / count
+    var = (
+        np.maximum((cs2[end] - cs2[start]) / count - mean**2, 0.0)
+        * count
+        / np.maximum(count - 1, 1)
+    )
+    k = len(start)
+    data: dict[str, object] = {
+        cols.START_INDEX: start.astype(np.int64),
+        cols.END_INDEX: end.astype(np.int64),
+        cols.START_NS: stamp_ns[start] if k else np.zeros(0, np.int64),
+        cols.END_NS: stamp_ns[end - 1] if k else np.zeros(0, np.int64),
+        cols.DURATION_S: (stamp_ns[end - 1] - stamp_ns[start]) / 1e9 if k else np.zeros(0),
+        cols.SAMPLES: (end - start).astype(np.int64),
+        cols.POSITION: position if position is not None else [None] * k,
+        cols.REPETITION: repetition if repetition is not None else [None] * k,
+    }
+    for i in range(3):
+        data[cols.MEAN[i]] = mean[:, i] + ref[i]
+        data[cols.STD[i]] = np.sqrt(var[:, i])
+    return cols.STATIC_INTERVALS.table(data)
+
+
+def detect_static(
+    stamp_ns: np.ndarray,
+    specific_force: np.ndarray,
+    angular_rate: np.ndarray,
+    params: StaticParams = StaticParams(),  # noqa: B008 - frozen dataclass
+    allowed: np.ndarray | None = None,
+) -> pa.Table:
+    """Static intervals of a session, as a ``static_intervals`` table (one row per interval).
+
+    ``stamp_ns`` int64 (n,) ns; ``specific_force`` (n, 3) m/s^2; ``angular_rate`` (n, 3) rad/s;
+    ``allowed`` optional bool (n,) restricting where rest may be found. Intervals shorter than
+    ``params.min_duration_s`` are dropped.
+    """
+    stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
+    mask = static_mask(specific_force, angular_rate, sample_rate(stamp_ns), params, allowed)
+    start, end = runs(mask)
+    if len(start):
+        long_enough = (stamp_ns[end - 1] - stamp_ns[start]) / 1e9 >= params.min_duration_s
+        start, end = start[long_enough], end[long_enough]
+    return interval_table(stamp_ns, specific_force, start, end)
+
+
+def interval_mask(n: int, intervals: pa.Table) -> np.ndarray:
+    """Boolean (n,) that is True inside the intervals of a ``static_intervals`` table."""
+    delta = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(delta, intervals[cols.START_INDEX].to_numpy(), 1)
+    np.add.at(delta, intervals[cols.END_INDEX].to_numpy(), -1)
+    return np.cumsum(delta[:-1]) > 0
+
+
+def phase_mask(stamp_ns: np.ndarray, events: Events) -> np.ndarray | None:
+    """Boolean (n,) True inside the phases marked ``static`` by ``phase`` events (each phase lasts
+    until the next phase event) and before the first phase event (nothing was said there);
+    ``None`` when the session has no phase events."""
+    is_phase = (
+        np.asarray(events.kind == PHASE_KIND, dtype=bool) if len(events) else np.zeros(0, bool)
+    )
+    if not is_phase.any():
+        return None
+    order = np.argsort(events.stamp_ns[is_phase], kind="stable")
+    marks = events.stamp_ns[is_phase][order]
+    static = np.asarray(events.label[is_phase][order] == STATIC_PHASE, dtype=bool)
+    # index of the last phase mark at or before each sample (-1 before the first mark)
+    idx = np.searchsorted(marks, np.asarray(stamp_ns, dtype=np.int64), side="right") - 1
+    return np.where(idx >= 0, static[np.maximum(idx, 0)], True)

@@ -1,0 +1,66 @@
+"""The user's path end to end: ``imulog simulate --serve`` emulators on real ptys (IMU, ELM327,
+NMEA) and ``imulog record`` reading them, as separate processes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from imulog.recorder.simulation import simulate
+from imulog.schemas import read_session, topics
+
+SIM = ["drive", "--static-time", "5", "--distance", "200", "--seed", "3"]
+
+
+def start_emulator(protocol: str, link: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "imulog.cli", "simulate", *SIM, "--serve", protocol,
+           "--speedup", "5x", "--link", str(link)]  # fmt: skip
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for(paths: list[Path], deadline_s: float = 60.0) -> None:
+    end = time.monotonic() + deadline_s
+    while not all(p.exists() for p in paths):
+        assert time.monotonic() < end, f"emulators did not open {paths}"
+        time.sleep(0.05)
+
+
+def test_record_from_served_imu_obd_and_gps(tmp_path):
+    links = {p: tmp_path / p for p in ("imucsv", "elm327", "nmea")}
+    emulators = [start_emulator(p, link) for p, link in links.items()]
+    try:
+        wait_for(list(links.values()))
+        out = tmp_path / "rec.mcap"
+        result = subprocess.run(
+            [sys.executable, "-m", "imulog.cli", "record", "-o", str(out), "--device",
+             str(links["imucsv"]), "--protocol", "imucsv", "--obd", str(links["elm327"]),
+             "--gps", str(links["nmea"]), "--clock", "device", "--duration", "4", "--quiet",
+             "--no-keyboard"],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert result.returncode == 0, result.stderr
+    finally:
+        for e in emulators:
+            e.terminate()
+            e.wait(10)
+    recorded = read_session(out)
+    assert recorded.loss is None
+    truth = simulate("drive", static_s=5.0, distance_m=200.0, seed=3)[0].session
+    # Every recorded IMU frame is a frame the emulator sent ($IMU prints 7 significant digits).
+    sent = {tuple(np.round(row, 4)) for row in truth.imu.specific_force}
+    got = np.round(recorded.imu.specific_force, 4)
+    assert len(got) > 4 * 60 * 3  # 4 s at 5x of 60 Hz, allowing for start-up
+    matched = sum(tuple(row) in sent for row in got)
+    assert matched >= 0.99 * len(got)
+    obd = recorded.speed[topics.OBD_SPEED]
+    assert len(obd) > 5
+    np.testing.assert_allclose(obd.speed * 3.6, np.round(obd.speed * 3.6), atol=1e-9)  # whole km/h
+    assert obd.speed.max() <= 40 / 3.6 + 1e-9  # the drive's target speed, 40 km/h
+    gps = recorded.speed[topics.GPS_SPEED]
+    assert len(gps) >= 3 and np.all(gps.speed >= 0) and gps.speed.max() < 40 / 3.6 * 1.01
+    odo = recorded.distance[topics.ODOMETER]
+    assert len(odo) >= 1 and np.all(odo.resolution == 100.0)
