@@ -1,0 +1,90 @@
+"""Remake the README's screenshots of the rerun views with rerun's own headless viewer.
+
+    python scripts/screenshot.py                 # docs/images/drive_view.png, folder_view.png
+
+It processes ``samples/`` (the paper's calibration and three drives, simulated) into a temporary
+folder with the default parameters, saves the view of ``drive_40kmh`` and of the whole folder as
+``.rrd`` files exactly as ``imulog view OUT/drive_40kmh --save FILE.rrd`` does, opens each in a
+headless viewer (``rerun.experimental.ViewerClient.spawn(headless=True)``) and writes what the
+viewer paints (1920x1080) as PNG.
+
+The headless viewer renders with Vulkan; without a GPU it needs a software rasteriser, on Debian
+or Ubuntu ``apt-get install -y mesa-vulkan-drivers`` (Mesa's lavapipe). Without it the viewer
+stops at startup with "No graphics adapter was found".
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from rerun.experimental import ViewerClient
+
+from imulog.pipeline.runner import process_folder
+from imulog.viewers.spawn import Target
+from imulog.viewers.view import view
+
+REPO = Path(__file__).resolve().parents[1]
+#: Seconds to wait for a recording to load, then for the viewer to settle (fonts, layout).
+LOAD_TIMEOUT_S = 30.0
+SETTLE_S = 3.0
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def screenshot(client: ViewerClient, rrd: Path, png: Path) -> None:
+    """Open ``rrd`` in the viewer alone, wait until it is loaded, and save what it shows."""
+    if client.get_state().recordings:
+        client.close("all")
+    client.open(str(rrd))
+    deadline = time.monotonic() + LOAD_TIMEOUT_S
+    while client.get_state().loading and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(SETTLE_S)
+    state = client.get_state()
+    problems = [f"{v.name}: {r.summary}" for v in state.views for r in v.reports]
+    if problems:
+        print(f"warning: {rrd.name}: " + "; ".join(problems), file=sys.stderr)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    png.write_bytes(client.take_screenshot())
+    print(f"wrote {png} ({len(state.views)} views)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=Path, default=REPO / "samples")
+    parser.add_argument("--drive", default="drive_40kmh", help="drive id below the samples")
+    parser.add_argument("--out", type=Path, default=REPO / "docs" / "images")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="imulog-screenshot-") as tmp:
+        results = Path(tmp) / "out"
+        report = process_folder(args.samples.resolve(), results)
+        if report.failed:
+            print(f"error: {report.failed[0].path}: {report.failed[0].reason}", file=sys.stderr)
+            return 1
+        shots = [(results / args.drive, args.out / "drive_view.png"),
+                 (results, args.out / "folder_view.png")]  # fmt: skip
+        files = []
+        for path, png in shots:
+            rrd = Path(tmp) / f"{png.stem}.rrd"
+            view(path, Target.save(rrd))
+            files.append((rrd, png))
+        client = ViewerClient.spawn(headless=True, port=free_port(), hide_welcome_screen=True)
+        try:
+            for rrd, png in files:
+                screenshot(client, rrd, png)
+        finally:
+            client.quit()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

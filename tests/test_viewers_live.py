@@ -1,0 +1,95 @@
+"""The live view: frames fed as a recorder would (small batches) reach the recording whole, the
+recorder's call stays cheap, and once the bias is found at rest the running velocity follows the
+simulated truth."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from imulog.recorder.simulation import DriveOptions, simulate_drive
+from imulog.schemas import topics
+from imulog.viewers import entities as ent
+from imulog.viewers.drive import KMH_PER_MPS
+from imulog.viewers.live import LiveView
+from imulog.viewers.spawn import Target
+from tests.test_viewers_rrd import read_rrd, series
+
+#: Frames per call: 100 ms at 60 Hz, as a driver hands them over.
+BATCH = 6
+#: What the running estimate may be off the truth (km/h): scale factor (0.4 %) and bias drift.
+VELOCITY_TOLERANCE_KMH = 0.5
+
+
+@pytest.fixture(scope="module")
+def drive():
+    opts = DriveOptions(speed_kmh=30.0, distance_m=200.0, static_s=10.0, end_static_s=5.0, seed=3)
+    return simulate_drive(opts)
+
+
+def feed(live: LiveView, session) -> float:
+    """Feed every frame, reference and event; return the mean time of one ``add_frames`` (s)."""
+    imu = session.imu
+    spent, calls = 0.0, 0
+    for i in range(0, len(imu), BATCH):
+        t0 = time.perf_counter()
+        live.add_frames(imu.stamp_ns[i : i + BATCH], imu.specific_force[i : i + BATCH],
+                        imu.angular_rate[i : i + BATCH])  # fmt: skip
+        spent += time.perf_counter() - t0
+        calls += 1
+    for topic, readings in session.speed.items():
+        live.add_speed(topic, readings.stamp_ns, readings.speed)
+    ev = session.events
+    for stamp, kind, label, text in zip(ev.stamp_ns, ev.kind, ev.label, ev.text, strict=True):
+        live.add_event(int(stamp), str(kind), str(label), str(text))
+    return spent / calls
+
+
+def test_live_view_streams_frames_and_a_running_velocity(drive, tmp_path: Path) -> None:
+    rrd = tmp_path / "live.rrd"
+    live = LiveView("live test", Target.save(rrd), period_s=0.01, auto_bias_s=5.0)
+    per_call = feed(live, drive.session)
+    live.close()
+    assert per_call < 1e-3, f"add_frames takes {per_call * 1e6:.0f} us"
+    imu = drive.session.imu
+    found = read_rrd(rrd)
+    t, force = series(found[ent.RAW_ACCELERATION])
+    np.testing.assert_array_equal(t, imu.stamp_ns - imu.stamp_ns[0])
+    np.testing.assert_array_equal(force, imu.specific_force)
+    _, rate = series(found[ent.ANGULAR_RATE])
+    np.testing.assert_array_equal(rate, imu.angular_rate)
+    _, kmh = series(found[ent.reference(ent.VELOCITY, topics.SPEEDOMETER)])
+    np.testing.assert_allclose(kmh, drive.session.speed[topics.SPEEDOMETER].speed * KMH_PER_MPS)
+    _, text = series(found[ent.EVENTS], "TextLog:text")
+    assert any(line.startswith("note bias: from 5 s at rest") for line in text)
+    # the running estimate starts at the end of the first 5 s at rest and follows the truth
+    t, velocity = series(found[ent.VELOCITY_ESTIMATE])
+    assert t[0] == pytest.approx(5e9, abs=0.05e9)
+    truth_t = drive.truth["stamp_ns"].to_numpy() - imu.stamp_ns[0]
+    truth = np.interp(t, truth_t, drive.truth["velocity"].to_numpy()) * KMH_PER_MPS
+    assert np.max(np.abs(velocity - truth)) < VELOCITY_TOLERANCE_KMH
+    assert live.bias is not None
+    assert RrdReader(rrd).blueprints(), "no blueprint stored"
+
+
+def test_live_view_with_a_given_bias(drive, tmp_path: Path) -> None:
+    """No automatic bias: nothing is integrated until ``set_bias``; then from 0 at that frame."""
+    rrd = tmp_path / "given.rrd"
+    imu = drive.session.imu
+    with LiveView("given", Target.save(rrd), period_s=0.01, auto_bias_s=None) as live:
+        live.add_frames(imu.stamp_ns[:300], imu.specific_force[:300], imu.angular_rate[:300])
+        live.flush()
+        live.set_bias(imu.specific_force[:300].mean(axis=0))
+        for i in range(300, len(imu), BATCH):
+            live.add_frames(imu.stamp_ns[i : i + BATCH], imu.specific_force[i : i + BATCH],
+                            imu.angular_rate[i : i + BATCH])  # fmt: skip
+    found = read_rrd(rrd)
+    t, velocity = series(found[ent.VELOCITY_ESTIMATE])
+    assert t[0] == imu.stamp_ns[300] - imu.stamp_ns[0] and velocity[0] == 0.0
+    truth_t = drive.truth["stamp_ns"].to_numpy() - imu.stamp_ns[0]
+    truth = np.interp(t, truth_t, drive.truth["velocity"].to_numpy()) * KMH_PER_MPS
+    assert np.max(np.abs(velocity - truth)) < VELOCITY_TOLERANCE_KMH

@@ -1,0 +1,229 @@
+"""The layouts of imulog's recordings (rerun blueprints) and the styling of every series.
+
+Names and colours live here, as blueprint overrides, not in the logged data: the estimate is
+always blue and drawn as a line; each reference has its own colour and is drawn as points, the
+same in every view. One function builds each blueprint: :func:`drive_blueprint`,
+:func:`folder_blueprint`, :func:`live_blueprint`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+from imulog.schemas import topics
+from imulog.viewers import entities as ent
+
+Rgb = tuple[int, int, int]
+
+ESTIMATE_COLOR: Rgb = (31, 119, 180)
+REFERENCE_COLORS: dict[str, Rgb] = {
+    topics.SPEEDOMETER: (255, 127, 14),
+    topics.OBD_SPEED: (44, 160, 44),
+    topics.GPS_SPEED: (148, 103, 189),
+    topics.ODOMETER: (214, 39, 40),
+}
+OTHER_REFERENCE_COLOR: Rgb = (140, 86, 75)
+AXIS_COLORS: tuple[Rgb, Rgb, Rgb] = ((228, 26, 28), (77, 175, 74), (55, 126, 184))
+#: Event marks: the drive phases get fixed colours, anything else the next of ``MARK_CYCLE``.
+MARK_COLORS: dict[str, Rgb] = {
+    "static": (170, 170, 170),
+    "accelerate": (188, 189, 34),
+    "cruise": (23, 190, 207),
+    "brake": (227, 119, 194),
+}
+MARK_CYCLE: tuple[Rgb, ...] = ((255, 187, 120), (152, 223, 138), (255, 152, 150),
+                               (197, 176, 213), (196, 156, 148), (219, 219, 141))  # fmt: skip
+#: One colour per drive in a folder's view (cycled).
+DRIVE_COLORS: tuple[Rgb, ...] = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
+                                 (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127),
+                                 (188, 189, 34), (23, 190, 207))  # fmt: skip
+
+ESTIMATE_WIDTH = 2.0
+REFERENCE_MARKER_SIZE = 5.0
+#: A reference with more readings than this (OBD at 10-80 Hz, GPS at 1-10 Hz on a long drive) is
+#: drawn as a thin line in its colour: points that dense would hide the estimate.
+DENSE_READINGS = 300
+MARK_MARKER_SIZE = 7.0
+
+
+@dataclass(frozen=True)
+class DriveLayout:
+    """What a drive's recording holds: the speed and distance reference topics present (and those
+    with more than ``DENSE_READINGS`` readings), the event
+    marks (one series per kind of event), whether the raw acceleration is there, and how long
+    the drive is (s; ``None``: unknown)."""
+
+    speed_topics: Sequence[str] = ()
+    dense_topics: Sequence[str] = ()
+    distance_topics: Sequence[str] = ()
+    marks: Sequence[str] = ()
+    raw: bool = True
+    duration_s: float | None = None
+
+
+def reference_color(topic: str) -> Rgb:
+    return REFERENCE_COLORS.get(topic, OTHER_REFERENCE_COLOR)
+
+
+def mark_colors(marks: Sequence[str]) -> dict[str, Rgb]:
+    """A colour per event mark: the phases their own, the others in turn from ``MARK_CYCLE``."""
+    others = [m for m in marks if m not in MARK_COLORS]
+    cycled = {m: MARK_CYCLE[i % len(MARK_CYCLE)] for i, m in enumerate(others)}
+    return {m: MARK_COLORS.get(m) or cycled[m] for m in marks}
+
+
+def _line(color: Rgb, name: str | list[str], width: float = ESTIMATE_WIDTH) -> rrb.Visualizer:
+    return rr.SeriesLines(colors=color, names=name, widths=width).visualizer()
+
+
+def _points(color: Rgb, name: str, marker: str = "circle",
+            size: float = REFERENCE_MARKER_SIZE) -> rrb.Visualizer:  # fmt: skip
+    return rr.SeriesPoints(colors=color, names=name, markers=marker, marker_sizes=size).visualizer()
+
+
+def _whole_drive(duration_s: float | None) -> rrb.TimeAxis:
+    """The time axis of every plot: the whole recording with a 2 % margin (so the first and last
+    readings are not cut by the frame), the same for the stacked plots so they line up. (rerun
+    0.41 opens plots linked with ``LinkAxis.LinkToGlobal`` on a window of about a minute around
+    the time cursor and takes no range for them from the blueprint; a user can still link them
+    in each view's properties, "Time axis".)"""
+    if duration_s is None or not duration_s > 0:
+        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                             end=rrb.TimeRangeBoundary.infinite())  # fmt: skip
+    else:
+        margin = 0.02 * duration_s
+        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=-margin),
+                             end=rrb.TimeRangeBoundary.absolute(seconds=duration_s + margin))  # fmt: skip
+    return rrb.TimeAxis(view_range=whole)
+
+
+def _last_minute() -> rrb.TimeAxis:
+    """The time axis of the live plots: the minute before the newest sample."""
+    return rrb.TimeAxis(view_range=rr.TimeRange(
+        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-60.0),
+        end=rrb.TimeRangeBoundary.cursor_relative()))  # fmt: skip
+
+
+def _reference(topic: str, dense: bool = False) -> rrb.Visualizer:
+    """A speed reference: points in its colour, or a thin line when its readings are dense."""
+    if dense:
+        return _line(reference_color(topic), ent.reference_name(topic), 1.5)
+    return _points(reference_color(topic), ent.reference_name(topic))
+
+
+def _mark_overrides(plot: str, marks: Sequence[str]) -> dict[str, rrb.Visualizer]:
+    colors = mark_colors(marks)
+    return {
+        ent.event_marks(plot, m): _points(colors[m], m, "down", MARK_MARKER_SIZE) for m in marks
+    }
+
+
+def _panels() -> list[rrb.BlueprintPart]:
+    """Side panels folded away; the time cursor follows the newest data, so a whole recording is
+    in view as soon as it is loaded."""
+    return [rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed", timeline=ent.TIME, play_state="following")]  # fmt: skip
+
+
+def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
+    """One drive: raw acceleration, corrected forward acceleration, velocity against each speed
+    reference and distance against the odometer, stacked on one time axis; the summary, the
+    calibration and the event log beside them."""
+    plots: list[rrb.View] = []
+    if layout.raw:
+        plots.append(rrb.TimeSeriesView(
+            origin=ent.RAW_ACCELERATION, name="Raw specific force, sensor frame (m/s²)",
+            axis_x=_whole_drive(layout.duration_s),
+            overrides={ent.RAW_ACCELERATION: rr.SeriesLines(
+                colors=list(AXIS_COLORS), names=["raw x", "raw y", "raw z"], widths=1.0,
+            ).visualizer()},
+        ))  # fmt: skip
+    plots.append(rrb.TimeSeriesView(
+        origin=ent.FORWARD, name="Forward acceleration, corrected (m/s²)", axis_x=_whole_drive(layout.duration_s),
+        overrides={ent.FORWARD_CORRECTED: _line(ESTIMATE_COLOR, "corrected x", 1.0),
+                   **_mark_overrides(ent.FORWARD, layout.marks)},
+    ))  # fmt: skip
+    plots.append(rrb.TimeSeriesView(
+        origin=ent.VELOCITY, name="Velocity (km/h)", axis_x=_whole_drive(layout.duration_s),
+        plot_legend=rrb.Corner2D.LeftTop,
+        overrides={ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
+                   **{ent.reference(ent.VELOCITY, t): _reference(t, t in layout.dense_topics)
+                      for t in layout.speed_topics},
+                   **_mark_overrides(ent.VELOCITY, layout.marks)},
+    ))  # fmt: skip
+    plots.append(rrb.TimeSeriesView(
+        origin=ent.DISTANCE, name="Distance (m)", axis_x=_whole_drive(layout.duration_s),
+        plot_legend=rrb.Corner2D.LeftTop,
+        overrides={ent.DISTANCE_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
+                   **{ent.reference(ent.DISTANCE, t): _points(reference_color(t),
+                                                              ent.reference_name(t), "square", 7.0)
+                      for t in layout.distance_topics},
+                   **_mark_overrides(ent.DISTANCE, layout.marks)},
+    ))  # fmt: skip
+    shares = [2, 2, 3, 3] if layout.raw else [2, 3, 3]
+    texts = rrb.Vertical(
+        rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary"),
+        rrb.TextDocumentView(origin=ent.CALIBRATION, name="Calibration applied"),
+        rrb.TextLogView(origin=ent.EVENTS, name="Events"),
+        row_shares=[5, 3, 2],
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Vertical(*plots, row_shares=shares), texts, column_shares=[5, 2]),
+        *_panels(),
+    )
+
+
+def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None) -> rrb.Blueprint:
+    """Every drive of a results folder: velocity and distance overlaid (one colour per drive, the
+    same in both plots, time since each drive's start) above the summary table. ``duration_s``:
+    the longest drive (s)."""
+    colors = {d: DRIVE_COLORS[i % len(DRIVE_COLORS)] for i, d in enumerate(drive_ids)}
+
+    def plot(origin: str, name: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(
+            origin=origin, name=name, axis_x=_whole_drive(duration_s),
+            overrides={ent.drive(origin, d): _line(colors[d], d) for d in drive_ids},
+        )  # fmt: skip
+
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                plot(ent.VELOCITY, "Velocity (km/h)"), plot(ent.DISTANCE, "Distance (m)")
+            ),
+            rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary"),
+            row_shares=[3, 2],
+        ),
+        *_panels(),
+    )
+
+
+def live_blueprint(speed_topics: Sequence[str] = topics.SPEED_TOPICS) -> rrb.Blueprint:
+    """A recording in progress: raw specific force, angular rate and the running velocity
+    estimate (with any speed reference typed or read meanwhile), the events beside them. The
+    plots follow the newest minute."""
+    plots = rrb.Vertical(
+        rrb.TimeSeriesView(
+            origin=ent.RAW_ACCELERATION, name="Raw specific force (m/s²)", axis_x=_last_minute(),
+            overrides={ent.RAW_ACCELERATION: rr.SeriesLines(
+                colors=list(AXIS_COLORS), names=["x", "y", "z"], widths=1.0).visualizer()},
+        ),
+        rrb.TimeSeriesView(
+            origin=ent.ANGULAR_RATE, name="Angular rate (rad/s)", axis_x=_last_minute(),
+            overrides={ent.ANGULAR_RATE: rr.SeriesLines(
+                colors=list(AXIS_COLORS), names=["x", "y", "z"], widths=1.0).visualizer()},
+        ),
+        rrb.TimeSeriesView(
+            origin=ent.VELOCITY, name="Velocity, running estimate (km/h)", axis_x=_last_minute(),
+            overrides={ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
+                       **{ent.reference(ent.VELOCITY, t): _reference(t) for t in speed_topics}},
+        ),
+    )  # fmt: skip
+    return rrb.Blueprint(
+        rrb.Horizontal(plots, rrb.TextLogView(origin=ent.EVENTS, name="Events"),
+                       column_shares=[4, 1]),
+        *_panels(),
+    )  # fmt: skip

@@ -1,0 +1,78 @@
+"""Entity paths and timelines of imulog's rerun recordings, defined once.
+
+A drive's recording (:mod:`imulog.viewers.drive`)::
+
+    /raw_acceleration                    raw specific force x/y/z, sensor frame (m/s^2)
+    /forward_acceleration/corrected      corrected forward acceleration, vehicle x (m/s^2)
+    /forward_acceleration/events/<mark>  the events, as marks on that curve
+    /velocity/estimate                   estimated velocity (km/h)
+    /velocity/<reference>                each speed reference (speedometer, obd_speed, gps_speed)
+    /velocity/events/<mark>
+    /distance/estimate                   estimated distance (m)
+    /distance/odometer                   the odometer readings (m), the first one on the curve
+    /distance/events/<mark>
+    /events                              the events, as a text log
+    /calibration, /summary               text documents (markdown), static
+
+A folder's recording (:mod:`imulog.viewers.folder`): ``/velocity/<drive>``, ``/distance/<drive>``
+and ``/summary``. The live view (:mod:`imulog.viewers.live`): ``/raw_acceleration``,
+``/angular_rate``, ``/velocity/estimate``, ``/velocity/<reference>``, ``/events``.
+
+Timelines: ``time``, a duration since the drive's first IMU sample, and ``sensor_time``, the
+sample stamps (UTC); both from int64 nanoseconds.
+"""
+
+from __future__ import annotations
+
+import rerun as rr
+
+from imulog.schemas import topics
+
+#: Duration since the first IMU sample of the drive.
+TIME = "time"
+#: The sensor's stamps (``header.stamp``), UTC.
+SENSOR_TIME = "sensor_time"
+
+RAW_ACCELERATION = "/raw_acceleration"
+ANGULAR_RATE = "/angular_rate"
+FORWARD = "/forward_acceleration"
+FORWARD_CORRECTED = f"{FORWARD}/corrected"
+VELOCITY = "/velocity"
+VELOCITY_ESTIMATE = f"{VELOCITY}/estimate"
+DISTANCE = "/distance"
+DISTANCE_ESTIMATE = f"{DISTANCE}/estimate"
+EVENTS = "/events"
+CALIBRATION = "/calibration"
+SUMMARY = "/summary"
+
+#: The plots that carry the event marks.
+MARKED_PLOTS = (FORWARD, VELOCITY, DISTANCE)
+
+#: Reference topic -> (entity path part, name shown in the legend).
+REFERENCES = {
+    topics.SPEEDOMETER: ("speedometer", "speedometer"),
+    topics.OBD_SPEED: ("obd_speed", "OBD speed"),
+    topics.GPS_SPEED: ("gps_speed", "GPS speed"),
+    topics.ODOMETER: ("odometer", "odometer"),
+}
+
+
+def reference_name(topic: str) -> str:
+    """The legend name of a reference topic (a third party's topic: the topic itself)."""
+    return REFERENCES[topic][1] if topic in REFERENCES else topic
+
+
+def reference(plot: str, topic: str) -> str:
+    """Entity of the reference ``topic`` in ``plot`` (``VELOCITY`` or ``DISTANCE``)."""
+    part = REFERENCES[topic][0] if topic in REFERENCES else rr.escape_entity_path_part(topic)
+    return f"{plot}/{part}"
+
+
+def event_marks(plot: str, mark: str) -> str:
+    """Entity of the marks of one kind of event (``mark``, e.g. ``accelerate``) in ``plot``."""
+    return f"{plot}/events/{rr.escape_entity_path_part(mark)}"
+
+
+def drive(plot: str, drive_id: str) -> str:
+    """Entity of one drive in a folder's ``plot`` (the drive id may contain ``/``)."""
+    return f"{plot}/{rr.escape_entity_path_part(drive_id)}"

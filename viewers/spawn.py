@@ -1,0 +1,229 @@
+"""Where a recording goes: a spawned viewer, an ``.rrd`` file, a running viewer, or rerun's web
+viewer; and the check that a viewer window can be opened here at all.
+
+:class:`Target` says where; :class:`Output` opens a :class:`rerun.RecordingStream` to it with the
+blueprint as the default (and, for a viewer, the active) layout, and closes it properly: an
+``.rrd`` is written under a temporary name and renamed when complete, so a failed run never
+leaves a half-written recording.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import sys
+import threading
+import uuid
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import quote, urlsplit
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+from imulog.viewers.errors import NoDisplayError, ViewerError
+
+SPAWN, SAVE, CONNECT, SERVE_WEB = "spawn", "save", "connect", "serve-web"
+KINDS = (SPAWN, SAVE, CONNECT, SERVE_WEB)
+DEFAULT_GRPC_PORT = 9876
+DEFAULT_WEB_PORT = 9090
+DEFAULT_URL = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
+#: How long to wait for a viewer to answer on its port (s).
+CONNECT_TIMEOUT_S = 2.0
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where a recording goes: ``kind`` is ``spawn`` (a new viewer window, or the one already
+    listening on ``grpc_port``), ``save`` (the file ``path``), ``connect`` (the viewer at ``url``)
+    or ``serve-web`` (rerun's web viewer on ``web_port``, fed from a gRPC server on
+    ``grpc_port``)."""
+
+    kind: str = SPAWN
+    path: Path | None = None
+    url: str = DEFAULT_URL
+    grpc_port: int = DEFAULT_GRPC_PORT
+    web_port: int = DEFAULT_WEB_PORT
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
+        if self.kind == SAVE and self.path is None:
+            raise ValueError("a save target needs a path")
+
+    @classmethod
+    def save(cls, path: str | Path) -> Target:
+        return cls(SAVE, path=Path(path))
+
+    @classmethod
+    def connect(cls, url: str = DEFAULT_URL) -> Target:
+        return cls(CONNECT, url=url)
+
+    @classmethod
+    def serve_web(
+        cls, web_port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT
+    ) -> Target:
+        return cls(SERVE_WEB, grpc_port=grpc_port, web_port=web_port)
+
+
+def display_available(
+    environ: Mapping[str, str] | None = None, platform: str | None = None
+) -> bool:
+    """Whether a viewer window can be opened: on Linux and the BSDs, ``DISPLAY`` or
+    ``WAYLAND_DISPLAY`` must be set; macOS and Windows always have a desktop."""
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if platform.startswith(("darwin", "win", "cygwin")):
+        return True
+    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+
+
+def check(target: Target) -> None:
+    """Fail early, before any work, when ``target`` cannot be reached.
+
+    Raises:
+        NoDisplayError: a viewer is to be spawned and there is no display.
+        ViewerError: the folder of the ``.rrd`` does not exist.
+    """
+    if target.kind == SPAWN and not display_available():
+        raise NoDisplayError("no display to open the viewer on (neither DISPLAY nor "
+                             "WAYLAND_DISPLAY is set)")  # fmt: skip
+    if target.kind == SAVE:
+        assert target.path is not None
+        if not target.path.parent.is_dir():
+            raise ViewerError(target.path, "its folder does not exist")
+        if target.path.is_dir():
+            raise ViewerError(target.path, "is a folder; give the .rrd file to write")
+
+
+def _listening(host: str, port: int, timeout_s: float = CONNECT_TIMEOUT_S) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+def _host_port(url: str) -> tuple[str, int]:
+    parts = urlsplit(url)
+    if not parts.scheme.startswith("rerun") or parts.hostname is None:
+        raise ViewerError(url, "not a rerun viewer URL (rerun+http://HOST:PORT/proxy)")
+    default = 443 if parts.scheme == "rerun+https" else DEFAULT_GRPC_PORT
+    return parts.hostname, parts.port or default
+
+
+def web_viewer_url(web_port: int, grpc_url: str) -> str:
+    """The address to open in a browser: the web viewer, told where the data is."""
+    return f"http://localhost:{web_port}/?url={quote(grpc_url, safe=':/')}"
+
+
+class Output:
+    """A recording stream opened to a :class:`Target`, with ``blueprint`` as its layout.
+
+    ``application_id`` groups recordings of one kind in the viewer (it keeps one layout per
+    application); ``name`` is the recording's name there. Use as a context manager, or call
+    :meth:`close`. ``rec`` is the :class:`rerun.RecordingStream` to log to.
+
+    Raises (on construction):
+        NoDisplayError: the viewer cannot be spawned here.
+        ViewerError: the viewer at ``target.url`` does not answer.
+    """
+
+    def __init__(self, target: Target, application_id: str, name: str,
+                 blueprint: rrb.Blueprint) -> None:  # fmt: skip
+        check(target)
+        self.target = target
+        self.blueprint = blueprint
+        self.message = ""
+        self.rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
+        self._tmp: Path | None = None
+        if target.kind == SAVE:
+            assert target.path is not None
+            self._tmp = target.path.with_name(f".{target.path.name}.{os.getpid()}.tmp")
+            self.rec.save(self._tmp, default_blueprint=blueprint)
+            self.message = f"wrote {target.path} (open it with: rerun {target.path})"
+        elif target.kind == SPAWN:
+            self._spawn()
+        elif target.kind == CONNECT:
+            host, port = _host_port(target.url)
+            if not _listening(host, port):
+                raise ViewerError(target.url, "no rerun viewer answers there (start one with "
+                                  "`rerun`, or leave out --connect to spawn one)")  # fmt: skip
+            self.rec.connect_grpc(target.url, default_blueprint=blueprint)
+            self.rec.send_blueprint(blueprint, make_active=True, make_default=True)
+            self.message = f"sent to the viewer at {target.url}"
+        else:
+            self._serve_web()
+        self.rec.send_recording_name(name)
+
+    def _spawn(self) -> None:
+        port = self.target.grpc_port
+        try:
+            # connect=False: rerun would connect (and retry) even when nothing started
+            rr.spawn(port=port, connect=False, recording=self.rec)
+        except RuntimeError as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise NoDisplayError(f"the viewer could not be started ({first})") from err
+        if not _listening("127.0.0.1", port):
+            raise NoDisplayError(f"the viewer did not start (nothing listens on port {port}; "
+                                 f"is the display usable?)")  # fmt: skip
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        self.rec.connect_grpc(url, default_blueprint=self.blueprint)
+        self.rec.send_blueprint(self.blueprint, make_active=True, make_default=True)
+        self.message = f"sent to the rerun viewer on port {port}"
+
+    def _serve_web(self) -> None:
+        try:
+            grpc_url = self.rec.serve_grpc(grpc_port=self.target.grpc_port,
+                                           default_blueprint=self.blueprint)  # fmt: skip
+            rr.serve_web_viewer(web_port=self.target.web_port, open_browser=False,
+                                connect_to=grpc_url)  # fmt: skip
+        except (RuntimeError, OSError) as err:
+            raise ViewerError("web viewer", f"cannot serve ({err})") from err
+        self.message = (f"serving rerun's web viewer: open {web_viewer_url(self.target.web_port, grpc_url)} "
+                        f"in a browser (Ctrl-C stops)")  # fmt: skip
+
+    def close(self, *, serve: Callable[[], None] | None = None) -> None:
+        """Flush everything; for ``save``, complete the file and move it into place; for
+        ``serve-web``, keep serving until ``serve()`` returns (by default: until Ctrl-C)."""
+        self.rec.flush()
+        if self.target.kind == SERVE_WEB:
+            (serve or wait_for_interrupt)()
+            with contextlib.suppress(KeyboardInterrupt):  # rerun re-raises the Ctrl-C that ended it
+                self.rec.disconnect()
+            return
+        self.rec.disconnect()
+        if self._tmp is not None:
+            assert self.target.path is not None
+            try:
+                os.replace(self._tmp, self.target.path)
+            except OSError as err:
+                raise ViewerError(
+                    self.target.path, f"cannot write ({err.strerror or err})"
+                ) from err
+            self._tmp = None
+
+    def abort(self) -> None:
+        """Drop a recording that failed half way: no ``.rrd`` is left behind."""
+        self.rec.disconnect()
+        if self._tmp is not None:
+            with contextlib.suppress(OSError):
+                self._tmp.unlink()
+            self._tmp = None
+
+    def __enter__(self) -> Output:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def wait_for_interrupt() -> None:
+    """Block until Ctrl-C (the web viewer and its data server live as long as this process)."""
+    with contextlib.suppress(KeyboardInterrupt):
+        threading.Event().wait()
