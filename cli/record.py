@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -15,6 +16,9 @@ from imulog.recorder.recording import PROTOCOLS, CalibrationOptions, RecordConfi
 from imulog.recorder.status import Console
 from imulog.schemas.errors import InputError
 from imulog.schemas.session import SessionMetadata
+
+if TYPE_CHECKING:
+    from imulog.viewers.live import LiveView
 
 
 @click.command("record", epilog=f"While recording, type: {HELP.removeprefix('keys: ')}")
@@ -106,6 +110,20 @@ from imulog.schemas.session import SessionMetadata
 )
 @click.option("--force", is_flag=True, help="Overwrite OUTPUT if it exists.")
 @click.option("-q", "--quiet", is_flag=True, help="No status line, messages or summary.")
+@click.option(
+    "--view",
+    "view",
+    flag_value="spawn",
+    default=None,
+    help="Stream the frames to a rerun viewer while recording (raw acceleration, gyro, and a "
+    "running velocity once a static bias is known).",
+)
+@click.option(
+    "--view-save",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Like --view, but write the live view to this .rrd file (no display needed).",
+)
 @reports_errors
 def record(
     output: Path,
@@ -132,6 +150,8 @@ def record(
     keyboard: bool | None,
     force: bool,
     quiet: bool,
+    view: str | None,
+    view_save: Path | None,
 ) -> None:
     """Record a session from an IMU (plus optional OBD-II and GPS references) into OUTPUT.
 
@@ -171,4 +191,23 @@ def record(
         duration_s=duration,
         keyboard_fd=sys.stdin.fileno() if use_keyboard else None,
     )
-    recording.record(config, Console(quiet=quiet))
+    live = _live_view(output, view, view_save)
+    if live is not None:
+        config.frame_observer = live.add_frames
+        config.speed_observer = live.add_speed
+    try:
+        recording.record(config, Console(quiet=quiet))
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _live_view(output: Path, view: str | None, view_save: Path | None) -> LiveView | None:
+    """The live view ``--view``/``--view-save`` ask for, or ``None`` (imported only then: rerun
+    is not needed to record)."""
+    if view is None and view_save is None:
+        return None
+    from imulog.viewers.live import LiveView
+    from imulog.viewers.spawn import Target
+
+    return LiveView(output.stem, Target.save(view_save) if view_save else Target())

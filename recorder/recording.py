@@ -93,6 +93,11 @@ class RecordConfig:
     fsync: bool = True
     queue_size: int = 20000
     status_interval_s: float = 0.5
+    #: Called after each batch of IMU frames is written: ``(stamp_ns (n,), specific_force (n, 3),
+    #: angular_rate (n, 3))``; for a live view. It must return quickly (it runs on the writer thread).
+    frame_observer: Callable[[np.ndarray, np.ndarray, np.ndarray], None] | None = None
+    #: Called after each speed reading is written: ``(topic, stamp_ns, speed m/s)``.
+    speed_observer: Callable[[str, int, float], None] | None = None
 
 
 @dataclass
@@ -457,6 +462,8 @@ class Recorder:
             log_ns = np.array([s.host_ns for s, _ in imu], dtype=np.int64)
             self.writer.write_imu(stamp_ns, sf, gyro, log_ns=log_ns)
             self.frames += len(imu)
+            if self.config.frame_observer is not None:
+                self.config.frame_observer(stamp_ns, sf, gyro)
             if self.guide is not None:
                 self._guide(stamp_ns, sf)
         mag = [
@@ -488,6 +495,8 @@ class Recorder:
         assert self.writer is not None
         self.writer.write_speed(topic, stamp_ns, speed, resolution, source, log_ns=log_ns)
         self.last_speed = (speed, source)
+        if self.config.speed_observer is not None:
+            self.config.speed_observer(topic, stamp_ns, speed)
 
     def _obd(self, item: Any) -> None:
         from imulog.recorder.obd import ObdFailed
