@@ -1,0 +1,1 @@
+"""imulog's benchmark harness (not a test suite): ``python -m benchmarks [--quick]``."""

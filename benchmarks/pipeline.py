@@ -1,0 +1,93 @@
+"""Benchmarks of the pipeline: one drive through all stages, the stages alone, and
+``imulog process`` over a folder with ``-j 1``, ``-j 2`` and an unchanged re-run."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.run import Result, Sizes, best_of, make_drive
+
+
+def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
+    from imulog.pipeline.calibration import Calibration
+    from imulog.pipeline.compare import compare
+    from imulog.pipeline.correct import correct
+    from imulog.pipeline.integrate import integrate
+    from imulog.pipeline.runner import Params, process_drive, reference_interval
+    from imulog.pipeline.static import detect_static, interval_mask
+    from imulog.schemas import gravity, read_session
+
+    read = best_of(sizes.repeats, lambda: read_session(path))
+    s = read_session(path)
+    imu, n = s.imu, len(s.imu)
+    cal = Calibration.none()
+    g = float(gravity(s.metadata.latitude_deg or 56.95, s.metadata.height_m or 0.0))
+    whole = best_of(sizes.repeats, lambda: process_drive(s, cal, Params()))
+
+    intervals = detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate)
+    static = interval_mask(n, intervals)
+    reference = reference_interval(intervals, n)
+    corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference, cal, g)
+    acc = corr.table.column(0).to_numpy()
+    integ = integrate(imu.stamp_ns, acc, static)
+    v, d = (integ.column(i).to_numpy() for i in (1, 2))
+    speeds = {t: s.speed[t] for t in s.speed_topics()}
+    stage_calls = {
+        "static intervals": lambda: detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate),
+        "correct": lambda: correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static,
+                                   reference, cal, g),
+        "integrate (zupt)": lambda: integrate(imu.stamp_ns, acc, static),
+        "compare": lambda: compare(imu.stamp_ns, v, d, speeds, dict(s.distance)),
+    }  # fmt: skip
+    sec = "pipeline (one drive)"
+    per_h = 1.0 / hours
+    out = [
+        Result(sec, "read_session, per hour", read * per_h, "s"),
+        Result(sec, "all stages (process_drive), per hour", whole * per_h, "s"),
+        Result(sec, "all stages / read", whole / read, "x", "<= 1x", whole <= read),
+    ]
+    for name, call in stage_calls.items():
+        out.append(Result(sec, f"  {name}, per hour", best_of(sizes.repeats, call) * per_h, "s"))
+    assert np.isfinite(d[-1])
+    return out
+
+
+def run_process(folder: Path, out: Path, jobs: int) -> float:
+    """Wall time (s) of ``imulog process FOLDER -o OUT -j JOBS`` as a user runs it."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "imulog.cli", "process", str(folder), "-o", str(out),
+                    "-j", str(jobs)], check=True, capture_output=True)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def bench_process(data: Path, sizes: Sizes, work: Path) -> list[Result]:
+    folder = data / f"folder_{sizes.folder_drives}x{sizes.folder_hours:g}h"
+    for k in range(sizes.folder_drives):
+        make_drive(folder, sizes.folder_hours, seed=100 + k)
+    for leftover in folder.glob(".*"):
+        leftover.unlink()
+    out1, out2 = work / "out_j1", work / "out_j2"
+    for o in (out1, out2):
+        shutil.rmtree(o, ignore_errors=True)
+    j1 = run_process(folder, out1, 1)
+    j2 = run_process(folder, out2, 2)
+    again = run_process(folder, out2, 2)
+    sec = f"imulog process ({sizes.folder_drives} drives x {sizes.folder_hours:g} h)"
+    return [
+        Result(sec, "-j 1", j1, "s"),
+        Result(sec, "-j 2", j2, "s"),
+        Result(sec, "speed-up -j 2 / -j 1", j1 / j2, "x", ">= 1.7x", j1 / j2 >= 1.7),
+        Result(sec, "unchanged re-run (-j 2)", again, "s"),
+        Result(sec, "re-run / first run", again / j2, "x", "<= 0.05", again / j2 <= 0.05),
+    ]
+
+
+def bench_pipeline(data: Path, sizes: Sizes, work: Path) -> list[Result]:
+    one = make_drive(data, sizes.read_hours, seed=1)
+    return bench_stages(one, sizes.read_hours, sizes) + bench_process(data, sizes, work)
