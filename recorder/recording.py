@@ -190,6 +190,7 @@ class Recorder:
         self.start_ns = 0
         self._start_mono = 0.0
         self._raw: dict[str, tuple[int, bytearray]] = {}
+        self._imu_batch: list[tuple[Any, int]] = []  # parsed and stamped, not yet written
 
     # -- public -----------------------------------------------------------------------------------
     def request_stop(self, reason: str) -> None:
@@ -443,15 +444,23 @@ class Recorder:
             self._obd(item)
 
     def _imu(self, chunk: Chunk) -> None:
+        """Parse and stamp the bytes now; write the frames in batches of ``raw_batch_s`` (a
+        frame at a time would cost a numpy round per 60 Hz frame)."""
         samples = self.parser.feed(chunk.data, chunk.host_ns)
         if not samples:
             return
         stamps = self.stamper.stamp_batch(samples)
+        self._imu_batch.extend(zip(samples, stamps, strict=True))
+        if chunk.host_ns - self._imu_batch[0][0].host_ns >= self.config.raw_batch_s * 1e9:
+            self._write_imu_batch()
+
+    def _write_imu_batch(self) -> None:
+        batch, self._imu_batch = self._imu_batch, []
+        if not batch:
+            return
         assert self.writer is not None
-        imu = [
-            (s, st) for s, st in zip(samples, stamps, strict=True) if s.specific_force is not None
-        ]
-        self.incomplete += len(samples) - len(imu)
+        imu = [(s, st) for s, st in batch if s.specific_force is not None]
+        self.incomplete += len(batch) - len(imu)
         if imu:
             sf = np.array([s.specific_force for s, _ in imu], dtype=np.float64)
             gyro = np.array(
@@ -466,9 +475,7 @@ class Recorder:
                 self.config.frame_observer(stamp_ns, sf, gyro)
             if self.guide is not None:
                 self._guide(stamp_ns, sf)
-        mag = [
-            (s, st) for s, st in zip(samples, stamps, strict=True) if s.magnetic_field is not None
-        ]
+        mag = [(s, st) for s, st in batch if s.magnetic_field is not None]
         if mag:
             self.writer.write_mag(
                 np.array([st for _, st in mag], dtype=np.int64),
@@ -563,6 +570,7 @@ class Recorder:
 
     def _flush(self) -> None:
         assert self.writer is not None
+        self._write_imu_batch()
         self._flush_raw()
         self.writer.flush()
 

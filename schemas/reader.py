@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -21,6 +23,7 @@ import zstandard
 from mcap_ros2._dynamic import generate_dynamic
 
 from imulog.schemas import cdr, topics
+from imulog.schemas.definitions import schema_text
 from imulog.schemas.errors import SessionFileError
 from imulog.schemas.session import (
     DistanceReadings,
@@ -66,6 +69,45 @@ class _Channel:
             ]
         return self.decoder(data)
 
+    def fields(self, data: bytes) -> tuple:
+        """The fields imulog reads of a low-rate message, as :mod:`imulog.schemas.cdr`'s
+        decoders return them: through our own codec when the schema is ours, else through
+        the reference decoder."""
+        fast = _FAST_DECODERS.get(self.schema_name)
+        if fast is not None and self.schema_data == _schema_bytes(self.schema_name):
+            return fast(data)
+        return _fields_of(self.decode(data), self.schema_name)
+
+
+#: Low-rate topics read one message at a time.
+_READ_TOPICS = {*topics.SPEED_TOPICS, *topics.DISTANCE_TOPICS, topics.EVENTS, topics.RAW_BYTES}
+_FAST_DECODERS = {
+    topics.SPEED_TYPE: cdr.decode_reading,
+    topics.DISTANCE_TYPE: cdr.decode_reading,
+    topics.EVENT_TYPE: cdr.decode_event,
+    topics.RAW_BYTES_TYPE: cdr.decode_raw_bytes,
+}
+
+
+@cache
+def _schema_bytes(type_name: str) -> bytes:
+    return schema_text(type_name).encode()
+
+
+def _fields_of(msg: Any, schema_name: str) -> tuple:
+    """The fields of a message decoded by mcap_ros2, in the order of the fast decoders."""
+    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    name = schema_name.replace("/msg/", "/")
+    if name == "imulog_msgs/SpeedReading":
+        return stamp, msg.speed, msg.resolution, msg.source
+    if name == "imulog_msgs/DistanceReading":
+        return stamp, msg.distance, msg.resolution, msg.source
+    if name == "imulog_msgs/Event":
+        return stamp, msg.kind, msg.label, msg.text
+    if name == "imulog_msgs/RawBytes":
+        return stamp, msg.port, bytes(msg.data)
+    raise ValueError(f"unexpected schema {schema_name!r}")
+
 
 def _string(buf: memoryview, pos: int) -> tuple[str, int]:
     (n,) = struct.unpack_from("<I", buf, pos)
@@ -99,7 +141,8 @@ class _SessionReader:
         self.metadata: dict[str, str] | None = None
         self.fixed: dict[str, _Fixed] = {t: _Fixed() for t in _FIXED_TOPICS}
         self.other: dict[str, list[tuple[int, bytes]]] = {}  # topic -> (log_ns, data)
-        self.block: list[tuple[bytes, dict[int, np.ndarray]]] = []
+        self.block: list[bytes] = []  # decompressed chunks waiting to be decoded together
+        self.block_offsets: dict[int, list[np.ndarray]] = {}  # channel -> offsets in the block
         self.block_bytes = 0
         self.chunks = 0
         self.loss: ReadLoss | None = None
@@ -134,7 +177,7 @@ class _SessionReader:
                 pending = (records, {})
             elif opcode == _OP_MESSAGE_INDEX and pending is not None:
                 (channel_id,) = struct.unpack_from("<H", body, 0)
-                entries = np.frombuffer(body, dtype="<u8", offset=6).reshape(-1, 2)
+                entries = np.frombuffer(body, dtype="<i8", offset=6).reshape(-1, 2)
                 pending[1][channel_id] = entries[:, 1]
             elif opcode == _OP_DATA_END:
                 f.seek(size - len(MAGIC))
@@ -215,7 +258,9 @@ class _SessionReader:
         """Queue a chunk for block decoding. Without message indexes, find its messages by walking."""
         if not index:  # a writer that writes none, or the indexes were cut off
             index = self._walk(records, 0, len(records), messages=True)
-        self.block.append((records, index))
+        for cid, offsets in index.items():  # offsets within the block from now on
+            self.block_offsets.setdefault(cid, []).append(offsets + self.block_bytes)
+        self.block.append(records)
         self.block_bytes += len(records)
         if self.block_bytes >= _BLOCK_BYTES:
             self._decode_block()
@@ -236,48 +281,35 @@ class _SessionReader:
             elif opcode != _OP_MESSAGE:
                 self._top_level(opcode, view[pos + 9 : pos + 9 + length])
             pos += 9 + length
-        return {cid: np.array(offs, dtype=np.uint64) for cid, offs in found.items()}
+        return {cid: np.array(offs, dtype=np.int64) for cid, offs in found.items()}
 
     def _decode_block(self) -> None:
         """Decode the queued chunks: fixed-layout channels in bulk, the rest one by one."""
         if not self.block:
             return
-        buf = np.frombuffer(b"".join(r for r, _ in self.block), dtype=np.uint8)
-        self._read_unindexed(buf)
-        base = 0
-        joined: dict[str, list[np.ndarray]] = {}
-        for records, index in self.block:
-            for cid, offs in index.items():
-                channel = self.channels.get(cid)
-                if channel is None:
-                    continue
-                if channel.topic in _FIXED_TOPICS:
-                    joined.setdefault(channel.topic, []).append(offs.astype(np.int64) + base)
-                else:
-                    for off in offs.tolist():
-                        (length,) = struct.unpack_from("<Q", records, off + 1)
-                        (log,) = struct.unpack_from("<Q", records, off + 15)
-                        self._other(channel, log, records[off + _MSG_PREFIX : off + 9 + length])
-            base += len(records)
-        if joined:
-            for topic, parts in joined.items():
-                self._decode_fixed(topic, buf, np.concatenate(parts))
-        self.block, self.block_bytes = [], 0
+        buf = np.frombuffer(b"".join(self.block), dtype=np.uint8)
+        by_channel = {cid: np.concatenate(parts) for cid, parts in self.block_offsets.items()}
+        self._read_unindexed(buf, by_channel.values())
+        for cid, offsets in by_channel.items():
+            channel = self.channels.get(cid)
+            if channel is None:
+                continue
+            if channel.topic in _FIXED_TOPICS:
+                self._decode_fixed(channel.topic, buf, offsets)
+                continue
+            for off in offsets.tolist():
+                _op, length, _cid, _seq, log = struct.unpack_from("<BQHIQ", buf, off)
+                self._other(channel, log, buf[off + _MSG_PREFIX : off + 9 + length].tobytes())
+        self.block, self.block_offsets, self.block_bytes = [], {}, 0
 
-    def _read_unindexed(self, buf: np.ndarray) -> None:
+    def _read_unindexed(self, buf: np.ndarray, indexed: Iterable[np.ndarray]) -> None:
         """Read the records between indexed messages (schemas, channels) of the queued chunks.
 
         The chunks lie back to back in ``buf`` and their records tile it, so every stretch not
         covered by an indexed message record holds whole records of other kinds.
         """
-        bases = np.cumsum([0] + [len(r) for r, _ in self.block[:-1]])
-        parts = [
-            o.astype(np.int64) + b
-            for (_, idx), b in zip(self.block, bases, strict=True)
-            for o in idx.values()
-        ]
-        offsets = np.sort(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
-        ends = offsets + 9 + _u64_at(buf, offsets.astype(np.uint64) + 1).astype(np.int64)
+        offsets = np.sort(np.concatenate([np.zeros(0, np.int64), *indexed]))
+        ends = offsets + 9 + _u64_at(buf, offsets + 1).astype(np.int64)
         starts = np.concatenate([[0], ends])
         stops = np.concatenate([offsets, [len(buf)]])
         for g in np.flatnonzero(starts != stops).tolist():
@@ -323,6 +355,8 @@ class _SessionReader:
         if channel.topic in _FIXED_TOPICS:  # a record that does not fit the fixed layout
             self._decode_reference(channel, log_ns, data)
             return
+        if channel.topic not in _READ_TOPICS:
+            return  # a topic imulog does not use (a third party's camera, say)
         self.other.setdefault(channel.topic, []).append((log_ns, data))
         self.channels_by_topic[channel.topic] = channel
 
@@ -426,46 +460,30 @@ def _assemble(reader: _SessionReader, raw_bytes: bool) -> Session:
         loss=reader.loss,
     )
     for topic, items in reader.other.items():
+        if topic == topics.RAW_BYTES and not raw_bytes:
+            continue
         channel = reader.channels_by_topic[topic]
-        if topic in topics.SPEED_TOPICS or topic in topics.DISTANCE_TOPICS:
-            decoded = [(log, channel.decode(d)) for log, d in items]
-            cols = _reading_columns(
-                decoded, "speed" if topic in topics.SPEED_TOPICS else "distance"
+        expected = topics.TOPIC_TYPES[topic]
+        if channel.schema_name.replace("/msg/", "/") != expected.replace("/msg/", "/"):
+            raise SessionFileError(
+                path, f"{topic} has schema {channel.schema_name!r}, expected {expected}"
             )
-            if topic in topics.SPEED_TOPICS:
-                session.speed[topic] = SpeedReadings(cols[0], cols[2], cols[3], cols[4], cols[1])
-            else:
-                session.distance[topic] = DistanceReadings(
-                    cols[0], cols[2], cols[3], cols[4], cols[1]
-                )
+        stamp, log, *values = _columns(channel, items)
+        if topic in topics.SPEED_TOPICS:
+            session.speed[topic] = SpeedReadings(stamp, *values, log)
+        elif topic in topics.DISTANCE_TOPICS:
+            session.distance[topic] = DistanceReadings(stamp, *values, log)
         elif topic == topics.EVENTS:
-            decoded = [(log, channel.decode(d)) for log, d in items]
-            s = np.array([_stamp(m) for _, m in decoded], dtype=np.int64)
-            lg = np.array([lg for lg, _ in decoded], dtype=np.int64)
-            order = np.argsort(s, kind="stable")
-            session.events = Events(
-                s[order], np.array([m.kind for _, m in decoded], dtype=object)[order],
-                np.array([m.label for _, m in decoded], dtype=object)[order],
-                np.array([m.text for _, m in decoded], dtype=object)[order], lg[order],
-            )  # fmt: skip
-        elif topic == topics.RAW_BYTES and raw_bytes:
-            decoded = [(log, channel.decode(d)) for log, d in items]
-            session.raw_bytes = RawByteBlocks(
-                [_stamp(m) for _, m in decoded], [m.port for _, m in decoded],
-                [bytes(m.data) for _, m in decoded], [lg for lg, _ in decoded],
-            )  # fmt: skip
+            session.events = Events(stamp, *values, log)
+        else:
+            session.raw_bytes = RawByteBlocks(stamp, values[0], list(values[1]), log)
     return session
 
 
-def _stamp(msg: Any) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-
-
-def _reading_columns(decoded: list[tuple[int, Any]], value: str) -> tuple[np.ndarray, ...]:
-    stamp = np.array([_stamp(m) for _, m in decoded], dtype=np.int64)
-    order = np.argsort(stamp, kind="stable")
-    log = np.array([lg for lg, _ in decoded], dtype=np.int64)[order]
-    values = np.array([getattr(m, value) for _, m in decoded], dtype=np.float64)[order]
-    res = np.array([m.resolution for _, m in decoded], dtype=np.float64)[order]
-    source = np.array([m.source for _, m in decoded], dtype=object)[order]
-    return stamp[order], log, values, res, source
+def _columns(channel: _Channel, items: list[tuple[int, bytes]]) -> list[np.ndarray]:
+    """``[stamp_ns, log_ns, *fields]`` of a low-rate topic's messages, sorted by stamp."""
+    rows = [(*channel.fields(data), log) for log, data in items]
+    order = np.argsort(np.array([r[0] for r in rows], dtype=np.int64), kind="stable")
+    columns = [np.array([r[i] for r in rows], dtype=object)[order] for i in range(len(rows[0]))]
+    stamp, *fields, log = columns
+    return [stamp.astype(np.int64), log.astype(np.int64), *fields]

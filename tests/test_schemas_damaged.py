@@ -119,3 +119,40 @@ def test_cli_reports_bad_files_without_traceback(tmp_path, content):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"imulog: error: {bad}: ")
     assert str(good) in result.stdout  # the good file is still shown
+
+
+def test_foreign_topics_are_ignored_and_a_wrong_reference_type_is_named(tmp_path):
+    from mcap_ros2.writer import Writer
+
+    from imulog.schemas import topics
+    from imulog.schemas.definitions import schema_text
+
+    def write(path, odometer_type):
+        with open(path, "wb") as f:
+            w = Writer(f)
+            imu = w.register_msgdef(topics.IMU_TYPE, schema_text(topics.IMU_TYPE))
+            text = w.register_msgdef("std_msgs/msg/String", "string data\n")
+            other = w.register_msgdef(odometer_type, schema_text(odometer_type))
+            header = {"stamp": {"sec": 1, "nanosec": 0}, "frame_id": "imu_link"}
+            w.write_message(
+                topics.IMU,
+                imu,
+                {"header": header, "linear_acceleration": {"x": 1.0, "y": 2.0, "z": 3.0}},
+                log_time=1,
+            )  # noqa: E501
+            w.write_message("/camera/caption", text, {"data": "a foreign topic"}, log_time=2)
+            plain = {"stamp": {"sec": 1, "nanosec": 0}, "frame_id": ""}
+            msg = {"header": plain, "kind": "note", "label": "", "text": "x"}
+            if odometer_type == topics.DISTANCE_TYPE:
+                msg = {"header": plain, "distance": 5.0, "resolution": 100.0, "source": "s"}
+            w.write_message(topics.ODOMETER, other, msg, log_time=3)
+            w.finish()
+
+    good = tmp_path / "good.mcap"
+    write(good, topics.DISTANCE_TYPE)
+    s = read_session(good)
+    assert s.distance[topics.ODOMETER].distance.tolist() == [5.0]
+    bad = tmp_path / "bad.mcap"
+    write(bad, topics.EVENT_TYPE)  # an Event on the odometer topic
+    with pytest.raises(SessionFileError, match="/vehicle/odometer has schema"):
+        read_session(bad)
