@@ -15,7 +15,7 @@ from typing import Any
 
 import serial
 
-from imulog.recorder.ports import MAX_READ, Chunk, PortLost, PortReader, PortRestored, error_reason
+from imulog.recorder.ports import MAX_READ, Chunk, PortReader
 from imulog.schemas.errors import DeviceError
 
 
@@ -73,13 +73,8 @@ class ObdPoller(PortReader):
                         last_sent = now
                 data = port.read(min(max(port.in_waiting, 1), MAX_READ))
             except (serial.SerialException, OSError) as err:
-                lost_ns = self.clock.now()
-                self._close()
-                self.sink(PortLost(self.spec, lost_ns, error_reason(err)))
-                if not self._reopen():
+                if not self._recover(err):
                     return
-                self.reconnects += 1
-                self.sink(PortRestored(self.spec, self.clock.now(), lost_ns))
                 self.client = self._new_client()
                 continue
             host_ns = self.clock.now()

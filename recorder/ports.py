@@ -183,17 +183,24 @@ class PortReader(threading.Thread):
             try:
                 data = port.read(min(max(port.in_waiting, 1), MAX_READ))
             except (serial.SerialException, OSError) as err:
-                lost_ns = self.clock.now()
-                self._close()
-                self.sink(PortLost(self.spec, lost_ns, error_reason(err)))
-                if not self._reopen():
+                if not self._recover(err):
                     return
-                self.reconnects += 1
-                self.sink(PortRestored(self.spec, self.clock.now(), lost_ns))
                 continue
             if data:
                 self.bytes_read += len(data)
                 self.sink(Chunk(self.spec, self.clock.now(), data))
+
+    def _recover(self, err: Exception) -> bool:
+        """The port failed: report the loss, reopen with backoff, report the return. False when
+        stopped before it came back."""
+        lost_ns = self.clock.now()
+        self._close()
+        self.sink(PortLost(self.spec, lost_ns, error_reason(err)))
+        if not self._reopen():
+            return False
+        self.reconnects += 1
+        self.sink(PortRestored(self.spec, self.clock.now(), lost_ns))
+        return True
 
     def _reopen(self) -> bool:
         """Reopen with backoff; False when stopped first."""

@@ -98,6 +98,16 @@ class MagFrames:
         return cls(_EMPTY_NS, np.zeros((0, 3)))
 
 
+def _readings_post_init(obj: SpeedReadings | DistanceReadings, value: str) -> None:
+    obj.stamp_ns = _ns(obj.stamp_ns)
+    n = len(obj.stamp_ns)
+    setattr(obj, value, np.asarray(getattr(obj, value), dtype=np.float64).reshape(-1))
+    obj.resolution = np.broadcast_to(np.asarray(obj.resolution, dtype=np.float64), (n,)).copy()
+    obj.source = _strings(obj.source, n)
+    obj.log_ns = obj.stamp_ns.copy() if len(obj.log_ns) == 0 else _ns(obj.log_ns)
+    _check_lengths(obj, ("stamp_ns", value, "resolution", "source", "log_ns"))
+
+
 @dataclass
 class SpeedReadings:
     """Readings of a speed reference: ``speed`` and ``resolution`` in m/s."""
@@ -109,15 +119,7 @@ class SpeedReadings:
     log_ns: np.ndarray = field(default_factory=lambda: _EMPTY_NS)
 
     def __post_init__(self) -> None:
-        self.stamp_ns = _ns(self.stamp_ns)
-        n = len(self.stamp_ns)
-        self.speed = np.asarray(self.speed, dtype=np.float64).reshape(-1)
-        self.resolution = np.broadcast_to(
-            np.asarray(self.resolution, dtype=np.float64), (n,)
-        ).copy()
-        self.source = _strings(self.source, n)
-        self.log_ns = self.stamp_ns.copy() if len(self.log_ns) == 0 else _ns(self.log_ns)
-        _check_lengths(self, ("stamp_ns", "speed", "resolution", "source", "log_ns"))
+        _readings_post_init(self, "speed")
 
     def __len__(self) -> int:
         return len(self.stamp_ns)
@@ -138,15 +140,7 @@ class DistanceReadings:
     log_ns: np.ndarray = field(default_factory=lambda: _EMPTY_NS)
 
     def __post_init__(self) -> None:
-        self.stamp_ns = _ns(self.stamp_ns)
-        n = len(self.stamp_ns)
-        self.distance = np.asarray(self.distance, dtype=np.float64).reshape(-1)
-        self.resolution = np.broadcast_to(
-            np.asarray(self.resolution, dtype=np.float64), (n,)
-        ).copy()
-        self.source = _strings(self.source, n)
-        self.log_ns = self.stamp_ns.copy() if len(self.log_ns) == 0 else _ns(self.log_ns)
-        _check_lengths(self, ("stamp_ns", "distance", "resolution", "source", "log_ns"))
+        _readings_post_init(self, "distance")
 
     def __len__(self) -> int:
         return len(self.stamp_ns)
