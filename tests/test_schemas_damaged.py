@@ -94,22 +94,31 @@ def test_bad_files_give_one_line_errors(tmp_path, content, message):
 
 
 def test_wrong_schema_on_the_imu_topic(tmp_path):
+    path = tmp_path / "wrong.mcap"
+    wrong_schema_file(path)
+    with pytest.raises(SessionFileError, match="expected sensor_msgs/msg/Imu"):
+        read_session(path)
+
+
+def wrong_schema_file(path):
     from mcap_ros2.writer import Writer
 
-    path = tmp_path / "wrong.mcap"
     with open(path, "wb") as f:
         w = Writer(f)
         schema = w.register_msgdef("std_msgs/msg/String", "string data\n")
         w.write_message("/imu/data_raw", schema, {"data": "hello"}, log_time=1)
         w.finish()
-    with pytest.raises(SessionFileError, match="expected sensor_msgs/msg/Imu"):
-        read_session(path)
 
 
-@pytest.mark.parametrize("content", [b"", b"not mcap at all", b"\x89MCAP0\r\n\x01\x05"])
+@pytest.mark.parametrize(
+    "content", [b"", b"not mcap at all", b"\x89MCAP0\r\n\x01\x05", "wrong schema"]
+)
 def test_cli_reports_bad_files_without_traceback(tmp_path, content):
     bad = tmp_path / "bad.mcap"
-    bad.write_bytes(content)
+    if content == "wrong schema":
+        wrong_schema_file(bad)
+    else:
+        bad.write_bytes(content)
     good = tmp_path / "good.mcap"
     write_session(good, make_session(n=120))
     result = subprocess.run([sys.executable, "-m", "imulog.cli", "info", str(bad), str(good)],

@@ -29,15 +29,14 @@ def test_written_session_and_samples_pass_foxglove_conformance(tmp_path):
     assert set(first["topics"]) == set(topics.TOPIC_TYPES) - {topics.OBD_SPEED}
 
 
-def test_rerun_reads_accelerometer_scalars_from_imu_data_raw(tmp_path):
+def test_rerun_reads_accelerometer_scalars_of_a_sample(tmp_path):
     rerun = shutil.which("rerun")
     if rerun is None:
         pytest.skip("the rerun CLI (rerun-sdk) is not on PATH")
     from rerun.chunk import RrdReader
 
-    session = make_session(n=300)
-    mcap_path, rrd_path = tmp_path / "s.mcap", tmp_path / "s.rrd"
-    write_session(mcap_path, session)
+    mcap_path, rrd_path = SAMPLES / "drive_40kmh.mcap", tmp_path / "s.rrd"
+    session = read_session(mcap_path)
     subprocess.run([rerun, "mcap", "convert", str(mcap_path), "-o", str(rrd_path)], check=True,
                    capture_output=True, timeout=300)  # fmt: skip
     names, rows = None, []

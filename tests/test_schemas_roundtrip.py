@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import T0_NS, make_session
+from conftest import SAMPLES, T0_NS, make_session
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
@@ -87,6 +87,11 @@ def test_fast_reader_equals_reference_on_a_written_session(tmp_path):
     assert_equals_reference(path)
 
 
+@pytest.mark.parametrize("name", ["calibration", "drive_40kmh", "drive_60kmh", "drive_75kmh"])
+def test_fast_reader_equals_reference_on_the_samples(name):
+    assert_equals_reference(SAMPLES / f"{name}.mcap")
+
+
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
@@ -103,7 +108,8 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 def test_fast_reader_equals_reference_hypothesis(tmp_path, n, values, rate, chunk_seconds, seed):
     rng = np.random.default_rng(seed)
     stamps = T0_NS + np.sort(rng.integers(0, int(n * 1e9 / rate) + 1, n))
-    sf = rng.normal(0, 1, (n, 3)) * values[:3]
+    with np.errstate(over="ignore"):  # huge hypothesis floats may overflow to inf: fine
+        sf = rng.normal(0, 1, (n, 3)) * values[:3]
     gyro = np.tile(values[3:6], (n, 1))
     session = Session(
         SessionMetadata(rate_hz=rate),
