@@ -1,4 +1,5 @@
-"""``imulog calibrate CAL.mcap``: the six-position accelerometer calibration (the paper's Table 1)."""
+"""``imulog calibrate CAL.mcap``: the six-position accelerometer calibration (the paper's Table 1),
+or ``--method multiposition``: the multi-position calibration of Tedaldi et al. (ICRA 2014)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,13 @@ import click
 
 from imulog.cli.common import fail, reports_errors
 from imulog.pipeline.calibration import Calibration
+from imulog.pipeline.estimate import calibrate_session
+from imulog.pipeline.multiposition import MultipositionResult, calibrate_session_multiposition
+from imulog.pipeline.parquet_io import sha256_file
 from imulog.pipeline.runner import load_calibration
+from imulog.schemas.reader import read_session
+
+SIX_POSITION, MULTIPOSITION = "six-position", "multiposition"
 
 
 def _f(value: float, fmt: str) -> str:
@@ -47,24 +54,67 @@ def calibration_lines(cal: Calibration, verbose: bool = False) -> list[str]:
     return lines
 
 
+def multiposition_lines(result: MultipositionResult, source: str) -> list[str]:
+    """The multi-position result as text: poses, bias, scale, misalignment, the model matrix and
+    the RMS of |a| - g over the poses before and after."""
+    lines = [f"{source}: multi-position (Tedaldi et al. 2014), g = {result.gravity:.6f} m/s^2, "
+             f"{result.intervals.num_rows} static poses", "",
+             "model a = T K (f - b):",
+             f"{'axis':<5} {'bias b m/s^2':>13} {'scale K':>10}"]  # fmt: skip
+    for i, axis in enumerate("xyz"):
+        lines.append(f"{axis:<5} {result.bias[i]:>13.5f} {result.scale[i]:>10.6f}")
+    a_yz, a_zy, a_zx = result.alpha
+    lines += ["", f"misalignment (rad): a_yz {a_yz:+.6f}  a_zy {a_zy:+.6f}  a_zx {a_zx:+.6f}",
+              "T = " + "  ".join("[" + " ".join(f"{v:+.6f}" for v in row) + "]"
+                                  for row in result.misalignment), "",
+              f"RMS of |a| - g over the poses: before {result.rms_before:.4f} m/s^2 "
+              f"(one common gain: {result.rms_common_gain:.4f}), after {result.rms_after:.5f} "
+              f"m/s^2 (max |a| - g {max(abs(result.residual_after)):.5f})"]  # fmt: skip
+    return lines
+
+
 @click.command("calibrate")
 @click.argument("session", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               help="Write the calibration here (.json or .parquet) for 'imulog process "
                    "--calibration'.")  # fmt: skip
+@click.option("--method", type=click.Choice((SIX_POSITION, MULTIPOSITION)),
+              default=SIX_POSITION, show_default=True,
+              help="six-position: each axis held up and down (the paper); multiposition: many "
+                   "static orientations by hand, fitted so |a| = g in every one (Tedaldi et al. "
+                   "2014; bias, scale and misalignment, no events needed).")  # fmt: skip
+@click.option("--gravity", type=click.FloatRange(min=0, min_open=True),
+              help="Local g in m/s^2 (default: the International Gravity Formula at the "
+                   "session's latitude and height).")  # fmt: skip
 @click.option("-v", "--verbose", is_flag=True, help="Also print every repetition.")
 @reports_errors
-def calibrate(session: Path, output: Path | None, verbose: bool) -> None:
-    """Estimate accelerometer bias, scale factor and the 3x3 matrix from a calibration SESSION.
+def calibrate(session: Path, output: Path | None, method: str, gravity: float | None,
+              verbose: bool) -> None:  # fmt: skip
+    """Estimate the accelerometer calibration from a calibration SESSION.
 
-    The session holds each axis up and down (marked by /events, or found from gravity), repeated.
-    Per axis: bias = (E_up + E_down)/2, SF = (E_up - E_down)/(2 g) - 1, mean and deviation over
-    the repetitions; g from the International Gravity Formula at the session's site.
+    six-position: the session holds each axis up and down (marked by /events, or found from
+    gravity), repeated. Per axis: bias = (E_up + E_down)/2, SF = (E_up - E_down)/(2 g) - 1, mean
+    and deviation over the repetitions, and the 3x3 matrix. multiposition: the static poses are
+    found by the detector and the nine parameters of a = T K (f - b) fitted. g from the
+    International Gravity Formula at the session's site unless --gravity.
     """
     if output is not None and output.suffix not in (".json", ".parquet"):
         fail(f"{output}: the calibration file must end in .json or .parquet")
-    cal = load_calibration(session)
-    for line in calibration_lines(cal, verbose):
+    if session.suffix in (".json", ".parquet") and method == SIX_POSITION and gravity is None:
+        cal = load_calibration(session)  # a calibration file: show it (and convert it with -o)
+        lines = calibration_lines(cal, verbose)
+    elif method == MULTIPOSITION:
+        recorded = read_session(session)
+        result = calibrate_session_multiposition(recorded, gravity, source=str(session))
+        cal = result.calibration(str(session), int(recorded.imu.stamp_ns[0])
+                                 if len(recorded.imu) else None)  # fmt: skip
+        lines = multiposition_lines(result, str(session))
+        cal.source_sha256 = sha256_file(session)
+    else:
+        cal = calibrate_session(read_session(session), source=str(session), gravity=gravity)
+        cal.source_sha256 = sha256_file(session)
+        lines = calibration_lines(cal, verbose)
+    for line in lines:
         click.echo(line)
     for note in cal.notes:
         click.echo(f"note: {note}")

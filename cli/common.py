@@ -10,6 +10,7 @@ from importlib.metadata import version as _dist_version
 from typing import Any
 
 import click
+
 from imulog.schemas.errors import ImulogError
 
 #: Exit code for a user error (bad file, bad port, bad option value).

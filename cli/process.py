@@ -14,7 +14,16 @@ import click
 from imulog.cli.common import EXIT_PARTIAL, fail, reports_errors
 from imulog.pipeline import columns as cols
 from imulog.pipeline.integrate import METHODS, ZUPT
-from imulog.pipeline.runner import FAILED, SKIPPED, FileResult, Params, RunReport, process_folder
+from imulog.pipeline.runner import (
+    ALIGN_CHOICES,
+    ALIGN_LEVEL,
+    FAILED,
+    SKIPPED,
+    FileResult,
+    Params,
+    RunReport,
+    process_folder,
+)
 
 _PHASES = {"inspect": "reading", "calibrate": "calibrating", "process": "processing"}
 
@@ -102,10 +111,14 @@ def summary_lines(report: RunReport) -> list[str]:
     "drift between stops removed.",
 )
 @click.option(
-    "--align/--no-align",
-    default=True,
+    "--align",
+    type=click.Choice(ALIGN_CHOICES),
+    default=ALIGN_LEVEL,
     show_default=True,
-    help="Level the sensor with the gravity seen at the start (mounting alignment).",
+    help="Mounting alignment. level: level the sensor with the gravity seen in the first stop "
+    "(a sensor fixed along the car, as in the paper); mount: also find the forward direction "
+    "from the driving accelerations (vs a speed reference when there is one), for a sensor "
+    "turned in the car, e.g. a phone; none: use the sensor axes as they are.",
 )
 @click.option(
     "--matrix/--per-axis",
@@ -123,7 +136,7 @@ def summary_lines(report: RunReport) -> list[str]:
 )
 @click.option("--force", is_flag=True, help="Redo drives whose outputs are up to date.")
 @reports_errors
-def process(folder: Path, output: Path, calibration_file: Path | None, method: str, align: bool,
+def process(folder: Path, output: Path, calibration_file: Path | None, method: str, align: str,
             use_matrix: bool, jobs: int | None, force: bool) -> None:  # fmt: skip
     """Process every session (*.mcap) below FOLDER into Parquet under OUTPUT.
 

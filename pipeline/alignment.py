@@ -18,7 +18,11 @@ two steps, from the recording alone:
      max_lag_s`` that correlates best.
      Integrating the IMU instead of differentiating the reference keeps its quantisation (OBD
      speed is integer km/h) from dominating; ``|h|`` should come out near 1 (it is the IMU's
-     horizontal scale against the reference) and its sign is the forward sense;
+     horizontal scale against the reference) and its sign is the forward sense. The fit only
+     fixes the heading when the drive accelerates across as well as along (turns): on a straight
+     drive the component of ``h`` across the track multiplies nearly nothing and is free, so a
+     fit whose heading standard error exceeds ``max_heading_se_deg`` is not used (the principal
+     direction below is, which is exactly what a straight drive determines);
    - without one: the principal direction of the horizontal acceleration while moving and not
      turning (``|yaw rate| < max_yaw_rate``, so centripetal acceleration does not pull it
      sideways), smoothed over ``smooth_s``; its sense is the one that makes the distance driven
@@ -59,7 +63,9 @@ class AlignmentParams:
     ``min_speed``: windows where the reference stays below this at both ends are left out (m/s);
     ``max_yaw_rate``: samples turning faster are left out of the principal direction (rad/s);
     ``smooth_s``: moving-average length of the horizontal acceleration for it (s);
-    ``max_lag_s``, ``lag_step_s``: latencies of the reference tried (s; GPS speed lags)."""
+    ``max_lag_s``, ``lag_step_s``: latencies of the reference tried (s; GPS speed lags);
+    ``max_heading_se_deg``: the speed fit is used only when its heading's standard error is
+    below this (deg)."""
 
     window_s: float = 2.0
     min_speed: float = 0.5
@@ -67,6 +73,7 @@ class AlignmentParams:
     smooth_s: float = 1.0
     max_lag_s: float = 3.0
     lag_step_s: float = 0.1
+    max_heading_se_deg: float = 2.0
 
 
 @dataclass
@@ -186,7 +193,8 @@ def forward_from_speed(
 
     Raises:
         ValueError: fewer than 10 usable windows (the reference does not overlap the IMU while
-            the car moves).
+            the car moves), or the heading's standard error exceeds
+            ``params.max_heading_se_deg`` (too little acceleration across the track).
     """
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     basis = horizontal_basis(up)
@@ -223,6 +231,19 @@ def forward_from_speed(
         if best is None or corr > best[0]:
             best = (corr, sol, float(lag))
     corr, sol, lag = best  # type: ignore[misc]
+    # standard error of the heading atan2(h2, h1) from the least-squares covariance
+    A = np.column_stack([np.interp(ts - lag, t, cum[:, i]) for i in range(2)])
+    design = np.column_stack([np.diff(A, axis=0)[moving], dt[moving]])
+    dof = max(len(design) - 3, 1)
+    s2 = float(np.sum((design @ sol - dv[moving]) ** 2)) / dof
+    cov = s2 * np.linalg.pinv(design.T @ design)[:2, :2]
+    h1, h2 = sol[0], sol[1]
+    r2 = max(h1 * h1 + h2 * h2, 1e-300)
+    jac = np.array([-h2, h1]) / r2
+    heading_se = float(np.degrees(np.sqrt(max(jac @ cov @ jac, 0.0))))
+    if not heading_se <= params.max_heading_se_deg:
+        raise ValueError(f"heading from the speed fit uncertain by {heading_se:.1f} deg (too "
+                         f"little acceleration across the track)")  # fmt: skip
     h = sol[:2] @ basis
     return _unit(h, "forward fit"), corr, float(np.linalg.norm(sol[:2])), lag, int(moving.sum())
 

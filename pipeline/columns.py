@@ -220,7 +220,7 @@ REPETITION_TABLE = TableSpec(
 CORRECTED = TableSpec(
     name="corrected",
     row="one IMU sample",
-    description="Calibrated (and, unless `--no-align`, levelled) IMU samples in the vehicle frame "
+    description="Calibrated (and, unless `--align none`, aligned) IMU samples in the vehicle frame "
     "(x forward, y left, z up).",
     columns=(
         _STAMP,
@@ -244,13 +244,14 @@ INTEGRATED = TableSpec(
         _TIME,
         _c(ACCELERATION, F64, "m/s^2", "Forward (x) acceleration that was integrated (`acc_x`)."),
         _c(VELOCITY, F64, "m/s", "Estimated forward velocity. `paper`: cumulative trapezoid from "
-           "v = 0 at the first sample. `zupt`: zero in static intervals, with the drift between two "
-           "of them removed (linear in time)."),
+           "v = `initial_speed` (summary) at the first sample. `zupt`: zero in static intervals, "
+           "with the drift between two of them (or between a known initial speed and the first "
+           "of them) removed, linear in time."),
         _c(DISTANCE, F64, "m", "Estimated distance travelled, cumulative trapezoid of `velocity` "
            "from 0 at the first sample."),
         _c(ZERO_VELOCITY, BOOL, "", "True where the velocity was forced to zero (`zupt` only)."),
         _c(VELOCITY_UNCORRECTED, F64, "m/s", "The plain cumulative trapezoid of `acceleration` "
-           "before any drift removal (equals `velocity` with `paper`)."),
+           "from `initial_speed`, before any drift removal (equals `velocity` with `paper`)."),
     ),
 )  # fmt: skip
 
@@ -292,6 +293,11 @@ CORRECTION = "correction"
 ALIGNED = "aligned"
 ALIGN_ROLL = "align_roll_deg"
 ALIGN_PITCH = "align_pitch_deg"
+ALIGN_YAW = "align_yaw_deg"
+ALIGN_TILT = "align_tilt_deg"
+ALIGN_METHOD = "align_method"
+INITIAL_SPEED = "initial_speed"
+INITIAL_SPEED_SOURCE = "initial_speed_source"
 BIAS_XYZ = ("bias_x", "bias_y", "bias_z")
 SF_XYZ = ("scale_factor_x", "scale_factor_y", "scale_factor_z")
 IN_RUN_XYZ = ("in_run_bias_x", "in_run_bias_y", "in_run_bias_z")
@@ -323,12 +329,25 @@ SUMMARY = TableSpec(
            "`in-run` (no calibration: the drive's own static periods only)."),
         _c(CORRECTION, STR, "", "`per-axis` (`(a_raw - bias) / (1 + SF)`), `matrix` (inverse "
            "of the full 3x3 model) or `none`."),
-        _c(ALIGNED, BOOL, "", "Whether the mounting alignment (levelling with the gravity seen "
-           "in the first static interval) was applied."),
+        _c(ALIGNED, BOOL, "", "Whether a mounting alignment was applied (`align_method` says "
+           "which)."),
+        _c(ALIGN_METHOD, STR, "", "`none` (not aligned: `--align none`, or no static interval); "
+           "`level` (levelled with the gravity seen in the first static interval, heading left "
+           "alone); `speed-reference` or `principal-direction` (`--align mount`: the full "
+           "sensor-to-vehicle rotation, up from the gravity over all static intervals, forward "
+           "from the accelerations that best match a speed reference's change of speed, or from "
+           "the principal direction of horizontal acceleration when there is no usable "
+           "reference)."),
         _c(ALIGN_ROLL, F64, "deg", "Roll of the sensor found by the alignment (rotation about x, "
            "right-handed: positive left side up, where y reads +g sin(roll))."),
         _c(ALIGN_PITCH, F64, "deg", "Pitch of the sensor found by the alignment (rotation about "
            "y, right-handed: positive nose down, where x reads -g sin(pitch))."),
+        _c(ALIGN_YAW, F64, "deg", "Yaw of the sensor in the car found by `--align mount` (ZYX "
+           "Euler angle about the vehicle's z, with roll and pitch above: rotation = Rz(yaw) "
+           "Ry(pitch) Rx(roll), vehicle from sensor); null unless `align_method` is "
+           "`speed-reference` or `principal-direction`."),
+        _c(ALIGN_TILT, F64, "deg", "Angle of the sensor's z axis from the vertical (0: flat, "
+           "180: upside down); null without alignment."),
         *(_c(BIAS_XYZ[i], F64, "m/s^2", f"Calibration bias applied on the sensor's {a} axis.")
           for i, a in enumerate(AXES)),
         *(_c(SF_XYZ[i], F64, "", f"Calibration scale factor applied on the sensor's {a} axis.")
@@ -336,6 +355,13 @@ SUMMARY = TableSpec(
         *(_c(IN_RUN_XYZ[i], F64, "m/s^2", f"In-run residual bias removed along vehicle {a}.")
           for i, a in enumerate(AXES)),
         _c(METHOD, STR, "", "Integration method: `paper` or `zupt`."),
+        _c(INITIAL_SPEED, F64, "m/s", "Velocity the integration starts from at the first "
+           "sample: 0 when the drive starts at rest or nothing is known, else the speed reference "
+           "there (see `initial_speed_source`)."),
+        _c(INITIAL_SPEED_SOURCE, STR, "", "Where `initial_speed` came from: `rest` (the drive "
+           "starts in a static interval), a speed topic (e.g. `/vehicle/obd_speed`: the drive "
+           "starts on the move and that reference gave its speed at the first sample), or "
+           "`assumed` (starts on the move, no reference there: 0 assumed)."),
         _c(STATIC_COUNT, I64, "", "Number of static intervals found."),
         _c(STATIC_S, F64, "s", "Total time in static intervals."),
         _c(DISTANCE, F64, "m", "Estimated distance at the end of the drive."),

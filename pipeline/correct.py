@@ -4,9 +4,11 @@ For raw specific force ``f_raw`` (n, 3) m/s^2 in the sensor frame:
 
 1. calibration, per axis ``f = (f_raw - bias) / (1 + SF)``, or with the full model
    ``f = M^-1 (f_raw - b)``;
-2. mounting alignment (optional): the rotation ``R`` that takes the mean of ``f`` over the reference
-   static interval onto +z (the smallest such rotation: it levels the sensor and leaves its heading
-   alone), ``f <- R f``; afterwards the forward axis x is horizontal;
+2. mounting alignment (optional): ``f <- R f`` with either the given ``rotation`` (the full
+   sensor-to-vehicle rotation of :mod:`imulog.pipeline.alignment`, levelled and turned so that x
+   is the car's forward axis), or the levelling rotation: the one that takes the mean of ``f``
+   over the reference static interval onto +z (the smallest such rotation: it levels the sensor
+   and leaves its heading alone); afterwards the forward axis x is horizontal;
 3. in-run residual bias: the mean over the reference static interval minus ``(0, 0, g)`` is removed
    (after alignment this is zero on x and y and the magnitude error on z; without alignment it is
    the whole static offset, bias and tilt alike).
@@ -23,6 +25,7 @@ import numpy as np
 import pyarrow as pa
 
 from imulog.pipeline import columns as cols
+from imulog.pipeline.alignment import euler_zyx_deg
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.estimate import in_run_bias
 
@@ -98,25 +101,33 @@ def correct(
     *,
     use_matrix: bool = False,
     align: bool = True,
+    rotation: np.ndarray | None = None,
 ) -> Correction:
     """Corrected IMU samples (``corrected`` table, vehicle frame x forward, y left, z up).
 
     ``stamp_ns`` int64 (n,) ns; ``specific_force`` (n, 3) m/s^2 and ``angular_rate`` (n, 3) rad/s
     raw; ``static`` bool (n,) the samples at rest (copied to the table); ``reference`` bool (n,) the
     reference static interval for alignment and in-run bias (no alignment or in-run bias when it is
-    empty); ``calibration`` what to apply; ``g`` local gravity (m/s^2).
+    empty); ``calibration`` what to apply; ``g`` local gravity (m/s^2); ``rotation`` (3, 3), if
+    given (and ``align``), the sensor-to-vehicle rotation applied instead of the levelling one
+    (``f_vehicle = rotation @ f_sensor``); roll and pitch are then its ZYX Euler angles.
     """
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     reference = np.asarray(reference, dtype=bool)
     f, kind = apply_calibration(specific_force, calibration, use_matrix)
-    rotation = np.eye(3)
     roll = pitch = float("nan")
     have_ref = bool(reference.any())
-    if align and have_ref:
+    if align and rotation is not None:
+        rotation = np.asarray(rotation, dtype=np.float64).reshape(3, 3)
+        roll, pitch, _ = euler_zyx_deg(rotation)
+        f = f @ rotation.T
+    elif align and have_ref:
         mean = f[reference].mean(axis=0)
         rotation = leveling_rotation(mean)
         roll, pitch = roll_pitch_deg(mean)
         f = f @ rotation.T
+    else:
+        rotation = np.eye(3)
     residual = in_run_bias(f, reference, g) if have_ref else np.zeros(3)
     f = f - residual
     w = np.asarray(angular_rate, dtype=np.float64)

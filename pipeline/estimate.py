@@ -300,9 +300,14 @@ def calibrate_session(
     session: Session,
     params: StaticParams = StaticParams(),  # noqa: B008 - frozen dataclass
     source: str | None = None,
+    gravity: float | None = None,
 ) -> Calibration:
-    """:func:`estimate_calibration` of a calibration session, with g from its own metadata."""
-    g, notes = site_gravity(session.metadata.latitude_deg, session.metadata.height_m)
+    """:func:`estimate_calibration` of a calibration session, with g from its own metadata, or
+    ``gravity`` (m/s^2) when given."""
+    if gravity is None:
+        g, notes = site_gravity(session.metadata.latitude_deg, session.metadata.height_m)
+    else:
+        g, notes = float(gravity), [f"g = {float(gravity)} m/s^2 given"]
     where = source if source is not None else str(session.path or "calibration session")
     imu = session.imu
     cal = estimate_calibration(imu.stamp_ns, imu.specific_force, imu.angular_rate, session.events,

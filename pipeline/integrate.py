@@ -10,6 +10,11 @@ i.e. the velocity error accumulated over a movement between two stops is spread 
 constant residual bias ``db`` makes ``v_raw`` drift by ``db t``, which this removes exactly. Before
 the first and after the last static interval ``c`` is held constant (nothing is known there). The
 distance is the cumulative trapezoid of the corrected velocity.
+
+A drive that does not start at rest (recording began on the move) can start from a known speed
+``v0`` (a speed reference at the first sample): then ``v_raw(t) = v0 + int_0^t a dt``, and for
+``zupt`` the first sample is one more anchor with ``c = 0`` (its velocity is known), so the drift
+before the first static interval is spread linearly from it instead of held constant.
 """
 
 from __future__ import annotations
@@ -32,13 +37,19 @@ def cumulative(values: np.ndarray, t: np.ndarray) -> np.ndarray:
     return cumulative_trapezoid(values, t, initial=0.0)
 
 
-def zero_velocity_drift(t: np.ndarray, velocity: np.ndarray, zero: np.ndarray) -> np.ndarray:
+def zero_velocity_drift(t: np.ndarray, velocity: np.ndarray, zero: np.ndarray,
+                        known_start: bool = False) -> np.ndarray:  # fmt: skip
     """The drift ``c`` (n,) m/s of ``velocity`` (n,) m/s at times ``t`` (n,) s given the samples
-    ``zero`` (n,) bool known to be at rest (see the module docstring); zeros when none are."""
+    ``zero`` (n,) bool known to be at rest (see the module docstring); zeros when none are.
+    ``known_start``: the first sample's velocity is known (``c = 0`` there)."""
     zero = np.asarray(zero, dtype=bool)
     if not zero.any():
         return np.zeros_like(velocity)
-    return np.interp(t, t[zero], velocity[zero])
+    anchor_t, anchor_c = t[zero], velocity[zero]
+    if known_start and not zero[0]:
+        anchor_t = np.concatenate(([t[0]], anchor_t))
+        anchor_c = np.concatenate(([0.0], anchor_c))
+    return np.interp(t, anchor_t, anchor_c)
 
 
 def integrate(
@@ -46,21 +57,24 @@ def integrate(
     acceleration: np.ndarray,
     static: np.ndarray,
     method: str = ZUPT,
+    initial_velocity: float | None = None,
 ) -> pa.Table:
     """Velocity and distance (``integrated`` table).
 
     ``stamp_ns`` int64 (n,) ns; ``acceleration`` (n,) m/s^2 forward (corrected ``acc_x``);
-    ``static`` bool (n,) samples at rest (used by ``zupt`` only); ``method`` ``paper`` or ``zupt``.
+    ``static`` bool (n,) samples at rest (used by ``zupt`` only); ``method`` ``paper`` or ``zupt``;
+    ``initial_velocity`` (m/s): the known velocity at the first sample (``None``: 0, assumed).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     a = np.asarray(acceleration, dtype=np.float64)
     t = (stamp_ns - stamp_ns[0]) / 1e9 if len(stamp_ns) else np.zeros(0)
-    v_raw = cumulative(a, t)
+    known = initial_velocity is not None
+    v_raw = cumulative(a, t) + (float(initial_velocity) if known else 0.0)  # type: ignore[arg-type]
     if method == ZUPT:
         zero = np.asarray(static, dtype=bool)
-        v = v_raw - zero_velocity_drift(t, v_raw, zero)
+        v = v_raw - zero_velocity_drift(t, v_raw, zero, known)
         v[zero] = 0.0
     else:
         zero = np.zeros(len(a), dtype=bool)

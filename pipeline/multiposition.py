@@ -39,6 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyarrow as pa
 from scipy.optimize import least_squares
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import Calibration
@@ -59,7 +61,10 @@ class MultipositionParams:
     ``factors``: the detector thresholds tried (multiples of the noise floor, as the paper's
     ``k * sigma_init^2``); ``max_iterations`` of the solver; two intervals less than
     ``merge_gap_s`` apart whose mean directions differ by less than ``merge_angle_deg`` are one
-    pose (a knock on the table splits a pose, it does not make a new one)."""
+    pose (a knock on the table splits a pose, it does not make a new one); poses whose directions
+    are within ``distinct_angle_deg`` of each other count as one orientation: the nine parameters
+    need :data:`MIN_POSES` distinct ones (a six-position session, each axis up and down, has six:
+    its misalignment is not determined, use the six-position method)."""
 
     window_s: float = 1.0
     min_duration_s: float = 2.0
@@ -67,6 +72,7 @@ class MultipositionParams:
     max_iterations: int = 200
     merge_gap_s: float = 1.0
     merge_angle_deg: float = 1.0
+    distinct_angle_deg: float = 10.0
 
 
 def misalignment_matrix(alpha: np.ndarray) -> np.ndarray:
@@ -103,6 +109,18 @@ def merge_poses(stamp_ns: np.ndarray, specific_force: np.ndarray, intervals: pa.
     new_end = np.zeros(len(new_start), dtype=np.int64)
     np.maximum.at(new_end, group, end)
     return interval_table(np.asarray(stamp_ns, np.int64), specific_force, new_start, new_end)
+
+
+def distinct_orientations(means: np.ndarray, angle_deg: float) -> int:
+    """How many different orientations the pose means (k, 3) hold: the connected groups of poses
+    whose directions are within ``angle_deg`` of each other."""
+    m = np.asarray(means, dtype=np.float64).reshape(-1, 3)
+    if not len(m):
+        return 0
+    unit = m / np.linalg.norm(m, axis=1, keepdims=True)
+    close = unit @ unit.T >= np.cos(np.radians(angle_deg))
+    count, _ = connected_components(csr_matrix(close), directed=False)
+    return int(count)
 
 
 def magnitude_residual(means: np.ndarray, g: float) -> np.ndarray:
@@ -212,7 +230,8 @@ def calibrate_multiposition(
     ``params.factors`` is tried; the fit with the smallest RMS residual is kept.
 
     Raises:
-        ValueError: no threshold gives :data:`MIN_POSES` static poses.
+        ValueError: no threshold gives :data:`MIN_POSES` static poses in as many distinct
+            orientations.
     """
     best: MultipositionResult | None = None
     tried = []
@@ -222,20 +241,24 @@ def calibrate_multiposition(
         found = merge_poses(np.asarray(stamp_ns, np.int64), specific_force,
                             detect_static(stamp_ns, specific_force, angular_rate, sp),
                             params.merge_gap_s, params.merge_angle_deg)  # fmt: skip
-        tried.append(f"{factor:g}: {found.num_rows}")
-        if found.num_rows < MIN_POSES:
-            continue
         means = np.column_stack([found[m].to_numpy() for m in cols.MEAN])
+        distinct = distinct_orientations(means, params.distinct_angle_deg)
+        tried.append(f"{factor:g}: {found.num_rows}/{distinct}")
+        if found.num_rows < MIN_POSES or distinct < MIN_POSES:
+            continue
         bias, scale, alpha, after = fit_poses(means, g, params.max_iterations)
         result = MultipositionResult(bias, scale, alpha, g, found, magnitude_residual(means, g),
                                      after, factor)  # fmt: skip
         if best is None or result.rms_after < best.rms_after:
             best = result
     if best is None:
-        raise ValueError(f"fewer than {MIN_POSES} static poses at every detector threshold "
-                         f"(factor: poses {', '.join(tried)})")  # fmt: skip
-    best.notes.append(f"detector threshold factor {best.factor:g} kept (tried factor: poses "
-                      f"{', '.join(tried)})")  # fmt: skip
+        raise ValueError(f"fewer than {MIN_POSES} static poses in distinct orientations at every "
+                         f"detector threshold (factor: poses/orientations {', '.join(tried)}); "
+                         f"the nine parameters need at least {MIN_POSES} orientations more than "
+                         f"{params.distinct_angle_deg:g} deg apart (a six-position session has "
+                         f"six: use the six-position method)")  # fmt: skip
+    best.notes.append(f"detector threshold factor {best.factor:g} kept (tried factor: "
+                      f"poses/orientations {', '.join(tried)})")  # fmt: skip
     return best
 
 

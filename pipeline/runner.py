@@ -2,7 +2,8 @@
 
 :func:`process_drive` composes the stages for one drive in memory (no I/O). :func:`process_folder`
 finds every ``*.mcap`` below a folder, estimates each calibration session, pairs each drive with the
-latest calibration recorded before it (or the one given), and runs the drives on any
+latest calibration of its sensor recorded before it (:func:`pair_calibration`; or the one given),
+and runs the drives on any
 ``concurrent.futures.Executor`` (a ``ProcessPoolExecutor`` locally; a Dask ``client.get_executor()``
 works the same, since every job is a top-level function of picklable arguments). Each output is
 written atomically, with provenance in its key-value metadata (input SHA-256, parameters as JSON,
@@ -29,13 +30,23 @@ import pyarrow as pa
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline import parquet_io as pio
+from imulog.pipeline.alignment import SPEED_PREFERENCE, estimate_alignment
 from imulog.pipeline.calibration import IN_RUN, Calibration
 from imulog.pipeline.compare import compare, figures
-from imulog.pipeline.correct import NONE, correct
+from imulog.pipeline.correct import NONE, apply_calibration, correct
 from imulog.pipeline.errors import CalibrationError, JobError, PipelineError
 from imulog.pipeline.estimate import calibrate_session, site_gravity
 from imulog.pipeline.integrate import METHODS, ZUPT, integrate
-from imulog.pipeline.static import StaticParams, detect_static, interval_mask, phase_mask
+from imulog.pipeline.multiposition import MULTI_POSITION
+from imulog.pipeline.static import (
+    StaticParams,
+    detect_static,
+    interval_mask,
+    phase_mask,
+    reference_rest_mask,
+    reference_speed_at,
+    sample_rate,
+)
 from imulog.schemas import topics
 from imulog.schemas.errors import ImulogError
 from imulog.schemas.reader import read_session
@@ -47,20 +58,30 @@ CALIBRATION_KIND = "calibration"
 DONE, SKIPPED, FAILED = "done", "skipped", "failed"
 KEY_KIND = "imulog.session_kind"
 KEY_START_NS = "imulog.start_ns"
+KEY_SENSOR = "imulog.sensor"
+#: ``Params.align`` values: no alignment, levelling only, the full mounting alignment.
+ALIGN_NONE, ALIGN_LEVEL, ALIGN_MOUNT = "none", "level", "mount"
+ALIGN_CHOICES = (ALIGN_NONE, ALIGN_LEVEL, ALIGN_MOUNT)
+#: With ``align="level"``, a note suggests ``mount`` when the sensor looks turned by more (deg).
+MOUNT_HINT_YAW_DEG = 5.0
 
 
 @dataclass(frozen=True)
 class Params:
     """Processing parameters (all of them go into the outputs' provenance).
 
-    ``method``: ``zupt`` or ``paper``; ``align``: level the sensor with the static gravity;
-    ``use_matrix``: apply the full 3x3 calibration instead of per-axis bias and SF;
+    ``method``: ``zupt`` or ``paper``; ``align``: ``none``, ``level`` (level the sensor with the
+    gravity of the first static interval; the default, and the paper's set-up of a sensor fixed
+    along the car) or ``mount`` (the full sensor-to-vehicle rotation of
+    :mod:`imulog.pipeline.alignment`, for a sensor turned in the car); ``True`` / ``False`` are
+    taken as ``level`` / ``none``; ``use_matrix``: apply the full 3x3 calibration instead of
+    per-axis bias and SF (a multi-position calibration always uses its matrix);
     ``use_events``: let ``phase`` events restrict where a drive may be static; ``static``: the
     static-interval detector's settings.
     """
 
     method: str = ZUPT
-    align: bool = True
+    align: str = ALIGN_LEVEL
     use_matrix: bool = False
     use_events: bool = True
     static: StaticParams = field(default_factory=StaticParams)
@@ -68,6 +89,10 @@ class Params:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if isinstance(self.align, bool | np.bool_):  # the former --align/--no-align flag
+            object.__setattr__(self, "align", ALIGN_LEVEL if self.align else ALIGN_NONE)
+        if self.align not in ALIGN_CHOICES:
+            raise ValueError(f"align must be one of {ALIGN_CHOICES}, got {self.align!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -95,12 +120,35 @@ def reference_interval(static_intervals: pa.Table, n: int) -> np.ndarray:
     return mask
 
 
+def speed_reference(session: Session) -> str | None:
+    """The speed topic to trust for rest, start speed and forward direction: the car's own (OBD /
+    CAN), then the operator's speedometer, then GPS (it lags); ``None`` without readings."""
+    return next((t for t in SPEED_PREFERENCE if t in session.speed and len(session.speed[t])),
+                None)  # fmt: skip
+
+
+def _span(stamp_ns: np.ndarray, mask: np.ndarray, start_ns: int) -> str:
+    """The runs of ``mask`` as ``a-b s`` (since ``start_ns``), at most three of them."""
+    padded = np.concatenate(([False], mask, [False])).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    parts = [f"{(stamp_ns[a] - start_ns) / 1e9:.1f}-{(stamp_ns[b - 1] - start_ns) / 1e9:.1f} s"
+             for a, b in zip(edges[0::2], edges[1::2], strict=True)]  # fmt: skip
+    return ", ".join(parts[:3]) + (f" and {len(parts) - 3} more" if len(parts) > 3 else "")
+
+
 def process_drive(session: Session, calibration: Calibration | None, params: Params = Params(),  # noqa: B008
-                  drive_id: str = "", source_sha256: str = "") -> DriveOutputs:  # fmt: skip
+                  drive_id: str = "", source_sha256: str = "",
+                  notes: list[str] | None = None) -> DriveOutputs:  # fmt: skip
     """Every stage for one drive: static intervals, correction, integration, comparison.
 
     ``calibration`` ``None`` means none is available: the in-run bias of the drive's first static
-    interval is all that is removed (and a note says so).
+    interval is all that is removed (and a note says so). ``notes``: what the caller knows about
+    the drive (e.g. why no calibration was paired), put first among the drive's notes.
+
+    Static intervals: the detector's, restricted to the ``static`` phases when the session marks
+    phases, and to where the speed reference (:func:`speed_reference`) does not say the car moves.
+    A drive that does not start at rest starts its integration from that reference's speed at the
+    first sample when there is one (``initial_speed``), else from 0.
 
     Raises:
         PipelineError: the session has too few IMU samples.
@@ -110,36 +158,101 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     n = len(imu)
     if n < 2:
         raise PipelineError(where, f"only {n} IMU sample(s)")
-    notes: list[str] = []
+    notes = list(notes or [])
     if session.loss is not None:
         notes.append(session.loss.describe())
     g, gnotes = site_gravity(session.metadata.latitude_deg, session.metadata.height_m)
     notes += gnotes
+    uncalibrated = calibration is None
     if calibration is None:
         calibration = Calibration.none()
-        notes.append("no calibration: in-run bias from the drive's first static interval only "
-                     "(scale factor not corrected)")  # fmt: skip
     allowed = phase_mask(imu.stamp_ns, session.events) if params.use_events else None
+    ref_topic = speed_reference(session)
+    ref = session.speed[ref_topic] if ref_topic else None
+    if ref is not None:
+        moving_ok = reference_rest_mask(imu.stamp_ns, ref.stamp_ns, ref.speed, ref.resolution,
+                                        params.static)  # fmt: skip
+        unvetoed = detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate,
+                                 params.static, allowed)  # fmt: skip
+        allowed = moving_ok if allowed is None else (allowed & moving_ok)
     intervals = detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate, params.static,
                               allowed)  # fmt: skip
     static = interval_mask(n, intervals)
+    if ref is not None:
+        ruled_out = interval_mask(n, unvetoed) & ~static
+        # a note for a would-be stop, not for the few samples a reading trims off a stop's edge
+        if ruled_out.sum() >= params.static.min_duration_s * sample_rate(imu.stamp_ns):
+            notes.append(f"{ref_topic} reads above {params.static.max_rest_speed:g} m/s where the "
+                         f"IMU looked static ({_span(imu.stamp_ns, ruled_out, session.start_ns)})"
+                         f": not taken as rest")  # fmt: skip
     reference = reference_interval(intervals, n)
+    first_rest_ns = intervals[cols.START_NS][0].as_py() if intervals.num_rows else None
+    starts_at_rest = first_rest_ns is not None and (
+        first_rest_ns - int(imu.stamp_ns[0]) <= params.static.window_s * 1e9
+    )
+    if uncalibrated:
+        notes.append("no calibration: in-run bias from the drive's first static interval only "
+                     "(scale factor not corrected)" if intervals.num_rows else
+                     "no calibration and no static interval: no bias removed")  # fmt: skip
     if not intervals.num_rows:
         notes.append(
             "no static interval found: no alignment, no in-run bias"
             + (", no zero-velocity update" if params.method == ZUPT else "")
         )
-    elif intervals[cols.START_INDEX][0].as_py() > 0:
+    elif not starts_at_rest:
         notes.append(
             f"drive does not start at rest: first static interval at "
             f"{(intervals[cols.START_NS][0].as_py() - session.start_ns) / 1e9:.1f} s"
         )
-    if params.use_matrix and not calibration.has_matrix and calibration.method != IN_RUN:
+    initial_speed, initial_source = 0.0, "rest"
+    if not starts_at_rest:
+        v0 = math.nan
+        if ref is not None:
+            v0 = float(reference_speed_at(imu.stamp_ns[:1], ref.stamp_ns, ref.speed,
+                                          params.static.reference_gap_s)[0])  # fmt: skip
+        if np.isfinite(v0):
+            initial_speed, initial_source = v0, str(ref_topic)
+            notes.append(f"integration starts from {ref_topic} at the first sample, "
+                         f"{v0:.2f} m/s ({v0 * 3.6:.1f} km/h)")  # fmt: skip
+        else:
+            initial_source = "assumed"
+            notes.append("integration starts from 0 m/s, assumed: the drive does not start at "
+                         "rest and no speed reference reads at its first sample")  # fmt: skip
+    use_matrix = params.use_matrix
+    if calibration.method == MULTI_POSITION and calibration.has_matrix and not use_matrix:
+        use_matrix = True
+        notes.append("multi-position calibration: its full 3x3 model applied")
+    if use_matrix and not calibration.has_matrix and calibration.method != IN_RUN:
         notes.append("calibration has no 3x3 matrix: per-axis correction applied")
+    rotation, align_method, yaw, tilt = None, ALIGN_NONE, math.nan, math.nan
+    if params.align == ALIGN_MOUNT:
+        alignment, why = _mount(session, calibration, use_matrix, static, ref_topic)
+        if alignment is not None:
+            rotation, align_method = alignment.rotation, alignment.method
+            yaw, tilt = alignment.yaw_deg, alignment.tilt_deg
+            notes.append(f"mounting alignment ({alignment.method}): roll {alignment.roll_deg:.1f}, "
+                         f"pitch {alignment.pitch_deg:.1f}, yaw {alignment.yaw_deg:.1f}, tilt "
+                         f"{alignment.tilt_deg:.1f} deg")  # fmt: skip
+            notes += alignment.notes
+        elif intervals.num_rows:
+            notes.append(f"no mounting alignment ({why}): levelled only")
+    elif params.align == ALIGN_LEVEL and static.any():
+        # levelling leaves the heading alone: say so when the sensor looks turned in the car
+        alignment, _ = _mount(session, calibration, use_matrix, static, ref_topic)
+        if alignment is not None and abs(alignment.yaw_deg) > MOUNT_HINT_YAW_DEG:
+            notes.append(f"the car's forward axis looks {alignment.yaw_deg:.0f} deg from the "
+                         f"sensor's x ({alignment.method}): levelling does not turn it; try "
+                         f"--align mount")  # fmt: skip
     corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
-                   calibration, g, use_matrix=params.use_matrix, align=params.align)  # fmt: skip
+                   calibration, g, use_matrix=use_matrix, align=params.align != ALIGN_NONE,
+                   rotation=rotation)  # fmt: skip
+    aligned = params.align != ALIGN_NONE and np.isfinite(corr.roll_deg)
+    if aligned and rotation is None:
+        align_method = ALIGN_LEVEL
+        tilt = float(np.degrees(np.arccos(np.clip(corr.rotation[2, 2], -1.0, 1.0))))
     acc = corr.table[cols.ACC[0]].to_numpy()
-    integ = integrate(imu.stamp_ns, acc, static, params.method)
+    integ = integrate(imu.stamp_ns, acc, static, params.method,
+                      initial_speed if initial_source not in ("rest", "assumed") else None)  # fmt: skip
     velocity = integ[cols.VELOCITY].to_numpy()
     distance = integ[cols.DISTANCE].to_numpy()
     speeds = {t: session.speed[t] for t in session.speed_topics()}
@@ -159,10 +272,15 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         cols.RATE_HZ: (n - 1) / duration if duration > 0 else math.nan,
         cols.CALIBRATION_SOURCE: calibration.source,
         cols.CORRECTION: corr.kind,
-        cols.ALIGNED: bool(params.align and np.isfinite(corr.roll_deg)),
+        cols.ALIGNED: bool(aligned),
+        cols.ALIGN_METHOD: align_method,
         cols.ALIGN_ROLL: corr.roll_deg,
         cols.ALIGN_PITCH: corr.pitch_deg,
+        cols.ALIGN_YAW: yaw,
+        cols.ALIGN_TILT: tilt,
         cols.METHOD: params.method,
+        cols.INITIAL_SPEED: initial_speed,
+        cols.INITIAL_SPEED_SOURCE: initial_source,
         cols.STATIC_COUNT: intervals.num_rows,
         cols.STATIC_S: float(np.sum(intervals[cols.DURATION_S].to_numpy()))
         if intervals.num_rows
@@ -197,6 +315,23 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     return DriveOutputs(tables, summary, notes)
 
 
+def _mount(session: Session, calibration: Calibration, use_matrix: bool, static: np.ndarray,
+           topic: str | None) -> tuple[Any, str]:  # fmt: skip
+    """The mounting alignment of a drive from its calibrated specific force and its static
+    samples, with ``topic`` as the speed reference; ``(None, why)`` when it cannot be found."""
+    if not static.any():
+        return None, "no static interval"
+    imu = session.imu
+    f, _ = apply_calibration(imu.specific_force, calibration, use_matrix)
+    ref = session.speed[topic] if topic else None
+    try:
+        return estimate_alignment(imu.stamp_ns, f, imu.angular_rate, static,
+                                  ref.stamp_ns if ref else None, ref.speed if ref else None,
+                                  topic or ""), ""  # fmt: skip
+    except ValueError as err:
+        return None, str(err)
+
+
 def summary_table(
     rows: Iterable[dict[str, Any]], metadata: dict[str, str] | None = None
 ) -> pa.Table:
@@ -224,13 +359,15 @@ class FileResult:
 
 @dataclass
 class FileInfo:
-    """A session found in the folder: its id, hash, kind and start time."""
+    """A session found in the folder: its id, hash, kind, start time and the sensor its metadata
+    names ("" when it does not say)."""
 
     path: str
     drive_id: str
     sha256: str
     kind: str
     start_ns: int
+    sensor: str = ""
 
 
 def _start_ns(session: Session) -> int:
@@ -260,11 +397,13 @@ def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
             and meta.get(pio.KEY_INPUT_SHA256) == sha
             and KEY_KIND in meta
             and meta.get(KEY_START_NS)
+            and KEY_SENSOR in meta
         ):
-            return FileInfo(path, drive_id, sha, meta[KEY_KIND], int(meta[KEY_START_NS]))
+            return FileInfo(path, drive_id, sha, meta[KEY_KIND], int(meta[KEY_START_NS]),
+                            meta[KEY_SENSOR])  # fmt: skip
     session = read_session(path)
     kind = session.metadata.kind or DRIVE
-    return FileInfo(path, drive_id, sha, kind, _start_ns(session))
+    return FileInfo(path, drive_id, sha, kind, _start_ns(session), session.metadata.sensor or "")
 
 
 def _provenance(
@@ -272,7 +411,8 @@ def _provenance(
 ) -> dict[str, str]:
     return {pio.KEY_INPUT_FILE: info.path, pio.KEY_INPUT_SHA256: info.sha256,
             pio.KEY_PARAMETERS: parameters, pio.KEY_VERSION: pio.imulog_version(),
-            KEY_KIND: info.kind, KEY_START_NS: str(info.start_ns), **(extra or {})}  # fmt: skip
+            KEY_KIND: info.kind, KEY_START_NS: str(info.start_ns), KEY_SENSOR: info.sensor,
+            **(extra or {})}  # fmt: skip
 
 
 def _up_to_date(
@@ -326,16 +466,21 @@ def drive_parameters(params: Params, calibration: Calibration | None) -> str:
 
 
 def drive_job(
-    info: FileInfo, out_dir: str, params: Params, calibration: Calibration | None
+    info: FileInfo,
+    out_dir: str,
+    params: Params,
+    calibration: Calibration | None,
+    notes: list[str] | None = None,
 ) -> FileResult:
     """Process one drive file and write its four outputs (atomically, ``comparison`` last).
+    ``notes``: what the run knows about the drive (e.g. why it has no calibration).
 
     Raises:
         ImulogError: the file cannot be read or processed, or an output cannot be written.
     """
     folder = Path(out_dir) / info.drive_id
     session = read_session(info.path)
-    out = process_drive(session, calibration, params, info.drive_id, info.sha256)
+    out = process_drive(session, calibration, params, info.drive_id, info.sha256, notes)
     out.summary[cols.SOURCE_FILE] = info.path
     parameters = drive_parameters(params, calibration)
     prov = _provenance(info, parameters)
@@ -434,6 +579,37 @@ def _run(executor: cf.Executor | None, fn: Callable[..., Any],
             yield futures[fut], None, err
 
 
+def _same_sensor(a: str, b: str) -> bool:
+    return " ".join(a.split()).casefold() == " ".join(b.split()).casefold()
+
+
+def pair_calibration(
+    drive: FileInfo, calibrations: Iterable[tuple[FileInfo, Calibration]]
+) -> tuple[Calibration | None, list[str]]:
+    """The calibration for ``drive``: the latest of ``calibrations`` recorded at or before it whose
+    sensor is the drive's. A calibration belongs to one sensor: when both the drive and the
+    calibration session name a sensor and the names differ (ignoring case and spacing), they do
+    not pair; when either name is empty, time alone decides (and a note says so). Returns the
+    calibration (``None``: none fits) and notes saying why."""
+    earlier = sorted((c for c in calibrations if c[0].start_ns <= drive.start_ns),
+                     key=lambda c: (c[0].start_ns, c[0].drive_id))  # fmt: skip
+    fits = [c for c in earlier
+            if not drive.sensor or not c[0].sensor or _same_sensor(drive.sensor, c[0].sensor)]  # fmt: skip
+    if fits:
+        info, cal = fits[-1]
+        if not drive.sensor or not info.sensor:
+            who = "the drive" if not drive.sensor else f"calibration session {info.drive_id}"
+            return cal, [f"calibration {info.drive_id} paired by time only: {who} does not name "
+                         f"its sensor"]  # fmt: skip
+        return cal, []
+    if not earlier:
+        return None, ["no calibration session recorded before this drive"]
+    others = sorted({c[0].sensor for c in earlier})
+    return None, [f"no calibration session of this drive's sensor ({drive.sensor!r}) recorded "
+                  f"before it; the {len(earlier)} earlier one(s) are of "
+                  f"{', '.join(repr(o) for o in others)}"]  # fmt: skip
+
+
 def load_calibration(path: str | Path, params: Params = Params()) -> Calibration:  # noqa: B008
     """A calibration given by the user: an MCAP calibration session (estimated now), or a file
     written by ``imulog calibrate`` (JSON or Parquet) or a drive's ``calibration.parquet``.
@@ -503,7 +679,7 @@ def process_folder(
     drive_infos = [i for i in infos if i.kind != CALIBRATION_KIND]
 
     # 2. calibration sessions
-    calibrations: list[tuple[int, Calibration]] = []
+    calibrations: list[tuple[FileInfo, Calibration]] = []
     if calibration is None:
         jobs = [(i, (i, str(out), params, force)) for i in cal_infos]
         for k, (info, got, err) in enumerate(_run(executor, calibration_job, jobs), 1):
@@ -513,27 +689,21 @@ def process_folder(
                 )
             else:
                 cal, cached = got
-                calibrations.append((info.start_ns, cal))
+                calibrations.append((info, cal))
                 res = FileResult(info.path, info.drive_id, CALIBRATION_KIND,
                                  SKIPPED if cached else DONE, notes=cal.notes)  # fmt: skip
             results.append(res)
             tick("calibrate", k, len(jobs), res)
-        calibrations.sort(key=lambda c: c[0])
     elif cal_infos:
         report_notes.append(f"--calibration given: {len(cal_infos)} calibration session(s) in the "
                             f"folder not used")  # fmt: skip
 
     # 3. drives
-    def paired(info: FileInfo) -> Calibration | None:
-        if calibration is not None:
-            return calibration
-        before = [c for start, c in calibrations if start <= info.start_ns]
-        return before[-1] if before else None
-
     jobs = []
     done_count = 0
     for info in drive_infos:
-        cal = paired(info)
+        cal, pair_notes = (calibration, []) if calibration is not None else \
+            pair_calibration(info, calibrations)  # fmt: skip
         meta = None if force else _up_to_date(out / info.drive_id, cols.DRIVE_TABLES, info,
                                               drive_parameters(params, cal))  # fmt: skip
         if meta is not None and pio.KEY_SUMMARY in meta:
@@ -544,7 +714,7 @@ def process_folder(
             done_count += 1
             tick("process", done_count, len(drive_infos), res)
         else:
-            jobs.append((info, (info, str(out), params, cal)))
+            jobs.append((info, (info, str(out), params, cal, pair_notes)))
     for info, res, err in _run(executor, drive_job, jobs):
         if err is not None:
             res = FileResult(info.path, info.drive_id, DRIVE, FAILED, _reason(err, info.path))

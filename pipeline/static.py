@@ -6,6 +6,12 @@ moving variance over the whole session (the quietest windows are the rest period
 rest periods fill at least ``quantile`` of its time is therefore measured against its own rest
 noise). Runs of static samples shorter than ``min_duration_s`` are dropped. Because the window is
 centred, an interval ends about half a window before the motion starts.
+
+That threshold is relative: a drive that never stops (a highway minute) has its quietest 5 % while
+cruising, and a smooth cruise would pass as rest. When the session has a speed reference,
+:func:`reference_rest_mask` rules rest out wherever the reference reads more than
+``max_rest_speed`` (or its own resolution, if coarser) within ``reference_gap_s`` of the sample;
+the runner combines it with the operator's phase marks (:func:`phase_mask`).
 """
 
 from __future__ import annotations
@@ -28,15 +34,21 @@ STATIC_PHASE = "static"
 class StaticParams:
     """Detector settings. ``window_s``: moving-variance window (s); ``factor``: threshold over the
     noise floor; ``quantile``: which low quantile of the moving variance is the noise floor;
-    ``min_duration_s``: shortest interval kept (s)."""
+    ``min_duration_s``: shortest interval kept (s; 3 s keeps a short real stop, e.g. the last one
+    of the VehSense trip, and makes no false stop on the simulated drives); ``max_rest_speed``: a speed reference reading
+    above this (m/s, or above its resolution if that is coarser) rules rest out;
+    ``reference_gap_s``: a reading speaks for the samples within this many seconds of it."""
 
     window_s: float = 2.0
     factor: float = 2.0
     quantile: float = 0.05
-    min_duration_s: float = 5.0
+    min_duration_s: float = 3.0
+    max_rest_speed: float = 0.5
+    reference_gap_s: float = 3.0
 
     def __post_init__(self) -> None:
-        if self.window_s <= 0 or self.factor <= 1 or not 0 < self.quantile < 1:
+        if (self.window_s <= 0 or self.factor <= 1 or not 0 < self.quantile < 1
+                or not self.max_rest_speed >= 0 or not self.reference_gap_s >= 0):  # fmt: skip
             raise ValueError(f"invalid static-detector parameters: {self}")
 
 
@@ -176,3 +188,55 @@ def phase_mask(stamp_ns: np.ndarray, events: Events) -> np.ndarray | None:
     # index of the last phase mark at or before each sample (-1 before the first mark)
     idx = np.searchsorted(marks, np.asarray(stamp_ns, dtype=np.int64), side="right") - 1
     return np.where(idx >= 0, static[np.maximum(idx, 0)], True)
+
+
+def reference_speed_at(
+    stamp_ns: np.ndarray,
+    speed_stamp_ns: np.ndarray,
+    speed: np.ndarray,
+    max_gap_s: float,
+) -> np.ndarray:
+    """A speed reference at the times ``stamp_ns`` (n,) int64 ns: ``speed`` (k,) m/s read at
+    ``speed_stamp_ns`` (k,) ns, linearly interpolated when a reading lies within ``max_gap_s`` (s)
+    on both sides, the nearer reading when only one side has one, NaN when no reading is within
+    ``max_gap_s``. Shape (n,), m/s."""
+    t = np.asarray(stamp_ns, dtype=np.int64)
+    ts = np.asarray(speed_stamp_ns, dtype=np.int64)
+    v = np.asarray(speed, dtype=np.float64)
+    ok = np.isfinite(v)
+    ts, v = ts[ok], v[ok]
+    out = np.full(len(t), np.nan)
+    if not len(ts) or not len(t):
+        return out
+    order = np.argsort(ts, kind="stable")
+    ts, v = ts[order], v[order]
+    nxt = np.searchsorted(ts, t, side="left")  # first reading at or after each sample
+    prv = np.searchsorted(ts, t, side="right") - 1  # last reading at or before
+    gap = np.int64(round(max_gap_s * 1e9))
+    has_prv = (prv >= 0) & (t - ts[np.maximum(prv, 0)] <= gap)
+    has_nxt = (nxt < len(ts)) & (ts[np.minimum(nxt, len(ts) - 1)] - t <= gap)
+    both = has_prv & has_nxt
+    out[both] = np.interp(t[both].astype(np.float64), ts.astype(np.float64), v)
+    only_p = has_prv & ~has_nxt
+    out[only_p] = v[prv[only_p]]
+    only_n = has_nxt & ~has_prv
+    out[only_n] = v[nxt[only_n]]
+    return out
+
+
+def reference_rest_mask(
+    stamp_ns: np.ndarray,
+    speed_stamp_ns: np.ndarray,
+    speed: np.ndarray,
+    resolution: np.ndarray | float = 0.0,
+    params: StaticParams = StaticParams(),  # noqa: B008 - frozen dataclass
+) -> np.ndarray:
+    """Boolean (n,): False where a speed reference says the car moves, True elsewhere (at rest,
+    or nothing known). The reference (:func:`reference_speed_at`, readings within
+    ``params.reference_gap_s``) moves when it reads more than ``params.max_rest_speed`` m/s, or
+    more than its own ``resolution`` (m/s, scalar or (k,)) if that is coarser."""
+    value = reference_speed_at(stamp_ns, speed_stamp_ns, speed, params.reference_gap_s)
+    res = np.asarray(resolution, dtype=np.float64)
+    res_max = float(np.nanmax(res)) if res.size and np.isfinite(res).any() else 0.0
+    threshold = max(params.max_rest_speed, res_max)
+    return ~(value > threshold)

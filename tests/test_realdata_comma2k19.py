@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from conftest import REPO, SHARED
 
+from imulog.pipeline import columns as cols
+from imulog.pipeline.runner import Params, process_drive
 from imulog.recorder.csv_import import import_csv
 from imulog.schemas import topics
 
@@ -47,3 +49,17 @@ def test_axes_are_vehicle_frame(session) -> None:
     slope, intercept = np.polyfit(smooth[k:-k], ax[k:-k], 1)
     assert slope == pytest.approx(0.80, abs=0.08)
     assert intercept == pytest.approx(-0.62, abs=0.08)
+
+
+def test_process_finds_no_rest_and_starts_from_can_speed(session) -> None:
+    """README: no stationary period (7.97-19.84 m/s); it rises from 8 m/s. The detector alone
+    calls part of the cruise rest; the CAN speed rules it out, and the integration starts from
+    the CAN speed at the first sample."""
+    out = process_drive(session, None, Params())
+    s = out.summary
+    assert s[cols.STATIC_COUNT] == 0
+    assert any("not taken as rest" in n for n in out.notes)
+    assert s[cols.INITIAL_SPEED_SOURCE] == topics.OBD_SPEED
+    assert 7.97 - 0.01 <= s[cols.INITIAL_SPEED] <= 8.1
+    v = out.tables[cols.INTEGRATED.name][cols.VELOCITY].to_numpy()
+    assert v[0] == s[cols.INITIAL_SPEED]

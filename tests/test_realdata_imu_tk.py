@@ -5,11 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from conftest import REPO, SHARED
 
+from imulog.cli.main import cli
 from imulog.pipeline import columns as cols
+from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.multiposition import calibrate_session_multiposition
 from imulog.recorder.csv_import import import_csv
+from imulog.schemas.writer import write_session
 
 DATA = SHARED / "realdata" / "imu_tk_xsens_multiposition"
 MAPPING = REPO / "mappings" / "imu_tk_xsens_multiposition.toml"
@@ -55,3 +59,20 @@ def test_offsets_near_readme(result) -> None:
     # README: 1 g is roughly 3600-4600 counts away from 32768 on each axis
     counts_per_g = G_IMU_TK / (result.scale * NOMINAL)
     assert np.all((counts_per_g > 3600) & (counts_per_g < 4600))
+
+
+def test_calibrate_cli_multiposition(tmp_path) -> None:
+    """``imulog calibrate --method multiposition --gravity``: the README's 38 static intervals (the
+    initial rest and 37 poses), the residual before and after, and a file ``process`` accepts."""
+    path = tmp_path / "imu_tk.mcap"
+    write_session(path, import_csv(MAPPING, DATA))
+    out = tmp_path / "cal.json"
+    result = CliRunner().invoke(cli, ["calibrate", str(path), "--method", "multiposition",
+                                      "--gravity", str(G_IMU_TK), "-o", str(out)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "38 static poses" in result.output and f"g = {G_IMU_TK:.6f}" in result.output
+    after = float(result.output.split("), after ")[1].split()[0])
+    assert after < 0.005
+    cal = Calibration.load_file(out)
+    assert cal.method == "multi-position" and cal.has_matrix
+    np.testing.assert_allclose(cal.matrix_bias / NOMINAL, [350, 520, -500], atol=120)

@@ -7,11 +7,19 @@ vectors it estimated, and the OBD-integrated distance of each drive between two 
 from __future__ import annotations
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
+from click.testing import CliRunner
 from conftest import REPO, SHARED
 
+from imulog.cli.main import cli
 from imulog.pipeline import columns as cols
-from imulog.pipeline.alignment import angle_deg, session_alignment
+from imulog.pipeline.alignment import (
+    angle_deg,
+    euler_zyx_deg,
+    rotation_from_axes,
+    session_alignment,
+)
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.correct import correct
 from imulog.pipeline.estimate import site_gravity
@@ -19,6 +27,7 @@ from imulog.pipeline.integrate import integrate
 from imulog.pipeline.static import StaticParams, detect_static
 from imulog.recorder.csv_import import import_csv
 from imulog.schemas import topics
+from imulog.schemas.writer import write_session
 
 DATA = SHARED / "realdata" / "vehsense_phone_obd_2018-08-04"
 MAPPING = REPO / "mappings" / "vehsense_phone_obd_2018-08-04.toml"
@@ -113,3 +122,50 @@ def test_short_drives_zupt_distance(session) -> None:
     """Aim (issue 7): within 5 %; reached on one of the three, so the bound here is 10 %."""
     for _, _, est, obd in _short(drive_distances(session, "zupt")):
         assert est == pytest.approx(obd, rel=0.10)
+
+
+def _readme_angles() -> tuple[float, float, float, float]:
+    """Roll, pitch, yaw and tilt (deg) of the README's own vectors (rows forward, left, up)."""
+    R = rotation_from_axes(FORWARD, UP)
+    roll, pitch, yaw = euler_zyx_deg(R)
+    return roll, pitch, yaw, float(np.degrees(np.arccos(R[2, 2])))
+
+
+@pytest.fixture(scope="module")
+def processed(session, tmp_path_factory):
+    """``imulog process --align mount`` (and the default ``level``) on the imported trip."""
+    root = tmp_path_factory.mktemp("vehsense")
+    (root / "in").mkdir()
+    write_session(root / "in" / "vehsense.mcap", session)
+    out = {}
+    for align in ("mount", "level"):
+        result = CliRunner().invoke(cli, ["process", str(root / "in"), "-o", str(root / align),
+                                          "--align", align, "-j", "1"])  # fmt: skip
+        assert result.exit_code == 0, result.output
+        out[align] = (root / align, result.output)
+    return out
+
+
+def test_process_align_mount_gives_the_readme_alignment(processed) -> None:
+    folder, output = processed["mount"]
+    row = pq.read_table(folder / "summary.parquet").to_pylist()[0]
+    assert row[cols.ALIGN_METHOD] == "speed-reference" and row[cols.ALIGNED]
+    roll, pitch, yaw, tilt = _readme_angles()
+    assert row[cols.ALIGN_ROLL] == pytest.approx(roll, abs=1.0)
+    assert row[cols.ALIGN_PITCH] == pytest.approx(pitch, abs=1.0)
+    assert row[cols.ALIGN_YAW] == pytest.approx(yaw, abs=1.5)
+    assert row[cols.ALIGN_TILT] == pytest.approx(tilt, abs=1.0)
+    # the default (level) says the sensor looks turned and points at --align mount
+    assert "try --align mount" in processed["level"][1]
+
+
+def test_process_align_mount_short_drive_distances(processed) -> None:
+    """The distance ``process --align mount`` (zupt) integrated over each short drive, from the
+    middle of the stop before to the middle of the stop after, against the README's OBD
+    distances; 10 % as in the per-drive test above."""
+    folder, _ = processed["mount"]
+    table = pq.read_table(folder / "vehsense" / "integrated.parquet")
+    t, d = table[cols.TIME_S].to_numpy(), table[cols.DISTANCE].to_numpy()
+    for a, b, readme in SHORT_DRIVES:
+        est = np.interp(b + 1.0, t, d) - np.interp(a - 1.0, t, d)
+        assert est == pytest.approx(readme, rel=0.10)
