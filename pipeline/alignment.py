@@ -42,10 +42,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 
 from imulog.pipeline.integrate import ZUPT, integrate
-from imulog.pipeline.static import StaticParams, detect_static, interval_mask, sample_rate
+from imulog.pipeline.static import (
+    StaticParams,
+    detect_static,
+    interval_mask,
+    moving_mean,
+    sample_rate,
+)
 from imulog.schemas import topics
 from imulog.schemas.session import Session
 
@@ -272,8 +277,8 @@ def forward_from_principal_direction(
     rate = sample_rate(stamp_ns)
     win = max(int(round(params.smooth_s * rate)), 1)
     f = np.asarray(specific_force, dtype=np.float64)
-    a_h = uniform_filter1d(f @ basis.T, win, axis=0, mode="nearest")
-    yaw = uniform_filter1d(np.asarray(angular_rate, dtype=np.float64) @ u, win, mode="nearest")
+    a_h = moving_mean(f @ basis.T, win)
+    yaw = moving_mean(np.asarray(angular_rate, dtype=np.float64) @ u, win)
     use = ~static & (np.abs(yaw) < params.max_yaw_rate)
     if use.sum() < 2 * rate:
         raise ValueError("fewer than 2 s of moving, non-turning samples")

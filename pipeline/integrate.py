@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import numpy as np
 import pyarrow as pa
-from scipy.integrate import cumulative_trapezoid
 
 from imulog.pipeline import columns as cols
 
@@ -31,10 +30,12 @@ METHODS = (PAPER, ZUPT)
 
 
 def cumulative(values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Cumulative trapezoid integral of ``values`` (n,) over ``t`` (n,) s, starting at 0."""
+    """Cumulative trapezoid integral of ``values`` (n,) over ``t`` (n,) s, starting at 0 (the
+    paper's eq. 6; the same sums as ``scipy.integrate.cumulative_trapezoid(..., initial=0)``)."""
     if len(values) == 0:
         return np.zeros(0)
-    return cumulative_trapezoid(values, t, initial=0.0)
+    steps = np.diff(t) * (values[1:] + values[:-1]) / 2.0
+    return np.concatenate([[0.0], np.cumsum(steps)])
 
 
 def zero_velocity_drift(t: np.ndarray, velocity: np.ndarray, zero: np.ndarray,

@@ -38,9 +38,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pyarrow as pa
-from scipy.optimize import least_squares
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import Calibration
@@ -119,6 +116,9 @@ def distinct_orientations(means: np.ndarray, angle_deg: float) -> int:
         return 0
     unit = m / np.linalg.norm(m, axis=1, keepdims=True)
     close = unit @ unit.T >= np.cos(np.radians(angle_deg))
+    from scipy.sparse import csr_matrix  # scipy only when a fit is run: it takes 1 s to import
+    from scipy.sparse.csgraph import connected_components
+
     count, _ = connected_components(csr_matrix(close), directed=False)
     return int(count)
 
@@ -146,6 +146,8 @@ def fit_poses(means: np.ndarray, g: float, max_iterations: int = 200) -> tuple[n
         return (g * g - np.einsum("ij,ij->i", a, a)) / g  # / g: residual in m/s^2-ish units
 
     x0 = np.array([0, 0, 0, 1, 1, 1, 0, 0, 0], dtype=np.float64)
+    from scipy.optimize import least_squares
+
     sol = least_squares(cost, x0, method="lm", max_nfev=max_iterations * 10, xtol=1e-12,
                         ftol=1e-12)  # fmt: skip
     alpha, scale, bias = sol.x[0:3], sol.x[3:6], sol.x[6:9]

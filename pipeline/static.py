@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyarrow as pa
-from scipy.ndimage import uniform_filter1d
 
 from imulog.pipeline import columns as cols
 from imulog.schemas.session import Events
@@ -60,14 +59,29 @@ def sample_rate(stamp_ns: np.ndarray) -> float:
     return float(1.0 / dt) if dt > 0 else 0.0
 
 
+def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving mean of ``values`` (n,) or (n, k) over ``window`` samples along axis 0, the
+    ends padded with the first and last value (``scipy.ndimage.uniform_filter1d``, mode
+    ``nearest``); same shape and unit as ``values``."""
+    x = np.asarray(values, dtype=np.float64)
+    window = max(int(window), 1)
+    if len(x) == 0:
+        return x.copy()
+    left, right = window // 2, window - 1 - window // 2
+    padded = np.concatenate([np.repeat(x[:1], left, axis=0), x, np.repeat(x[-1:], right, axis=0)])
+    sums = np.cumsum(padded, axis=0)
+    sums = np.concatenate([np.zeros_like(sums[:1]), sums])
+    return (sums[window:] - sums[:-window]) / window
+
+
 def moving_variance(values: np.ndarray, window: int) -> np.ndarray:
     """Sum over columns of the centred moving variance of ``values`` (n, k) over ``window``
     samples; shape (n,), in the squared unit of ``values``."""
     x = np.asarray(values, dtype=np.float64)
     x = x - x.mean(axis=0) if len(x) else x
     window = max(int(window), 1)
-    m = uniform_filter1d(x, window, axis=0, mode="nearest")
-    m2 = uniform_filter1d(x * x, window, axis=0, mode="nearest")
+    m = moving_mean(x, window)
+    m2 = moving_mean(x * x, window)
     return np.maximum(m2 - m * m, 0.0).sum(axis=1)
 
 
