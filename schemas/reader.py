@@ -339,11 +339,12 @@ class _SessionReader:
         fixed = self.fixed[topic]
         fixed.stamp.append(cdr.stamp_from_rows(rows))
         fixed.log.append(rows["log_time"].astype(np.int64))
+        # Copies: a field of ``rows`` is a view that would keep every gathered row alive.
         if topic == topics.IMU:
-            fixed.a.append(rows["linear_acceleration"])
-            fixed.b.append(rows["angular_velocity"])
+            fixed.a.append(rows["linear_acceleration"].copy())
+            fixed.b.append(rows["angular_velocity"].copy())
         else:
-            fixed.a.append(rows["magnetic_field"])
+            fixed.a.append(rows["magnetic_field"].copy())
         slow = np.concatenate([offsets[~inside], offsets[inside][~fits]])
         for off in slow.tolist():
             head = buf[off : off + _MSG_PREFIX].tobytes()
