@@ -147,6 +147,7 @@ class _SessionReader:
         self.chunks = 0
         self.loss: ReadLoss | None = None
         self.decompressor = zstandard.ZstdDecompressor()
+        self.head_only = False  # stop after the first chunk with IMU frames
 
     # -- top level --------------------------------------------------------------------------
     def read(self, f: BinaryIO, size: int) -> None:
@@ -170,6 +171,8 @@ class _SessionReader:
             if opcode != _OP_MESSAGE_INDEX and pending is not None:
                 self._add_chunk(*pending)
                 pending = None
+                if self.head_only and self._has_imu():
+                    return
             if opcode == _OP_CHUNK:
                 records = self._decompress(memoryview(body), pos)
                 if records is None:
@@ -192,6 +195,11 @@ class _SessionReader:
         if pending is not None:  # cut inside its message indexes: find the messages by walking
             self._add_chunk(pending[0], {})
         self._decode_block()
+
+    def _has_imu(self) -> bool:
+        """Decode what is queued; True once some IMU frames are decoded (for ``head_only``)."""
+        self._decode_block()
+        return any(len(a) for a in self.fixed[topics.IMU].stamp)
 
     def _lost(self, pos: int, size: int, reason: str) -> None:
         self.loss = ReadLoss(
@@ -405,11 +413,13 @@ def _concat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: Any) -> np.n
     return np.concatenate(parts) if parts else np.zeros(shape, dtype=dtype)
 
 
-def read_session(path: str | Path, *, raw_bytes: bool = False) -> Session:
+def read_session(path: str | Path, *, raw_bytes: bool = False, head_only: bool = False) -> Session:
     """Read a session file into per-topic arrays (see :mod:`imulog.schemas.session`).
 
     A truncated file (a recorder killed mid-write) is read up to its last complete chunk and
     ``session.loss`` says what was lost. ``raw_bytes`` also decodes ``/imu/raw_bytes``.
+    ``head_only`` reads only up to the first chunk with IMU frames: the metadata and the start,
+    cheaply (``loss`` then says nothing about the rest of the file).
 
     Raises:
         SessionFileError: the file is missing, empty, not MCAP, or has no ``/imu/data_raw`` frames.
@@ -425,6 +435,7 @@ def read_session(path: str | Path, *, raw_bytes: bool = False) -> Session:
             raise SessionFileError(path, "empty file")
         reader = _SessionReader(path)
         reader.channels_by_topic = {}
+        reader.head_only = head_only
         try:
             reader.read(f, size)
         except (struct.error, UnicodeDecodeError, ValueError, IndexError) as err:

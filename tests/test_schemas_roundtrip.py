@@ -161,3 +161,16 @@ def test_chunks_span_at_most_chunk_seconds(tmp_path, chunk_seconds):
     assert len(spans) > 1 and max(spans) < chunk_seconds
     assert all(c.compression == "zstd" for c in summary.chunk_indexes)
     assert all(c.message_index_offsets for c in summary.chunk_indexes)
+
+
+def test_head_only_reads_the_metadata_and_the_first_frames(tmp_path):
+    session = make_session(n=1200)
+    path = tmp_path / "s.mcap"
+    write_session(path, session, chunk_seconds=1.0)
+    head = read_session(path, head_only=True)
+    assert head.metadata == session.metadata
+    assert head.start_ns == session.start_ns
+    assert 0 < len(head.imu) < len(session.imu)
+    np.testing.assert_array_equal(
+        head.imu.specific_force, session.imu.specific_force[: len(head.imu)]
+    )
