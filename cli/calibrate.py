@@ -87,9 +87,10 @@ def multiposition_lines(result: MultipositionResult, source: str) -> list[str]:
               help="Local g in m/s^2 (default: the International Gravity Formula at the "
                    "session's latitude and height).")  # fmt: skip
 @click.option("-v", "--verbose", is_flag=True, help="Also print every repetition.")
+@click.option("--force", is_flag=True, help="Replace the --output file if it exists.")
 @reports_errors
 def calibrate(session: Path, output: Path | None, method: str, gravity: float | None,
-              verbose: bool) -> None:  # fmt: skip
+              verbose: bool, force: bool) -> None:  # fmt: skip
     """Estimate the accelerometer calibration from a calibration SESSION.
 
     six-position: the session holds each axis up and down (marked by /events, or found from
@@ -98,8 +99,13 @@ def calibrate(session: Path, output: Path | None, method: str, gravity: float | 
     found by the detector and the nine parameters of a = T K (f - b) fitted. g from the
     International Gravity Formula at the session's site unless --gravity.
     """
-    if output is not None and output.suffix not in (".json", ".parquet"):
-        fail(f"{output}: the calibration file must end in .json or .parquet")
+    if output is not None:
+        if output.suffix not in (".json", ".parquet"):
+            fail(f"{output}: the calibration file must end in .json or .parquet")
+        if output.exists() and output.resolve() == session.resolve():
+            fail(f"{output}: is the input; write the calibration to another file")
+        if output.exists() and not force:
+            fail(f"{output}: exists; give --force to replace it")
     if session.suffix in (".json", ".parquet") and method == SIX_POSITION and gravity is None:
         cal = load_calibration(session)  # a calibration file: show it (and convert it with -o)
         lines = calibration_lines(cal, verbose)

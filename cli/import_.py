@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import click
 
 from imulog.cli.common import reports_errors
 from imulog.recorder.csv_import import import_csv
-from imulog.schemas.errors import InputError
+from imulog.recorder.outputs import check_output, write_atomically
 from imulog.schemas.writer import write_session
 
 
@@ -34,23 +32,9 @@ def csv(mapping: Path, output: Path, data_dir: Path | None, force: bool) -> None
     """Import the CSV files described by MAPPING (a TOML file, see docs/import.md) into one
     session file. Nothing is resampled; units become SI; the sensor axes are rotated into the
     vehicle frame when the mapping says how the sensor sits."""
-    if output.exists() and not force:
-        raise InputError(str(output), "exists (use --force to replace it)")
-    if output.is_dir():
-        raise InputError(str(output), "is a folder; give the path of the .mcap file")
+    check_output(output, force=force)
     session = import_csv(mapping, data_dir)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".part", dir=output.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a session file is not
-    try:
-        write_session(tmp, session)
-        os.replace(tmp, output)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_atomically(output, lambda tmp: write_session(tmp, session))
     refs = ", ".join(f"{t} {len(r)}" for t, r in {**session.speed, **session.distance}.items())
     click.echo(f"{output}: {len(session.imu)} IMU frames at {session.metadata.rate_hz:.2f} Hz, "
                f"{session.duration_s:.1f} s" + (f"; {refs}" if refs else ""))  # fmt: skip

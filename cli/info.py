@@ -27,7 +27,8 @@ def _print_text(d: dict[str, Any]) -> None:
     click.echo("  topics")
     for topic, row in d["topics"].items():
         rate = f"{row['rate_hz']:.2f} Hz" if row["rate_hz"] else "-"
-        click.echo(f"    {topic:<22} {row['count']:>9}  {rate}")
+        size = f"  ({row['bytes']} bytes)" if "bytes" in row else ""
+        click.echo(f"    {topic:<22} {row['count']:>9}  {rate}{size}")
     gaps = d["imu_gaps"]
     click.echo(f"  imu gaps  {len(gaps)}" + (":" if gaps else ""))
     for g in gaps[:_MAX_EVENTS_SHOWN]:
@@ -55,7 +56,7 @@ def info(files: tuple[Path, ...], as_json: bool) -> None:
     failed = 0
     for path in files:
         try:
-            d = describe(read_session(path))
+            d = describe(read_session(path, raw_bytes=True))
         except ImulogError as err:
             click.echo(f"imulog: error: {err}", err=True)
             failed += 1

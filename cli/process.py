@@ -11,8 +11,9 @@ from pathlib import Path
 
 import click
 
-from imulog.cli.common import EXIT_PARTIAL, fail, reports_errors
+from imulog.cli.common import EXIT_PARTIAL, reports_errors
 from imulog.pipeline import columns as cols
+from imulog.pipeline.calibration import IN_RUN
 from imulog.pipeline.integrate import METHODS, ZUPT
 from imulog.pipeline.runner import (
     ALIGN_CHOICES,
@@ -54,8 +55,19 @@ def _num(value: object, fmt: str) -> str:
     return format(value, fmt)
 
 
-def summary_lines(report: RunReport) -> list[str]:
-    """The summary as a text table: one line per drive."""
+def _shown_path(path: str, folder: Path | None) -> str:
+    """``path`` relative to ``folder`` when it is inside it, else as it is."""
+    if folder is None or path in ("", IN_RUN):
+        return path
+    try:
+        return Path(path).resolve().relative_to(folder.resolve()).as_posix()
+    except ValueError:
+        return path
+
+
+def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
+    """The summary as a text table: one line per drive; a calibration inside the input
+    ``folder`` is shown by its path relative to it, any other as it was given."""
     header = ("drive", "calibration", "method", "distance m", "odometer m", "error m", "error %",
               "rmse spd m/s", "max km/h", "")  # fmt: skip
     rows = [header]
@@ -63,8 +75,7 @@ def summary_lines(report: RunReport) -> list[str]:
     # started_at stays out: a nanosecond timestamp does not fit a Python datetime
     for row in report.summary.drop_columns([cols.STARTED_AT]).to_pylist():
         res = by_id.get(row[cols.DRIVE_ID])
-        cal = row[cols.CALIBRATION_SOURCE] or ""
-        cal = Path(cal).name if cal not in ("", "in-run") else cal
+        cal = _shown_path(row[cols.CALIBRATION_SOURCE] or "", folder)
         odo = row[cols.ODOMETER_DELTA]
         odo_text = (
             "-" if odo is None else f"{odo:.0f} ±{_num(row[cols.ODOMETER_RESOLUTION], '.0f')}"
@@ -140,11 +151,10 @@ def process(folder: Path, output: Path, calibration_file: Path | None, method: s
             use_matrix: bool, jobs: int | None, force: bool) -> None:  # fmt: skip
     """Process every session (*.mcap) below FOLDER into Parquet under OUTPUT.
 
-    Writes OUTPUT/<drive>/{calibration,corrected,integrated,comparison}.parquet and
+    Writes OUTPUT/<drive>/{calibration,static_intervals,corrected,integrated,comparison}.parquet,
+    OUTPUT/<calibration session>/{calibration_repetitions,static_intervals,calibration}.parquet and
     OUTPUT/summary.parquet (columns: docs/outputs.md), and prints the summary.
     """
-    if calibration_file is not None and not calibration_file.is_file():
-        fail(f"{calibration_file}: no such calibration file")
     params = Params(method=method, align=align, use_matrix=use_matrix)
     jobs = jobs or os.cpu_count() or 1
     progress = _Progress()
@@ -160,13 +170,13 @@ def process(folder: Path, output: Path, calibration_file: Path | None, method: s
         progress.close()
         if executor is not None:
             executor.shutdown(cancel_futures=True)
-    _report(report, output)
+    _report(report, output, folder)
 
 
-def _report(report: RunReport, output: Path) -> None:
+def _report(report: RunReport, output: Path, folder: Path) -> None:
     drives = report.drives
     if drives:
-        for line in summary_lines(report):
+        for line in summary_lines(report, folder if folder.is_dir() else folder.parent):
             click.echo(line)
     for res in report.results:
         if res.status != FAILED:

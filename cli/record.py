@@ -12,6 +12,8 @@ import click
 from imulog.cli.common import reports_errors
 from imulog.recorder import recording
 from imulog.recorder.annotations import HELP
+from imulog.recorder.drivers import parse_options
+from imulog.recorder.outputs import check_output
 from imulog.recorder.recording import PROTOCOLS, CalibrationOptions, RecordConfig
 from imulog.recorder.status import Console
 from imulog.schemas.errors import InputError
@@ -36,19 +38,25 @@ if TYPE_CHECKING:
     help="IMU port: /dev/ttyUSB0, COM3, a pyserial URL, or host:port (motionnode).",
 )
 @click.option("--protocol", type=click.Choice(PROTOCOLS), required=True, help="IMU protocol.")
-@click.option("--baud", type=int, default=None, help="IMU baud rate (default: the protocol's).")
+@click.option(
+    "--baud",
+    type=click.IntRange(min=1),
+    default=None,
+    help="IMU baud rate (default: the protocol's).",
+)
 @click.option(
     "--columns",
     default=None,
     metavar="MAP",
-    help="csv only: column map, e.g. 't_us=0,ax=1,ay=2,az=3,gx=4,gy=5,gz=6'.",
+    help="csv only: column map, e.g. 't_us=0,ax=1,ay=2,az=3,gx=4,gy=5,gz=6', optionally "
+    "followed by scales to SI units, e.g. ';acc_scale=9.80665;gyro_scale=0.0174533'.",
 )
 @click.option(
     "--obd", default=None, metavar="PORT", help="ELM327 OBD-II adapter (speed, odometer)."
 )
-@click.option("--obd-baud", type=int, default=38400, show_default=True)
+@click.option("--obd-baud", type=click.IntRange(min=1), default=38400, show_default=True)
 @click.option("--gps", default=None, metavar="PORT", help="NMEA GPS receiver (RMC/VTG speed).")
-@click.option("--gps-baud", type=int, default=9600, show_default=True)
+@click.option("--gps-baud", type=click.IntRange(min=1), default=9600, show_default=True)
 @click.option(
     "--calibration", is_flag=True, help="Guided six-position calibration instead of a drive."
 )
@@ -158,13 +166,12 @@ def record(
     Chunks are closed and synced twice a second; Ctrl-C, SIGTERM and SIGHUP finish the file. An
     unplugged device is reopened and the gap marked in /events.
     """
-    if output.exists() and not force:
-        raise InputError(str(output), "exists; choose another name or pass --force")
+    check_output(output, force=force)
     options: dict[str, object] = {}
     if protocol == "csv":
         if not columns:
             raise InputError("--columns", "the csv protocol needs a column map")
-        options["columns"] = columns
+        options = parse_options("csv", f"columns={columns}")  # "map[;acc_scale=9.80665;...]"
     elif columns:
         raise InputError("--columns", "only for --protocol csv")
     use_keyboard = os.isatty(sys.stdin.fileno()) if keyboard is None else keyboard
@@ -191,7 +198,7 @@ def record(
         duration_s=duration,
         keyboard_fd=sys.stdin.fileno() if use_keyboard else None,
     )
-    live = _live_view(output, view, view_save)
+    live = _live_view(output, view, view_save, force)
     if live is not None:
         config.frame_observer = live.add_frames
         config.speed_observer = live.add_speed
@@ -202,7 +209,9 @@ def record(
             live.close()
 
 
-def _live_view(output: Path, view: str | None, view_save: Path | None) -> LiveView | None:
+def _live_view(
+    output: Path, view: str | None, view_save: Path | None, force: bool
+) -> LiveView | None:
     """The live view ``--view``/``--view-save`` ask for, or ``None`` (imported only then: rerun
     is not needed to record)."""
     if view is None and view_save is None:
@@ -210,4 +219,4 @@ def _live_view(output: Path, view: str | None, view_save: Path | None) -> LiveVi
     from imulog.viewers.live import LiveView
     from imulog.viewers.spawn import Target
 
-    return LiveView(output.stem, Target.save(view_save) if view_save else Target())
+    return LiveView(output.stem, Target.save(view_save, overwrite=force) if view_save else Target())

@@ -116,12 +116,21 @@ def serve_options(func: Callable[..., Any]) -> Callable[..., Any]:
     return func
 
 
-def serve_session(sim: Any, **options: Any) -> None:
-    """Emulate ``options["serve"]`` streaming the simulated session ``sim`` (blocks)."""
+def check_serve_options(**options: Any) -> float:
+    """The ``--speedup`` factor, checked before anything is simulated.
+
+    Raises:
+        InputError: ``--speedup`` is not a positive factor or ``max``.
+    """
     try:
-        rate = parse_speedup(str(options["speedup"]))
+        return parse_speedup(str(options["speedup"]))
     except ValueError as err:
         raise InputError("--speedup", str(err)) from None
+
+
+def serve_session(sim: Any, **options: Any) -> None:
+    """Emulate ``options["serve"]`` streaming the simulated session ``sim`` (blocks)."""
+    rate = check_serve_options(**options)
     faults = Faults(
         garbage=options["garbage"],
         bit_flips=options["bit_flips"],

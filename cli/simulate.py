@@ -7,11 +7,18 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import reports_errors
-from imulog.cli.serve import SERVE_OPTION_NAMES, serve_options, serve_session
-from imulog.recorder.simulation import SimulatedSession, write_simulation
+from imulog.cli.serve import (
+    SERVE_OPTION_NAMES,
+    check_serve_options,
+    serve_options,
+    serve_session,
+)
+from imulog.recorder.outputs import check_output
+from imulog.recorder.simulation import SimulatedSession, truth_path, write_simulation
 from imulog.recorder.simulation import simulate as simulate_sessions
+from imulog.recorder.simulation.options import DEFAULT_DRIVE_STARTED_AT, DEFAULT_STARTED_AT
 from imulog.recorder.simulation.scenarios import SCENARIOS
-from imulog.schemas.errors import InputError
+from imulog.schemas.errors import InputError, SessionFileError
 
 
 def scenario_options(**cli_options: object) -> dict[str, object]:
@@ -37,6 +44,28 @@ def scenario_options(**cli_options: object) -> dict[str, object]:
     return {names[k]: v for k, v in cli_options.items() if k in names and v is not None}
 
 
+def check_outputs(scenario: str, output: Path, force: bool) -> None:
+    """Before simulating: ``output`` can take what ``scenario`` writes (a ``.mcap`` file that is
+    new, or ``force``; ``paper``: a folder).
+
+    Raises:
+        SessionFileError: it cannot.
+    """
+    if scenario == "paper":
+        if output.exists() and not output.is_dir():
+            raise InputError(str(output), "paper writes several files: -o must be a folder")
+        return
+    check_output(output, force=True)  # the suffix, not a folder; existing: _check_free
+    _check_free(output, force)
+
+
+def _check_free(path: Path, force: bool) -> None:
+    """``path`` and its truth file do not exist, or ``force``."""
+    for p in (path, truth_path(path)):
+        if p.exists() and not force:
+            raise SessionFileError(p, "exists; choose another name or pass --force")
+
+
 def output_paths(scenario: str, output: Path, sims: list[SimulatedSession]) -> list[Path]:
     """Where each session goes: ``output`` itself, or ``output/<name>.mcap`` for ``paper``."""
     if scenario == "paper":
@@ -46,6 +75,10 @@ def output_paths(scenario: str, output: Path, sims: list[SimulatedSession]) -> l
     if output.is_dir():
         raise InputError(str(output), f"is a folder; {scenario} writes one file, give its path")
     return [output]
+
+
+_DURATION = click.FloatRange(min=0.0)
+_POSITIVE = click.FloatRange(min=0.0, min_open=True)
 
 
 @click.command("simulate")
@@ -58,36 +91,60 @@ def output_paths(scenario: str, output: Path, sims: list[SimulatedSession]) -> l
     help="Session file (.mcap); for 'paper' a folder.",
 )
 @click.option("--seed", type=int, help="Random seed (default 0).")
-@click.option("--rate", type=float, help="Sample rate in Hz (default 60).")
-@click.option("--started-at", help="Start time, ISO 8601 UTC (default 2010-05-10T09:00:00Z).")
-@click.option("--speed", type=float, help="drive: target speed, km/h (default 40).")
-@click.option("--distance", type=float, help="drive: true distance, m (default 750).")
+@click.option("--rate", type=click.FloatRange(1.0, 10000.0), help="Sample rate in Hz (default 60).")
 @click.option(
-    "--static-time", type=float, help="drive/paper: static initialisation, s (drive 60, paper 900)."
+    "--started-at",
+    help=f"Start time, ISO 8601 UTC (default: calibration and paper {DEFAULT_STARTED_AT}, "
+    f"drive {DEFAULT_DRIVE_STARTED_AT}, the day after).",
 )
-@click.option("--end-static-time", type=float, help="drive: rest at the end, s (default 20).")
+@click.option("--speed", type=_POSITIVE, help="drive: target speed, km/h (default 40).")
+@click.option("--distance", type=_POSITIVE, help="drive: true distance, m (default 750).")
+@click.option(
+    "--static-time",
+    type=_DURATION,
+    help="drive/paper: static initialisation, s (drive 60, paper 900).",
+)
+@click.option("--end-static-time", type=_DURATION, help="drive: rest at the end, s (default 20).")
 @click.option("--grade", type=float, help="drive: road grade, deg, climbing positive (default 0).")
 @click.option("--grade-change", type=float, help="drive: grade change over the middle third, deg.")
 @click.option("--tilt", type=float, help="drive: sensor pitched up against the car, deg.")
 @click.option("--roll", type=float, help="drive: sensor rolled against the car, deg.")
-@click.option("--stops", type=int, help="drive: extra stops on the way (default 0).")
-@click.option("--stop-time", type=float, help="drive: length of each extra stop, s (default 20).")
-@click.option("--repetitions", type=int, help="calibration/paper: repetitions (default 5).")
-@click.option("--hold", type=float, help="calibration/paper: hold per position, s (default 60).")
+@click.option(
+    "--stops", type=click.IntRange(min=0), help="drive: extra stops on the way (default 0)."
+)
+@click.option(
+    "--stop-time", type=_DURATION, help="drive: length of each extra stop, s (default 20)."
+)
+@click.option(
+    "--repetitions",
+    type=click.IntRange(min=1),
+    help="calibration/paper: repetitions (default 5).",
+)
+@click.option(
+    "--hold", type=_POSITIVE, help="calibration/paper: hold per position, s (default 60)."
+)
+@click.option("--force", is_flag=True, help="Overwrite existing session and truth files.")
 @serve_options
 @reports_errors
-def simulate(scenario: str, output: Path | None, **options: object) -> None:
+def simulate(scenario: str, output: Path | None, force: bool, **options: object) -> None:
     """Simulate SCENARIO (calibration, drive or paper) with known truth.
 
     Writes the session (MCAP) and its truth beside it (<file>.truth.parquet).
     """
     served = {k: options.pop(k) for k in SERVE_OPTION_NAMES}  # --serve (recorder helper)
-    if output is None and not served["serve"]:
+    if served["serve"]:
+        check_serve_options(**served)
+    elif output is None:
         raise InputError("-o/--output", "required (unless --serve)")
+    else:
+        check_outputs(scenario, output, force)
     sims = simulate_sessions(scenario, **scenario_options(**options))
     if served["serve"]:
         return serve_session(sims[0], **served)
-    for sim, path in zip(sims, output_paths(scenario, output, sims), strict=True):
+    paths = output_paths(scenario, output, sims)
+    for path in paths:
+        _check_free(path, force)
+    for sim, path in zip(sims, paths, strict=True):
         mcap_path, truth = write_simulation(sim, path)
         click.echo(
             f"{mcap_path}: {sim.session.metadata.kind}, {sim.session.duration_s:.1f} s, "

@@ -1,4 +1,5 @@
-"""``imulog view``: open a drive, a results folder or a raw session in the rerun viewer."""
+"""``imulog view``: open a processed drive, a results folder or a drive session in the rerun
+viewer."""
 
 from __future__ import annotations
 
@@ -10,15 +11,19 @@ from imulog.cli.common import reports_errors
 from imulog.viewers.spawn import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, Target
 from imulog.viewers.view import view as view_path
 
+#: A TCP port number.
+PORT = click.IntRange(1, 65535)
+
 
 @click.command("view")
 @click.argument("path", type=click.Path(exists=True, path_type=Path))
 @click.option(
     "--save",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     metavar="FILE.rrd",
     help="Write the recording to FILE.rrd instead of opening a viewer.",
 )
+@click.option("--force", is_flag=True, help="With --save: replace FILE.rrd if it exists.")
 @click.option(
     "--connect",
     metavar="URL",
@@ -31,14 +36,14 @@ from imulog.viewers.view import view as view_path
 )
 @click.option(
     "--port",
-    type=int,
+    type=PORT,
     default=DEFAULT_GRPC_PORT,
     show_default=True,
     help="Port of the spawned viewer, or of the data server with --serve-web.",
 )
 @click.option(
     "--web-port",
-    type=int,
+    type=PORT,
     default=DEFAULT_WEB_PORT,
     show_default=True,
     help="Port of the web viewer (--serve-web).",
@@ -46,14 +51,15 @@ from imulog.viewers.view import view as view_path
 @click.option(
     "--calibration",
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="For a raw .mcap: the calibration to apply (calibration session, or a file "
-    "from `imulog calibrate`); default: the drive's in-run bias only.",
+    help="For a drive session (.mcap): the calibration to apply (calibration session, or a "
+    "file from `imulog calibrate`); default: the drive's in-run bias only.",
 )
 @reports_errors
-def view(path: Path, save: Path | None, connect: str | None, serve_web: bool, port: int,
-         web_port: int, calibration: Path | None) -> None:  # fmt: skip
+def view(path: Path, save: Path | None, force: bool, connect: str | None, serve_web: bool,
+         port: int, web_port: int, calibration: Path | None) -> None:  # fmt: skip
     """Show PATH in the rerun viewer: a processed drive (OUT/<drive>), a results folder (OUT),
-    or a raw drive session (.mcap, processed in memory with the default method).
+    or a drive session (.mcap, processed in memory with the default method). For a
+    calibration session, use `imulog calibrate`.
 
     Opens a viewer window by default; where there is no display, use --save or --serve-web.
     """
@@ -63,10 +69,12 @@ def view(path: Path, save: Path | None, connect: str | None, serve_web: bool, po
         raise click.UsageError(f"give at most one of --save, --connect, --serve-web (got "
                                f"{', '.join(chosen)})")  # fmt: skip
     if calibration is not None and path.suffix != ".mcap":
-        raise click.UsageError("--calibration applies to a raw .mcap only (processed results "
-                               "already carry theirs)")  # fmt: skip
+        raise click.UsageError("--calibration applies to a drive session (.mcap) only "
+                               "(processed results already carry theirs)")  # fmt: skip
+    if force and save is None:
+        raise click.UsageError("--force applies to --save only")
     if save is not None:
-        target = Target.save(save)
+        target = Target.save(save, overwrite=force)
     elif connect is not None:
         target = Target.connect(connect)
     elif serve_web:

@@ -44,7 +44,9 @@ class Calibration:
     deviation over ``repetitions``; ``matrix`` (3, 3) and ``matrix_bias`` (3,) m/s^2 the full model,
     ``residual`` (3,) m/s^2 its RMS misfit over the holds; ``gravity`` the g used (m/s^2);
     ``source`` the session or file it came from; ``source_sha256`` that file's hash; ``start_ns``
-    when the calibration session started.
+    when the calibration session started; ``repetition_table`` the per-repetition estimates
+    (``calibration_repetitions``) and ``holds`` the static holds used (``static_intervals``),
+    when known (neither is kept in the calibration table itself).
     """
 
     bias: np.ndarray
@@ -62,6 +64,7 @@ class Calibration:
     start_ns: int | None = None
     notes: list[str] = field(default_factory=list)
     repetition_table: pa.Table | None = None
+    holds: pa.Table | None = None
 
     def __post_init__(self) -> None:
         self.bias = _vec(self.bias)

@@ -146,8 +146,11 @@ _TIME = _c(TIME_S, F64, "s", "Seconds since the first IMU sample of the session.
 STATIC_INTERVALS = TableSpec(
     name="static_intervals",
     row="one interval in which the sensor was at rest",
-    description="What the static-interval detector found (not written per drive; the `static` "
-    "column of `corrected` marks the same samples).",
+    description="What the static-interval detector found. For a drive (`OUT/<drive_id>/`): the "
+    "intervals it was taken to be at rest, where the zero-velocity update anchors and the first "
+    "of which gives the levelling and the in-run bias (the `static` column of `corrected` marks "
+    "the same samples). For a calibration session (`OUT/<calibration_id>/`): the holds the "
+    "estimate used, each with its position and repetition.",
     columns=(
         _c(START_INDEX, I64, "", "Index of the first IMU sample of the interval."),
         _c(END_INDEX, I64, "", "Index one past the last IMU sample of the interval."),
@@ -203,8 +206,10 @@ CALIBRATION = TableSpec(
 REPETITION_TABLE = TableSpec(
     name="calibration_repetitions",
     row="one repetition of the up/down pair of one axis",
-    description="The per-repetition estimates behind `calibration` (the paper's Fig. 2); printed "
-    "by `imulog calibrate`, stored in its JSON output.",
+    description="The per-repetition estimates behind `calibration` (the paper's Table 1 is their "
+    "mean and deviation), written for each calibration session as "
+    "`OUT/<calibration_id>/calibration_repetitions.parquet`; also printed by `imulog calibrate "
+    "-v` and stored in its JSON output.",
     columns=(
         _c(AXIS, STR, "", "Sensor axis: `x`, `y` or `z`."),
         _c(REPETITION, I64, "", "Repetition number (1, 2, ...)."),
@@ -325,8 +330,10 @@ SUMMARY = TableSpec(
         _c(DURATION_S, F64, "s", "Last minus first IMU sample time."),
         _c(SAMPLES, I64, "", "Number of IMU samples."),
         _c(RATE_HZ, F64, "Hz", "Mean IMU sample rate, `(samples - 1) / duration_s`."),
-        _c(CALIBRATION_SOURCE, STR, "", "Calibration used: the calibration session or file, or "
-           "`in-run` (no calibration: the drive's own static periods only)."),
+        _c(CALIBRATION_SOURCE, STR, "", "Calibration used: the calibration session paired, or "
+           "the file given with `--calibration` (as given; `notes` names the session a "
+           "calibration file was estimated from), or `in-run` (no calibration: the drive's own "
+           "static periods only)."),
         _c(CORRECTION, STR, "", "`per-axis` (`(a_raw - bias) / (1 + SF)`), `matrix` (inverse "
            "of the full 3x3 model) or `none`."),
         _c(ALIGNED, BOOL, "", "Whether a mounting alignment was applied (`align_method` says "
@@ -383,9 +390,13 @@ SUMMARY = TableSpec(
     ),
 )  # fmt: skip
 
-#: The tables written per drive, in the order they are written (``comparison`` last: its presence
-#: with matching provenance means the drive is complete).
+#: The four tables of a processed drive that the viewers read.
 DRIVE_TABLES = (CALIBRATION, CORRECTED, INTEGRATED, COMPARISON)
+#: Every table written per drive, in the order they are written (``comparison`` last: its
+#: presence with matching provenance means the drive is complete).
+DRIVE_OUTPUTS = (CALIBRATION, STATIC_INTERVALS, CORRECTED, INTEGRATED, COMPARISON)
+#: Every table written per calibration session (``calibration`` last, as above).
+CALIBRATION_OUTPUTS = (REPETITION_TABLE, STATIC_INTERVALS, CALIBRATION)
 #: Every table documented in ``docs/outputs.md``.
 ALL_TABLES = (SUMMARY, CALIBRATION, CORRECTED, INTEGRATED, COMPARISON, REPETITION_TABLE,
               STATIC_INTERVALS)  # fmt: skip

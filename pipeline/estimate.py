@@ -292,7 +292,7 @@ def estimate_calibration(
         scale_factor_deviation=out["sfd"], repetitions=count, matrix=matrix,
         matrix_bias=matrix_bias, residual=residual, gravity=g, source=source,
         method=SIX_POSITION, start_ns=int(stamp_ns[0]) if len(stamp_ns) else None, notes=notes,
-        repetition_table=reps,
+        repetition_table=reps, holds=holds,
     )  # fmt: skip
 
 
@@ -310,12 +310,29 @@ def calibrate_session(
         g, notes = float(gravity), [f"g = {float(gravity)} m/s^2 given"]
     where = source if source is not None else str(session.path or "calibration session")
     imu = session.imu
-    cal = estimate_calibration(imu.stamp_ns, imu.specific_force, imu.angular_rate, session.events,
-                               g, params, where)  # fmt: skip
+    try:
+        cal = estimate_calibration(imu.stamp_ns, imu.specific_force, imu.angular_rate,
+                                   session.events, g, params, where)  # fmt: skip
+    except CalibrationError as err:
+        instead = not_a_calibration(session, where)
+        if instead is None:
+            raise
+        raise instead from err
     cal.notes = notes + cal.notes
     if session.metadata.kind and session.metadata.kind != "calibration":
         cal.notes.append(f"session kind is {session.metadata.kind!r}, not 'calibration'")
     return cal
+
+
+def not_a_calibration(session: Session, where: str) -> CalibrationError | None:
+    """The error to give instead of "no estimate" when the session's metadata says it is not a
+    calibration session at all (a drive); ``None`` when it does not say so."""
+    kind = session.metadata.kind
+    if not kind or kind == "calibration":
+        return None
+    return CalibrationError(where, f"is a {kind} session (its metadata kind is {kind!r}), not a "
+                            f"calibration session (such as one recorded with "
+                            f"`imulog record --calibration`)")  # fmt: skip
 
 
 def in_run_bias(specific_force: np.ndarray, mask: np.ndarray, g: float) -> np.ndarray:

@@ -42,7 +42,7 @@ import pyarrow as pa
 from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.errors import CalibrationError
-from imulog.pipeline.estimate import site_gravity
+from imulog.pipeline.estimate import not_a_calibration, site_gravity
 from imulog.pipeline.static import StaticParams, detect_static, interval_table
 from imulog.schemas.session import Session
 
@@ -289,6 +289,6 @@ def calibrate_session_multiposition(
                                          params)  # fmt: skip
     except ValueError as err:
         where = source if source is not None else str(session.path or "calibration session")
-        raise CalibrationError(where, str(err)) from err
+        raise not_a_calibration(session, where) or CalibrationError(where, str(err)) from err
     result.notes[:0] = notes
     return result

@@ -57,12 +57,43 @@ def _tmp_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
 
 
+def _why(err: OSError, tmp: Path | None = None, path: Path | None = None) -> str:
+    """What is wrong, as the OS says it, never naming the temporary file (``path`` instead)."""
+    text = err.strerror or str(err)
+    if tmp is not None and path is not None:
+        text = text.replace(str(tmp), str(path))
+    return text
+
+
+def ensure_folder(folder: str | Path) -> None:
+    """Make ``folder`` (and its parents) unless it exists.
+
+    Raises:
+        OutputError: ``folder`` or one of its parents is a file, or the folder cannot be made.
+    """
+    folder = Path(folder)
+    for p in (folder, *folder.parents):
+        if p.exists():
+            if not p.is_dir():
+                inside = "" if p == folder else f" (the output {folder} would be inside it)"
+                raise OutputError(p, f"is a file, not a folder{inside}")
+            break
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(folder, f"cannot create the folder ({_why(err)})") from err
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename).
+
+    Raises:
+        OutputError: ``path`` cannot be written (the message names ``path``, not the temporary).
+    """
     path = Path(path)
+    ensure_folder(path.parent)
     tmp = _tmp_path(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
@@ -71,14 +102,18 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     except OSError as err:
         with contextlib.suppress(OSError):
             tmp.unlink()
-        raise OutputError(path, f"cannot write ({err.strerror or err})") from err
+        raise OutputError(path, f"cannot write ({_why(err, tmp, path)})") from err
 
 
 def write_table(
     path: str | Path, table: pa.Table, metadata: Mapping[str, str] | None = None
 ) -> None:
     """Write ``table`` to ``path`` as Parquet (zstd), atomically, adding ``metadata`` to the
-    schema's key-value metadata (the field metadata - units, descriptions - is kept)."""
+    schema's key-value metadata (the field metadata - units, descriptions - is kept).
+
+    Raises:
+        OutputError: ``path`` cannot be written (the message names ``path``, not the temporary).
+    """
     path = Path(path)
     if metadata:
         merged = {
@@ -86,9 +121,9 @@ def write_table(
             **{k.encode(): v.encode() for k, v in metadata.items()},
         }
         table = table.replace_schema_metadata(merged)
+    ensure_folder(path.parent)
     tmp = _tmp_path(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "wb") as f:
             pq.write_table(table, f, compression="zstd")
             f.flush()
@@ -97,7 +132,19 @@ def write_table(
     except OSError as err:
         with contextlib.suppress(OSError):
             tmp.unlink()
-        raise OutputError(path, f"cannot write ({err.strerror or err})") from err
+        raise OutputError(path, f"cannot write ({_why(err, tmp, path)})") from err
+
+
+def read_table(path: str | Path) -> pa.Table:
+    """An existing output, read back.
+
+    Raises:
+        OutputError: it is missing or not readable Parquet.
+    """
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException) as err:
+        raise OutputError(path, f"cannot read the existing output ({err})") from err
 
 
 def read_metadata(path: str | Path) -> dict[str, str] | None:

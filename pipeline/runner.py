@@ -7,10 +7,11 @@ and runs the drives on any
 ``concurrent.futures.Executor`` (a ``ProcessPoolExecutor`` locally; a Dask ``client.get_executor()``
 works the same, since every job is a top-level function of picklable arguments). Each output is
 written atomically, with provenance in its key-value metadata (input SHA-256, parameters as JSON,
-imulog version); a drive whose four outputs all carry the current provenance is skipped.
+imulog version); a drive whose outputs all carry the current provenance is skipped.
 
-Layout: ``OUT/<drive_id>/{calibration,corrected,integrated,comparison}.parquet`` for a drive,
-``OUT/<calibration_id>/calibration.parquet`` for a calibration session, ``OUT/summary.parquet``.
+Layout: ``OUT/<drive_id>/{calibration,static_intervals,corrected,integrated,comparison}.parquet``
+for a drive, ``OUT/<calibration_id>/{calibration_repetitions,static_intervals,calibration}.parquet``
+for a calibration session, ``OUT/summary.parquet``.
 """
 
 from __future__ import annotations
@@ -101,7 +102,8 @@ class Params:
 # ---- one drive, in memory ------------------------------------------------------------------------
 @dataclass
 class DriveOutputs:
-    """The four tables of one drive, its summary row (column -> value) and notes."""
+    """The tables of one drive (``cols.DRIVE_OUTPUTS``), its summary row (column -> value) and
+    notes."""
 
     tables: dict[str, pa.Table]
     summary: dict[str, Any]
@@ -308,6 +310,7 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         summary[name] = fig.rmse.get(topic, math.nan)
     tables = {
         cols.CALIBRATION.name: calibration.to_table(corr.in_run_bias),
+        cols.STATIC_INTERVALS.name: intervals,
         cols.CORRECTED.name: corr.table,
         cols.INTEGRATED.name: integ,
         cols.COMPARISON.name: comp,
@@ -401,7 +404,7 @@ def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
         ):
             return FileInfo(path, drive_id, sha, meta[KEY_KIND], int(meta[KEY_START_NS]),
                             meta[KEY_SENSOR])  # fmt: skip
-    session = read_session(path)
+    session = read_session(path, head_only=True)  # the kind and start: no need for the rest
     kind = session.metadata.kind or DRIVE
     return FileInfo(path, drive_id, sha, kind, _start_ns(session), session.metadata.sensor or "")
 
@@ -437,25 +440,38 @@ def calibration_parameters(params: Params) -> str:
 
 def calibration_job(info: FileInfo, out_dir: str, params: Params,
                     force: bool = False) -> tuple[Calibration, bool]:  # fmt: skip
-    """Estimate the calibration of one calibration session and write
-    ``OUT/<id>/calibration.parquet``; or load it when that is up to date (then the flag is True).
+    """Estimate the calibration of one calibration session and write ``OUT/<id>/`` its
+    ``calibration_repetitions``, ``static_intervals`` (the holds) and ``calibration`` tables; or
+    load them when they are up to date (then the flag is True).
 
     Raises:
         ImulogError: the file cannot be read or gives no calibration.
     """
     folder = Path(out_dir) / info.drive_id
     parameters = calibration_parameters(params)
-    if not force and _up_to_date(folder, [cols.CALIBRATION], info, parameters) is not None:
+    if not force and _up_to_date(folder, cols.CALIBRATION_OUTPUTS, info, parameters) is not None:
         cal = Calibration.load_file(folder / cols.CALIBRATION.file_name)
         cal.start_ns = info.start_ns
+        cal.repetition_table = pio.read_table(folder / cols.REPETITION_TABLE.file_name)
+        cal.holds = pio.read_table(folder / cols.STATIC_INTERVALS.file_name)
         return cal, True
     session = read_session(info.path)
     cal = calibrate_session(session, params.static, source=info.path)
     cal.source_sha256 = info.sha256
     cal.start_ns = info.start_ns
+    tables = {
+        cols.REPETITION_TABLE.name: cal.repetition_table
+        if cal.repetition_table is not None
+        else cols.REPETITION_TABLE.table({n: [] for n in cols.REPETITION_TABLE.names}),
+        cols.STATIC_INTERVALS.name: cal.holds
+        if cal.holds is not None
+        else cols.STATIC_INTERVALS.table({n: [] for n in cols.STATIC_INTERVALS.names}),
+        cols.CALIBRATION.name: cal.to_table(),
+    }
+    prov = _provenance(info, parameters, {pio.KEY_NOTES: json.dumps(cal.notes)})
     pio.remove_stale_temporaries(folder)
-    pio.write_table(folder / cols.CALIBRATION.file_name, cal.to_table(),
-                    _provenance(info, parameters, {pio.KEY_NOTES: json.dumps(cal.notes)}))  # fmt: skip
+    for spec in cols.CALIBRATION_OUTPUTS:
+        pio.write_table(folder / spec.file_name, tables[spec.name], prov)
     return cal, False
 
 
@@ -472,7 +488,8 @@ def drive_job(
     calibration: Calibration | None,
     notes: list[str] | None = None,
 ) -> FileResult:
-    """Process one drive file and write its four outputs (atomically, ``comparison`` last).
+    """Process one drive file and write its outputs (``cols.DRIVE_OUTPUTS``, each atomically,
+    ``comparison`` last).
     ``notes``: what the run knows about the drive (e.g. why it has no calibration).
 
     Raises:
@@ -485,7 +502,7 @@ def drive_job(
     parameters = drive_parameters(params, calibration)
     prov = _provenance(info, parameters)
     pio.remove_stale_temporaries(folder)
-    for spec in cols.DRIVE_TABLES:
+    for spec in cols.DRIVE_OUTPUTS:
         extra = {pio.KEY_NOTES: json.dumps(out.notes)}
         if spec is cols.COMPARISON:
             extra[pio.KEY_SUMMARY] = json.dumps(_jsonable(out.summary))
@@ -618,8 +635,12 @@ def load_calibration(path: str | Path, params: Params = Params()) -> Calibration
         CalibrationError, SessionFileError: the file gives no calibration.
     """
     path = Path(path)
+    if path.is_dir():
+        raise CalibrationError(path, "is a folder, not a calibration file (give a calibration "
+                               "session .mcap, or the .json or .parquet that `imulog calibrate "
+                               "-o` wrote)")  # fmt: skip
     if not path.is_file():
-        raise CalibrationError(path, "no such file")
+        raise CalibrationError(path, "no such calibration file")
     if path.suffix == ".mcap":
         cal = calibrate_session(read_session(path), params.static, source=str(path))
         cal.source_sha256 = pio.sha256_file(path)
@@ -654,8 +675,19 @@ def process_folder(
     """
     out = Path(out_dir)
     found = discover(input_path, out)
+    given_notes: list[str] = []
+    given: set[Path] = set()  # the calibration given, and the session it was estimated from
     if calibration is not None and not isinstance(calibration, Calibration):
-        calibration = load_calibration(calibration, params)
+        path = Path(calibration)
+        calibration = load_calibration(path, params)
+        given = {path.resolve()}
+        if calibration.source and calibration.source != str(path):
+            given.add(Path(calibration.source).resolve())
+            given_notes.append(f"calibration {path} was estimated from {calibration.source}")
+            calibration.source = str(path)
+    elif calibration is not None and calibration.source:
+        given = {Path(calibration.source).resolve()}
+    pio.ensure_folder(out)
     results: list[FileResult] = []
     report_notes: list[str] = []
 
@@ -694,17 +726,17 @@ def process_folder(
                                  SKIPPED if cached else DONE, notes=cal.notes)  # fmt: skip
             results.append(res)
             tick("calibrate", k, len(jobs), res)
-    elif cal_infos:
-        report_notes.append(f"--calibration given: {len(cal_infos)} calibration session(s) in the "
-                            f"folder not used")  # fmt: skip
+    elif unused := [i for i in cal_infos if Path(i.path).resolve() not in given]:
+        report_notes.append(f"--calibration given: {len(unused)} other calibration session(s) in "
+                            f"the folder not used")  # fmt: skip
 
     # 3. drives
     jobs = []
     done_count = 0
     for info in drive_infos:
-        cal, pair_notes = (calibration, []) if calibration is not None else \
+        cal, pair_notes = (calibration, given_notes) if calibration is not None else \
             pair_calibration(info, calibrations)  # fmt: skip
-        meta = None if force else _up_to_date(out / info.drive_id, cols.DRIVE_TABLES, info,
+        meta = None if force else _up_to_date(out / info.drive_id, cols.DRIVE_OUTPUTS, info,
                                               drive_parameters(params, cal))  # fmt: skip
         if meta is not None and pio.KEY_SUMMARY in meta:
             res = FileResult(info.path, info.drive_id, DRIVE, SKIPPED,

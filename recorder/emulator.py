@@ -15,6 +15,12 @@ Two layers:
   accepted on the same TCP port); frames due meanwhile are lost, as on a real cable. An ELM327 is
   request/response: a ``responder`` answers what the reader writes.
 
+Pacing starts when the first reader opens the port. When the reader hangs up, the emulator waits
+for the next one and paces from when it comes (the session goes on where it stopped); when it
+falls more than :attr:`Emulator.RESYNC_LAG_S` behind its schedule (the port open but not read),
+it resumes from the frame due, at real-time pace. Either way a reader never gets a backlog of
+frames at once, which a device does not keep.
+
 The pty's slave is put in raw mode before anyone opens it, so nothing is echoed or translated.
 """
 
@@ -216,7 +222,10 @@ class Emulator(threading.Thread):
     After :meth:`start_serving` :attr:`address` is the pty slave path (or ``link``) or
     ``host:port``. ``rate``: session seconds per real second (``float('inf')``: as fast as the
     reader reads). :attr:`sent` holds the indices of the frames written completely, :attr:`done`
-    is set when the last one is written (or on :meth:`stop`).
+    is set when the last one is written (or on :meth:`stop`). :attr:`max_lag_s` is the largest
+    delay (real s) of a frame behind its schedule while a reader had the port (what a benchmark
+    reads: did the reader keep up?); :attr:`resyncs` counts the times the schedule was moved
+    because the delay passed :attr:`RESYNC_LAG_S`.
     """
 
     def __init__(
@@ -259,12 +268,14 @@ class Emulator(threading.Thread):
         self.connected = threading.Event()
         self.disconnects = 0
         self.max_lag_s = 0.0
+        self.resyncs = 0
         self.error: BaseException | None = None
-        self._stop = threading.Event()
+        self._halt = threading.Event()
         self._master: int | None = None
         self._listener: socket.socket | None = None
         self._conn: socket.socket | None = None
         self._t0 = 0.0
+        self._rebase = False
         self.slave_path = ""
 
     # -- lifecycle ----------------------------------------------------------------------------------
@@ -286,13 +297,13 @@ class Emulator(threading.Thread):
         return self.address
 
     def stop(self) -> None:
-        self._stop.set()
+        self._halt.set()
 
     def run(self) -> None:
         try:
             self._serve()
             self.done.set()
-            while self.hold_open and not self._stop.wait(0.05):
+            while self.hold_open and not self._halt.wait(0.05):
                 pass  # keep the port open: the reader may still be draining it
         except OSError as err:  # pragma: no cover - reported to the caller
             self.error = err
@@ -334,14 +345,15 @@ class Emulator(threading.Thread):
             assert self._master is not None
             poller = select.poll()
             poller.register(self._master, select.POLLHUP)
-            while not self._stop.is_set():
-                if not any(ev & select.POLLHUP for _, ev in poller.poll(50)):
-                    break
-            else:
+            # POLLHUP is reported at once while nobody has the slave open: poll, then sleep.
+            while any(ev & select.POLLHUP for _, ev in poller.poll(0)):
+                if self._halt.wait(0.02):
+                    return False
+            if self._halt.is_set():
                 return False
         else:
             assert self._listener is not None
-            while not self._stop.is_set():
+            while not self._halt.is_set():
                 try:
                     self._conn, _ = self._listener.accept()
                     break
@@ -350,7 +362,7 @@ class Emulator(threading.Thread):
             else:
                 return False
         # pyserial flushes its input right after opening (socket:// and ttys): let it.
-        if self._stop.wait(0.2):
+        if self._halt.wait(0.2):
             return False
         if self.preamble:
             self._write(self.preamble)
@@ -359,7 +371,7 @@ class Emulator(threading.Thread):
 
     def _write(self, data: bytes) -> None:
         view = memoryview(data)
-        while view and not self._stop.is_set():
+        while view and not self._halt.is_set():
             try:
                 if self._conn is not None:
                     n = self._conn.send(view)
@@ -375,8 +387,14 @@ class Emulator(threading.Thread):
                 raise
 
     def _wait_writable(self) -> None:
+        """Wait (briefly) until the port takes more bytes. A pty whose reader has closed it
+        reports POLLHUP: the reader is gone (its buffer would otherwise fill and block us)."""
         fd = self._master if self._conn is None else self._conn.fileno()
-        select.select([], [fd], [], 0.05)
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT | select.POLLHUP)
+        for _, ev in poller.poll(50):
+            if ev & select.POLLHUP and self._conn is None:
+                raise _ClientGoneError
 
     def _read_available(self) -> bytes:
         fd = self._master if self._conn is None else self._conn.fileno()
@@ -391,6 +409,11 @@ class Emulator(threading.Thread):
         return data
 
     # -- the stream ---------------------------------------------------------------------------------
+    #: A paced emulator that falls this far (real s) behind its schedule - nobody read the port
+    #: for a while - resumes real-time pacing from now instead of sending the backlog at once (a
+    #: device does not buffer minutes of frames).
+    RESYNC_LAG_S = 1.0
+
     def _session_ns(self) -> int:
         elapsed = time.monotonic() - self._t0
         return int(elapsed * self.rate * 1e9) if self.rate != float("inf") else 1 << 62
@@ -404,7 +427,9 @@ class Emulator(threading.Thread):
         i, n = 0, len(self.frames)
         disconnected = False
         end_ns = self.duration_ns
-        while not self._stop.is_set():
+        while not self._halt.is_set():
+            if self._rebase:
+                self._rebase_to(i)
             now = self._session_ns()
             if end_ns is not None and now >= end_ns:
                 return
@@ -427,13 +452,25 @@ class Emulator(threading.Thread):
             except _ClientGoneError:
                 self._reconnect_client()
 
+    def _rebase_to(self, i: int) -> None:
+        """Shift the time base so that frame ``i`` is due now (pacing resumes from here)."""
+        self._rebase = False
+        if self.rate == float("inf") or i >= len(self.frames):
+            return
+        self._t0 = max(self._t0, time.monotonic() - self.frames[i][0] / 1e9 / self.rate)
+
     def _send_due(self, i: int, now: int) -> int:
+        if self.rate != float("inf") and i < len(self.frames) and self.frames[i][0] <= now:
+            lag = (now - self.frames[i][0]) / 1e9 / self.rate
+            self.max_lag_s = max(self.max_lag_s, lag)  # the reader did not keep up
+            if lag > self.RESYNC_LAG_S:
+                self.resyncs += 1
+                self._rebase_to(i)
+                now = self.frames[i][0]
         j = i
         while j < len(self.frames) and self.frames[j][0] <= now:
             j += 1
         if j > i:
-            if self.rate != float("inf"):
-                self.max_lag_s = max(self.max_lag_s, (now - self.frames[i][0]) / 1e9 / self.rate)
             self._write(b"".join(data for _, data in self.frames[i:j]))
             self.sent.extend(range(i, j))
             self.sent_at.extend([time.monotonic()] * (j - i))
@@ -446,7 +483,7 @@ class Emulator(threading.Thread):
             return
         delay = (t_ns - self._session_ns()) / 1e9 / self.rate
         if delay > 0:
-            self._stop.wait(min(delay, 0.1))
+            self._halt.wait(min(delay, 0.1))
 
     def _answer(self) -> None:
         fd = self._master if self._conn is None else self._conn.fileno()
@@ -464,7 +501,7 @@ class Emulator(threading.Thread):
         self.disconnects += 1
         self.connected.clear()
         self._close_transport()
-        if self._stop.wait(self.reconnect_after_s):
+        if self._halt.wait(self.reconnect_after_s):
             return i
         if self.transport == "pty":
             self._open_pty()
@@ -476,12 +513,14 @@ class Emulator(threading.Thread):
         return i
 
     def _reconnect_client(self) -> None:
-        """The reader went away: wait for it to come back."""
+        """The reader went away: wait for it to come back, then pace from then on (the frames
+        are not sent as a backlog)."""
         self.connected.clear()
         if self.transport == "tcp" and self._conn is not None:
             self._conn.close()
             self._conn = None
-        self._wait_client()
+        if self._wait_client():
+            self._rebase = True
 
 
 # --- ELM327 ---------------------------------------------------------------------------------------
@@ -523,14 +562,17 @@ def parse_speedup(text: str) -> float:
     """``"10x"``, ``"10"``, ``"0.5x"`` -> a factor; ``"max"`` -> ``inf`` (as fast as it is read).
 
     Raises:
-        ValueError: not a positive factor.
+        ValueError: not a positive factor (``expected e.g. 10x or max, got 'fast'``).
     """
     t = text.strip().lower()
     if t in ("max", "inf"):
         return float("inf")
-    value = float(t.removesuffix("x"))
-    if not value > 0 or value == float("inf"):
-        raise ValueError(f"speed-up must be a positive factor like 10x, got {text!r}")
+    try:
+        value = float(t.removesuffix("x"))
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < float("inf"):
+        raise ValueError(f"expected e.g. 10x or max, got {text!r}")
     return value
 
 

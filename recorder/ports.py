@@ -15,6 +15,8 @@ Ports open through :func:`serial.serial_for_url`, so device paths, ``socket://ho
 from __future__ import annotations
 
 import contextlib
+import errno
+import os
 import re
 import threading
 import time
@@ -65,9 +67,10 @@ class HostClock:
 
 
 def open_port(
-    spec: str, baudrate: int = 115200, timeout: float = READ_TIMEOUT_S
+    spec: str, baudrate: int = 115200, timeout: float = READ_TIMEOUT_S, *, label: str = ""
 ) -> serial.SerialBase:
-    """Open ``spec`` (a path or URL, see :func:`port_url`) for reading and writing.
+    """Open ``spec`` (a path or URL, see :func:`port_url`) for reading and writing. ``label``
+    names the option it came from in errors (``--device``).
 
     Raises:
         DeviceError: the port does not exist or cannot be opened (names the port and the reason).
@@ -77,12 +80,38 @@ def open_port(
             port_url(spec), baudrate=baudrate, timeout=timeout, write_timeout=1.0
         )
     except (serial.SerialException, OSError, ValueError) as err:
-        raise DeviceError(spec, f"cannot open: {error_reason(err)}") from err
+        where = f"{label} {spec}" if label else spec
+        raise DeviceError(where, f"cannot open: {error_reason(err)}") from err
+
+
+#: What an errno means for a port, said once (pyserial repeats the path and the OS message).
+_PORT_ERRNO_REASONS = {
+    errno.ENOENT: "no such device",
+    errno.ENODEV: "no such device",
+    errno.ENXIO: "no such device (unplugged?)",
+    errno.EACCES: "permission denied (is the user in the dialout group?)",
+    errno.EPERM: "permission denied",
+    errno.EBUSY: "busy (another program has it open)",
+    errno.ENOTTY: "not a serial port",
+    errno.EISDIR: "is a folder, not a serial port",
+    errno.ECONNREFUSED: "connection refused",
+    errno.EHOSTUNREACH: "host unreachable",
+    errno.ETIMEDOUT: "timed out",
+}
+_ERRNO_IN_TEXT = re.compile(r"\[Errno (-?\d+)\]|\((\d+), '")
 
 
 def error_reason(err: BaseException) -> str:
-    """The first line of what the OS (or pyserial) said."""
+    """What went wrong with a port, in a few words: the errno's meaning when there is one
+    (pyserial wraps the OS error in its own message, which names the port again), else the first
+    line of what pyserial said."""
+    code = getattr(err, "errno", None)
     text = str(err).strip() or type(err).__name__
+    if not isinstance(code, int):
+        found = _ERRNO_IN_TEXT.search(text)
+        code = int(found.group(1) or found.group(2)) if found else None
+    if code is not None:
+        return _PORT_ERRNO_REASONS.get(code) or os.strerror(code).lower()
     return text.splitlines()[0]
 
 
@@ -152,9 +181,11 @@ class PortReader(threading.Thread):
         clock: HostClock | None = None,
         backoff: Backoff = Backoff(),
         name: str | None = None,
+        label: str = "",
     ) -> None:  # noqa: B008
         super().__init__(name=name or f"read {spec}", daemon=True)
         self.spec = spec
+        self.label = label  # the option it came from (``--device``), for errors
         self.sink = sink
         self.stop = stop
         self.baudrate = baudrate
@@ -166,7 +197,7 @@ class PortReader(threading.Thread):
 
     def open_first(self) -> None:
         """Open the port now (raises :class:`DeviceError`)."""
-        self.port = open_port(self.spec, self.baudrate)
+        self.port = open_port(self.spec, self.baudrate, label=self.label)
 
     def run(self) -> None:
         try:

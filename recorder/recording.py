@@ -93,6 +93,9 @@ class RecordConfig:
     fsync: bool = True
     queue_size: int = 20000
     status_interval_s: float = 0.5
+    #: Warn once when the IMU port has sent bytes for this long (s) without one frame parsing:
+    #: the wrong ``--protocol`` or ``--baud``.
+    no_frames_warning_s: float = 3.0
     #: Called after each batch of IMU frames is written: ``(stamp_ns (n,), specific_force (n, 3),
     #: angular_rate (n, 3))``; for a live view. It must return quickly (it runs on the writer thread).
     frame_observer: Callable[[np.ndarray, np.ndarray, np.ndarray], None] | None = None
@@ -191,6 +194,10 @@ class Recorder:
         self._start_mono = 0.0
         self._raw: dict[str, tuple[int, bytearray]] = {}
         self._imu_batch: list[tuple[Any, int]] = []  # parsed and stamped, not yet written
+        self.imu_bytes = 0  # read from the IMU port
+        self.imu_samples = 0  # parsed from them (with or without specific force)
+        self._first_imu_byte_ns: int | None = None
+        self._warned_no_frames = False
 
     # -- public -----------------------------------------------------------------------------------
     def request_stop(self, reason: str) -> None:
@@ -234,7 +241,8 @@ class Recorder:
         """Record until stopped (signal, ``duration_s``, calibration done, or a write error).
 
         Raises:
-            DeviceError: a port cannot be opened at the start.
+            DeviceError: a port cannot be opened at the start, or the IMU sent bytes but not
+                one frame parsed (the file is complete, the bytes are in ``/imu/raw_bytes``).
             SessionFileError: the output cannot be created, or writing failed (disk full); the
                 file is then readable up to its last complete chunk.
         """
@@ -264,6 +272,11 @@ class Recorder:
         self._close()
         if self.failure is not None:
             raise self.failure
+        if self.imu_bytes and not self.imu_samples:
+            raise DeviceError(
+                f"--device {cfg.device}",
+                f"{self._no_frames()} ({cfg.output} keeps them in {topics.RAW_BYTES})",
+            )
         result = RecordResult(cfg.output, self.snapshot(), self.stop_reason, self.gaps)
         self.console.finish(result.summary())
         return result
@@ -289,7 +302,12 @@ class Recorder:
         cfg = self.config
         baud = cfg.baudrate or DEFAULT_BAUD.get(cfg.protocol) or 115200
         imu = PortReader(
-            cfg.device, self.queue.sink("imu"), self.stop_event, baudrate=baud, clock=self.clock
+            cfg.device,
+            self.queue.sink("imu"),
+            self.stop_event,
+            baudrate=baud,
+            clock=self.clock,
+            label="--device",
         )
         sources: list[threading.Thread] = [imu]
         if cfg.gps:
@@ -300,6 +318,7 @@ class Recorder:
                     self.stop_event,
                     baudrate=cfg.gps_baudrate,
                     clock=self.clock,
+                    label="--gps",
                 )
             )
         if cfg.obd:
@@ -313,6 +332,7 @@ class Recorder:
                     baudrate=cfg.obd_baudrate,
                     clock=self.clock,
                     client_options=cfg.obd_options,
+                    label="--obd",
                 )
             )
         try:
@@ -446,13 +466,32 @@ class Recorder:
     def _imu(self, chunk: Chunk) -> None:
         """Parse and stamp the bytes now; write the frames in batches of ``raw_batch_s`` (a
         frame at a time would cost a numpy round per 60 Hz frame)."""
+        self.imu_bytes += len(chunk.data)
+        if self._first_imu_byte_ns is None:
+            self._first_imu_byte_ns = chunk.host_ns
         samples = self.parser.feed(chunk.data, chunk.host_ns)
+        self.imu_samples += len(samples)
         if not samples:
+            if (
+                not self.imu_samples
+                and not self._warned_no_frames
+                and chunk.host_ns - self._first_imu_byte_ns >= self.config.no_frames_warning_s * 1e9
+            ):
+                self._warned_no_frames = True
+                self.console.message(f"! {self._no_frames(from_port=True)}")
             return
         stamps = self.stamper.stamp_batch(samples)
         self._imu_batch.extend(zip(samples, stamps, strict=True))
         if chunk.host_ns - self._imu_batch[0][0].host_ns >= self.config.raw_batch_s * 1e9:
             self._write_imu_batch()
+
+    def _no_frames(self, from_port: bool = False) -> str:
+        """``no witmotion frames in N bytes [from PORT]: wrong --protocol or --baud?``"""
+        where = f" from {self.config.device}" if from_port else ""
+        return (
+            f"no {self.config.protocol} frames in {self.imu_bytes} bytes{where}: "
+            "wrong --protocol or --baud?"
+        )
 
     def _write_imu_batch(self) -> None:
         batch, self._imu_batch = self._imu_batch, []

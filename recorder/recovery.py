@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from imulog.recorder.outputs import check_output, write_atomically
 from imulog.schemas.errors import SessionFileError
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import ReadLoss, Session
@@ -20,7 +21,7 @@ from imulog.schemas.writer import write_session
 def recovered_path(path: str | Path) -> Path:
     """Where the copy of ``path`` goes: ``drive.mcap`` -> ``drive.recovered.mcap``."""
     p = Path(path)
-    return p.with_name(f"{p.stem}.recovered{p.suffix or '.mcap'}")
+    return p.with_name(f"{p.stem}.recovered.mcap")
 
 
 @dataclass
@@ -56,20 +57,14 @@ def recover(path: str | Path, output: str | Path | None = None, *, force: bool =
     (default :func:`recovered_path`).
 
     Raises:
-        SessionFileError: ``path`` is not a readable session, or ``output`` exists (without
-            ``force``) or cannot be written.
+        SessionFileError: ``path`` is not a readable session, or ``output`` does not end in
+            ``.mcap``, exists (without ``force``) or cannot be written.
     """
     source = Path(path)
     out = recovered_path(source) if output is None else Path(output)
     if out.resolve() == source.resolve():
         raise SessionFileError(out, "the copy must not overwrite the original")
-    if out.exists() and not force:
-        raise SessionFileError(out, "exists; remove it or pass --force")
+    check_output(out, force=force)
     session = read_session(source, raw_bytes=True)
-    tmp = out.with_name(out.name + ".part")
-    try:
-        write_session(tmp, session)
-        tmp.replace(out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_atomically(out, lambda tmp: write_session(tmp, session))
     return Recovery(source, out, len(session.imu), _last_stamp(session), session.loss)

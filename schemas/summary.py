@@ -48,7 +48,11 @@ def _topic_row(stamp_ns: np.ndarray) -> dict[str, Any]:
 
 
 def describe(session: Session) -> dict[str, Any]:
-    """A JSON-ready description of ``session``: metadata, start, duration, topics, IMU gaps, loss."""
+    """A JSON-ready description of ``session``: metadata, start, duration, topics, IMU gaps, loss.
+
+    Each topic row is ``{"count", "rate_hz"}``; ``/imu/raw_bytes`` (when the session was read
+    with ``raw_bytes=True``) also has ``"bytes"``, the total of its blocks.
+    """
     rows = {topics.IMU: _topic_row(session.imu.stamp_ns)}
     if len(session.mag):
         rows[topics.MAG] = _topic_row(session.mag.stamp_ns)
@@ -56,6 +60,12 @@ def describe(session: Session) -> dict[str, Any]:
         rows[topic] = _topic_row(readings.stamp_ns)
     if len(session.events):
         rows[topics.EVENTS] = _topic_row(session.events.stamp_ns)
+    raw = session.raw_bytes
+    if len(raw):  # read only with read_session(..., raw_bytes=True)
+        rows[topics.RAW_BYTES] = {
+            **_topic_row(raw.stamp_ns),
+            "bytes": sum(len(d) for d in raw.data),
+        }
     meta = session.metadata
     return {
         "file": str(session.path) if session.path else None,

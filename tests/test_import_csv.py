@@ -322,3 +322,21 @@ def test_drop_empty(tmp_path: Path) -> None:
 def test_where_leaves_nothing(tmp_path: Path) -> None:
     msg = _error(write(tmp_path, MAPPING.replace('kind = "gps"', 'kind = "glonass"')))
     assert "speed.csv" in msg and "no rows left" in msg
+
+
+@pytest.mark.parametrize(
+    "output, message",
+    [
+        ("out.csv", "out.csv: a session file must end in .mcap (imulog process finds *.mcap)"),
+        ("/proc/x/a.mcap", "/proc/x/a.mcap: cannot write: cannot create the folder /proc/x"),
+        ("/sys/a.mcap", "/sys/a.mcap: cannot write: "),
+    ],
+)
+def test_bad_outputs_are_one_line_naming_the_output(tmp_path: Path, output, message) -> None:
+    mapping = write(tmp_path)
+    target = output if output.startswith("/") else str(tmp_path / output)
+    result = CliRunner().invoke(cli, ["import", "csv", str(mapping), "-o", target])
+    assert result.exit_code == 2, result.output
+    assert result.output.count("\n") == 1 and message in result.output, result.output
+    assert ".part" not in result.output  # the temporary file is not the user's business
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["imu.csv", "m.toml", "speed.csv"]

@@ -26,9 +26,10 @@ from imulog.recorder.simulation import (
     simulate_drive,
     write_simulation,
 )
-from tests.conftest import REPO, SAMPLES
+from imulog.schemas.writer import write_session
+from tests.conftest import REPO, SAMPLES, make_session
 
-DRIVE_FILES = cols.DRIVE_TABLES
+DRIVE_FILES = cols.DRIVE_OUTPUTS
 
 
 @pytest.fixture(scope="module")
@@ -110,6 +111,9 @@ def test_folder_with_bad_files_rerun_and_force(sessions, tmp_path):
             s.file_name for s in DRIVE_FILES
         )
     assert (out / "cal/cal_1/calibration.parquet").is_file()
+    # the printed table names each calibration by its path below the input folder
+    table = {x.split()[0]: x.split()[1] for x in first.output.splitlines() if x.startswith("day")}
+    assert table == {"day1/drive_a": "cal/cal_1.mcap", "day2/drive_b": "cal/cal_2.mcap"}
     before = _mtimes(out)
 
     again = _run("process", str(folder), "-o", str(out), "-j", "1")
@@ -132,7 +136,8 @@ def test_every_output_matches_the_documentation(sessions, tmp_path):
     result = _run("process", str(sessions), "-o", str(out), "-j", "2")
     assert result.exit_code == 0, result.output
     files = sorted(out.rglob("*.parquet"))
-    assert len(files) == 1 + 2 * 4 + 2  # summary, two drives, two calibrations
+    # summary, two drives, two calibration sessions
+    assert len(files) == 1 + 2 * len(cols.DRIVE_OUTPUTS) + 2 * len(cols.CALIBRATION_OUTPUTS)
     for path in files:
         _check_documented(path)
     duckdb = pytest.importorskip("duckdb")
@@ -175,7 +180,10 @@ def test_calibrate_command_and_calibration_files(sessions, tmp_path):
                   str(cal_json), "--method", "paper")  # fmt: skip
     assert result.exit_code == 0, result.output
     row = pq.read_table(out / "summary.parquet").to_pylist()[0]
-    assert row[cols.METHOD] == "paper" and row[cols.CALIBRATION_SOURCE].endswith("cal_1.mcap")
+    # the calibration column names the file given; the notes say where it came from
+    assert row[cols.METHOD] == "paper" and row[cols.CALIBRATION_SOURCE] == str(cal_json)
+    assert f"calibration {cal_json} was estimated from " in row[cols.NOTES]
+    assert "cal_1.mcap" in row[cols.NOTES]
     assert row[cols.BIAS_XYZ[0]] == pytest.approx(cal.bias[0])
     # a drive's own calibration.parquet is a calibration file too
     again = _run("process", str(sessions / "day1"), "-o", str(tmp_path / "o2"), "--calibration",
@@ -192,8 +200,18 @@ def test_no_calibration_says_in_run_and_bad_calibration_fails(sessions, tmp_path
     result = _run("process", str(sessions / "day1"), "-o", str(tmp_path / "o"), "--calibration",
                   str(bad))  # fmt: skip
     assert result.exit_code == 2 and "not an imulog calibration" in result.output
-    result = _run("calibrate", str(sessions / "day1/drive_a.mcap"))
-    assert result.exit_code == 2 and "no complete" in result.output
+    for method in ("six-position", "multiposition"):
+        result = _run("calibrate", str(sessions / "day1/drive_a.mcap"), "--method", method)
+        assert result.exit_code == 2
+        line = _one_line(result)
+        assert "drive_a.mcap: is a drive session (its metadata kind is 'drive'), not a " \
+            "calibration session" in line  # fmt: skip
+    # a calibration session without the holds still says what it lacks
+    held_still = make_session()
+    held_still.metadata.kind = "calibration"
+    write_session(tmp_path / "still.mcap", held_still)
+    result = _run("calibrate", str(tmp_path / "still.mcap"))
+    assert result.exit_code == 2 and "no complete x_up/x_down pair" in _one_line(result)
 
 
 def test_sigkill_half_way_leaves_complete_files_and_next_run_finishes(tmp_path):
@@ -226,3 +244,100 @@ def test_sigkill_half_way_leaves_complete_files_and_next_run_finishes(tmp_path):
         or f"{drives - complete} processed" in result.output
     )
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+
+
+def test_static_intervals_and_repetitions_are_written(sessions, tmp_path):
+    """A drive's static intervals and a calibration session's holds and repetitions, against the
+    simulated scenario: the drive rests 15 s at the start and 8 s at the end; the calibration
+    holds each of the six positions twice."""
+    out = tmp_path / "out"
+    assert _run("process", str(sessions), "-o", str(out), "-j", "1").exit_code == 0
+    intervals = pq.read_table(out / "day1/drive_a/static_intervals.parquet").to_pylist()
+    first, last = intervals[0], intervals[-1]
+    samples = pq.read_table(out / "day1/drive_a/corrected.parquet")
+    assert first[cols.START_INDEX] <= 60 and abs(first[cols.DURATION_S] - 15.0) < 1.5
+    assert last[cols.END_INDEX] >= samples.num_rows - 60 and abs(last[cols.DURATION_S] - 8.0) < 1.5
+    assert all(r[cols.POSITION] is None and r[cols.REPETITION] is None for r in intervals)
+    # the corrected samples marked static are exactly those of the intervals
+    static = np.zeros(samples.num_rows, dtype=bool)
+    for r in intervals:
+        static[r[cols.START_INDEX] : r[cols.END_INDEX]] = True
+    assert np.array_equal(samples[cols.STATIC].to_numpy(zero_copy_only=False), static)
+
+    reps = pq.read_table(out / "cal/cal_1/calibration_repetitions.parquet").to_pylist()
+    assert sorted((r[cols.AXIS], r[cols.REPETITION]) for r in reps) == [
+        (a, k) for a in "xyz" for k in (1, 2)
+    ]
+    g = 9.81  # nominal: an axis reads about +g pointing up and -g pointing down
+    assert all(abs(r[cols.UP_MEAN] - g) < 0.5 and abs(r[cols.DOWN_MEAN] + g) < 0.5 for r in reps)
+    holds = pq.read_table(out / "cal/cal_1/static_intervals.parquet").to_pylist()
+    assert {(r[cols.POSITION], r[cols.REPETITION]) for r in holds} == {
+        (f"{a}_{d}", k) for a in "xyz" for d in ("up", "down") for k in (1, 2)
+    }
+    # a second run finds all three files of the calibration session up to date
+    before = _mtimes(out / "cal")
+    assert _run("process", str(sessions), "-o", str(out), "-j", "1").exit_code == 0
+    assert _mtimes(out / "cal") == before
+
+
+def _one_line(result) -> str:
+    lines = [x for x in result.output.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("imulog: error: "), result.output
+    assert ".tmp" not in lines[0] and ".part" not in lines[0]
+    return lines[0]
+
+
+def test_process_refuses_bad_outputs_and_calibrations(sessions, tmp_path):
+    outfile = tmp_path / "outfile"
+    outfile.write_text("not a folder")
+    for out in (outfile, outfile / "sub"):
+        result = _run("process", str(sessions / "day1"), "-o", str(out))
+        assert result.exit_code == 2
+        assert _one_line(result).startswith(f"imulog: error: {outfile}: is a file, not a folder")
+    assert outfile.read_text() == "not a folder"
+    folder = tmp_path / "some_dir"
+    folder.mkdir()
+    result = _run("process", str(sessions / "day1"), "-o", str(tmp_path / "o"), "--calibration",
+                  str(folder))  # fmt: skip
+    assert result.exit_code == 2
+    assert _one_line(result).startswith(f"imulog: error: {folder}: is a folder, not a calibration")
+    result = _run("process", str(sessions / "day1"), "-o", str(tmp_path / "o"), "--calibration",
+                  str(tmp_path / "nope.json"))  # fmt: skip
+    assert result.exit_code == 2 and "no such calibration file" in _one_line(result)
+    assert not (tmp_path / "o").exists()  # nothing made for a run that cannot start
+
+
+def test_given_calibration_is_not_counted_as_unused(sessions, tmp_path):
+    given = sessions / "cal/cal_1.mcap"
+    result = _run("process", str(sessions), "-o", str(tmp_path / "o"), "--calibration",
+                  str(given))  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "--calibration given: 1 other calibration session(s) in the folder not used" in (
+        result.output
+    )
+    table = [x.split() for x in result.output.splitlines() if x.startswith("day")]
+    assert [row[1] for row in table] == ["cal/cal_1.mcap"] * 2
+    only = tmp_path / "only"
+    only.mkdir()
+    shutil.copy(given, only / "cal.mcap")
+    shutil.copy(sessions / "day1/drive_a.mcap", only / "drive_a.mcap")
+    result = _run("process", str(only), "-o", str(tmp_path / "o2"), "--calibration",
+                  str(only / "cal.mcap"))  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "not used" not in result.output
+
+
+def test_calibrate_output_is_not_overwritten_without_force(sessions, tmp_path):
+    session = sessions / "cal/cal_1.mcap"
+    cal_json = tmp_path / "cal.json"
+    cal_json.write_text("kept")
+    result = _run("calibrate", str(session), "-o", str(cal_json))
+    assert result.exit_code == 2
+    assert _one_line(result) == f"imulog: error: {cal_json}: exists; give --force to replace it"
+    assert cal_json.read_text() == "kept"
+    result = _run("calibrate", str(session), "-o", str(cal_json), "--force")
+    assert result.exit_code == 0, result.output
+    assert Calibration.load_file(cal_json).repetitions.tolist() == [2, 2, 2]
+    # converting a calibration file onto itself is refused even with --force
+    result = _run("calibrate", str(cal_json), "-o", str(cal_json), "--force")
+    assert result.exit_code == 2 and "is the input" in _one_line(result)

@@ -4,6 +4,7 @@ pty for keyboard annotations; stopped by SIGINT/SIGTERM, killed by SIGKILL, or h
 
 from __future__ import annotations
 
+import io
 import os
 import random
 import resource
@@ -16,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from recorder_support import (
+    ThreadedRecording,
     emulator_for,
     imulog_command,
     recording_started,
@@ -25,7 +28,12 @@ from recorder_support import (
     wait_until,
 )
 
+from imulog.cli.main import cli
+from imulog.recorder.emulator import byte_stream, imu_frames
+from imulog.recorder.recording import RecordConfig, Recorder
+from imulog.recorder.status import Console
 from imulog.schemas import topics
+from imulog.schemas.errors import DeviceError
 from imulog.schemas.reader import read_session
 
 REPO = Path(__file__).resolve().parents[1]
@@ -213,5 +221,87 @@ def test_bad_port_is_one_line(tmp_path):
         timeout=30,
     )
     assert proc.returncode == 2
-    assert proc.stderr.strip().count("\n") == 0 and "no-such-tty" in proc.stderr
+    assert (
+        proc.stderr
+        == f"imulog: error: --device {tmp_path / 'no-such-tty'}: cannot open: no such device\n"
+    )
     assert not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("option", ["obd", "gps"])
+def test_bad_reference_port_names_its_option(tmp_path, imu_stream, option):
+    _, emu = imu_stream
+    bad = str(tmp_path / "ttyNOPE")
+    config = RecordConfig(
+        output=tmp_path / "x.mcap", device=emu.address, protocol="imucsv", **{option: bad}
+    )
+    with pytest.raises(DeviceError) as err:
+        Recorder(config).run()
+    assert str(err.value) == f"--{option} {bad}: cannot open: no such device"
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def _raw_bytes_in(path: Path) -> bytes:
+    """The ``/imu/raw_bytes`` payloads of a session file, joined (read without imulog's reader,
+    which needs IMU frames)."""
+    from mcap.reader import make_reader
+
+    from imulog.schemas.cdr import decode_raw_bytes
+
+    with open(path, "rb") as f:
+        msgs = make_reader(f).iter_messages(topics=[topics.RAW_BYTES])
+        return b"".join(decode_raw_bytes(m.data)[2] for _, _, m in msgs)
+
+
+def test_wrong_protocol_warns_once_then_fails_keeping_the_bytes(tmp_path, imu_stream):
+    session, emu = imu_stream
+    out = tmp_path / "wrong.mcap"
+    console = io.StringIO()
+    config = RecordConfig(
+        output=out, device=emu.address, protocol="witmotion", no_frames_warning_s=0.3
+    )
+    rec = ThreadedRecording(config)
+    rec.recorder.console = Console(stream=console)
+    with rec:
+        wait_until(lambda: "wrong --protocol" in console.getvalue(), 10, "the warning")
+        wait_until(lambda: rec.recorder.imu_bytes > 20_000, 10, "more bytes")
+        rec.stop()
+    warnings = [line for line in console.getvalue().splitlines() if "wrong --protocol" in line]
+    assert len(warnings) == 1
+    assert warnings[0].startswith("! no witmotion frames in ") and emu.address in warnings[0]
+    assert isinstance(rec.error, DeviceError)
+    assert str(rec.error).startswith(f"--device {emu.address}: no witmotion frames in ")
+    assert "wrong --protocol or --baud?" in str(rec.error) and str(out) in str(rec.error)
+    raw = _raw_bytes_in(out)  # the file is complete and keeps what came in
+    assert len(raw) >= 20_000 and raw in byte_stream(imu_frames(session, "imucsv"))
+
+
+def test_wrong_protocol_exits_2_with_one_line(tmp_path, imu_stream):
+    _, emu = imu_stream
+    out = tmp_path / "wrong.mcap"
+    proc = subprocess.run(
+        imulog_command("record", "-o", str(out), "--device", emu.address, "--protocol",
+                       "witmotion", "--duration", "1", "--quiet"),
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert proc.stderr.startswith(f"imulog: error: --device {emu.address}: no witmotion frames")
+    assert proc.stderr.count("\n") == 1 and "--baud?" in proc.stderr
+    assert _raw_bytes_in(out)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--baud", "0"], "'--baud': 0 is not in the range x>=1"),
+        (["--gps-baud", "-9600"], "'--gps-baud': -9600 is not in the range x>=1"),
+        (["-o", "drive.dat"], "drive.dat: a session file must end in .mcap"),
+    ],
+)
+def test_bad_record_options_are_one_line(tmp_path, args, message):
+    base = {"-o": str(tmp_path / "x.mcap"), "--device": "/dev/null", "--protocol": "imucsv"}
+    for key, value in zip(args[::2], args[1::2], strict=True):
+        base[key] = value
+    result = CliRunner().invoke(cli, ["record", *[x for kv in base.items() for x in kv]])
+    assert result.exit_code == 2
+    assert result.output.count("\n") == 1 and message in result.output, result.output

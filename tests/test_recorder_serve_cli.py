@@ -64,3 +64,67 @@ def test_record_from_served_imu_obd_and_gps(tmp_path):
     assert len(gps) >= 3 and np.all(gps.speed >= 0) and gps.speed.max() < 40 / 3.6 * 1.01
     odo = recorded.distance[topics.ODOMETER]
     assert len(odo) >= 1 and np.all(odo.resolution == 100.0)
+
+
+# --- the emulator process itself: it ends cleanly, with or without a reader that hangs up --------
+
+SHORT = ["drive", "--static-time", "1", "--distance", "100", "--seed", "3"]
+
+
+def _serve_max(link: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "imulog.cli", "simulate", *SHORT, "--serve", "imucsv",
+           "--speedup", "max", "--link", str(link)]  # fmt: skip
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _read(link: Path, limit: int | None = None) -> bytes:
+    """Read ``link`` as ``imulog record`` does (pyserial) until ``limit`` bytes or the emulator
+    closes the pty."""
+    import serial
+
+    port = serial.serial_for_url(str(link), timeout=0.5)
+    got = bytearray()
+    try:
+        while limit is None or len(got) < limit:
+            try:
+                got += port.read(4096)
+            except serial.SerialException:
+                break  # the emulator closed the pty: the end of the stream
+    finally:
+        port.close()
+    return bytes(got)
+
+
+def _expected_stream() -> bytes:
+    from imulog.recorder.emulator import byte_stream, imu_frames
+
+    session = simulate("drive", static_s=1.0, distance_m=100.0, seed=3)[0].session
+    return byte_stream(imu_frames(session, "imucsv"))
+
+
+def _finished(proc: subprocess.Popen) -> tuple[int, str]:
+    try:
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    return proc.returncode, err
+
+
+def test_serve_at_max_speed_ends_cleanly_also_after_a_reader_hung_up(tmp_path):
+    """Two emulators (started together: each takes a second or two to start): one read to its
+    end; the other's first reader hangs up in the middle, a second reader reads the rest."""
+    whole, hung = tmp_path / "whole", tmp_path / "hung"
+    procs = [_serve_max(whole), _serve_max(hung)]
+    wait_for([whole, hung])
+    got = _read(whole)
+    first = _read(hung, limit=20_000)  # then hang up in the middle of the stream
+    time.sleep(0.3)  # the emulator fills the pty's buffer and notices nobody reads
+    second = _read(hung)  # a new reader gets the rest, and the emulator ends
+    stream = _expected_stream()
+    for proc in procs:
+        code, err = _finished(proc)
+        assert code == 0 and "Traceback" not in err, err
+        assert err.strip().splitlines()[-1].startswith("imulog: serving imucsv")
+    assert got == stream
+    assert stream.startswith(first[:20_000]) and len(second) > 100_000
+    assert stream.endswith(second[-100_000:])

@@ -3,6 +3,8 @@ the emulator's frames and faults."""
 
 from __future__ import annotations
 
+import socket
+
 import numpy as np
 import pytest
 
@@ -23,10 +25,10 @@ from imulog.recorder.emulator import (
     imu_frames,
     parse_speedup,
 )
-from imulog.recorder.ports import port_url
+from imulog.recorder.ports import open_port, port_url
 from imulog.recorder.stamping import Stamper
 from imulog.recorder.status import Snapshot, format_status
-from imulog.schemas.errors import InputError
+from imulog.schemas.errors import DeviceError, InputError
 from imulog.schemas.session import ImuFrames, Session, SessionMetadata
 
 G = 9.81
@@ -262,8 +264,29 @@ def test_faults_are_reproducible_and_do_what_they_say():
 def test_speedup_and_port_urls():
     assert parse_speedup("10x") == 10.0 and parse_speedup("0.5") == 0.5
     assert parse_speedup("max") == float("inf")
-    with pytest.raises(ValueError):
-        parse_speedup("-1x")
+    for bad in ("-1x", "0", "fast", "infx", ""):
+        with pytest.raises(ValueError, match=f"expected e.g. 10x or max, got {bad!r}"):
+            parse_speedup(bad)
     assert port_url("localhost:32078") == "socket://localhost:32078"
     assert port_url("/dev/ttyUSB0") == "/dev/ttyUSB0"
     assert port_url("loop://") == "loop://"
+
+
+def test_port_errors_say_what_is_wrong_once(tmp_path):
+    """pyserial's messages repeat the path and the OS error; the reason is said once."""
+    plain = tmp_path / "notes.txt"
+    plain.write_text("not a tty")
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    listener.close()  # nothing listens there now
+    cases = {
+        str(tmp_path / "ttyNOPE"): "no such device",
+        str(plain): "not a serial port",
+        str(tmp_path): "is a folder, not a serial port",
+        f"127.0.0.1:{port}": "connection refused",
+        "nope://x": "invalid URL, protocol 'nope' not known",
+    }
+    for spec, reason in cases.items():
+        with pytest.raises(DeviceError) as err:
+            open_port(spec, label="--device")
+        assert str(err.value) == f"--device {spec}: cannot open: {reason}"

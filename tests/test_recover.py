@@ -73,3 +73,16 @@ def test_recover_cli_errors_are_one_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith("imulog: error: ") and proc.stderr.count("\n") == 1
     assert str(bad) in proc.stderr
+
+
+def test_recover_output_must_be_a_new_mcap(tmp_path):
+    path, _ = _cut_recording(tmp_path)
+    with pytest.raises(SessionFileError, match=r"copy\.dat: a session file must end in \.mcap"):
+        recover(path, tmp_path / "copy.dat")
+    blocked = tmp_path / "sub"
+    blocked.write_text("a file where the folder should be")
+    with pytest.raises(SessionFileError) as err:
+        recover(path, blocked / "copy.mcap")
+    assert str(err.value).startswith(f"{blocked / 'copy.mcap'}: cannot write: ")
+    assert "\n" not in str(err.value) and ".part" not in str(err.value)
+    assert recovered_path(tmp_path / "x.dat") == tmp_path / "x.recovered.mcap"

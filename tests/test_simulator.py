@@ -312,3 +312,18 @@ def test_too_short_a_distance_is_an_input_error():
         simulate_drive(DriveOptions(speed_kmh=75, distance_m=50))
     with pytest.raises(InputError, match="does not take"):
         simulate("calibration", speed_kmh=40)
+
+
+def test_default_drive_starts_after_the_default_calibration():
+    """A plain ``simulate calibration`` and a plain ``simulate drive`` pair (the drive is dated
+    after the calibration, the day after as in the paper preset); the paper keeps its dates."""
+    cal = simulate("calibration", repetitions=1, hold_s=2.0)[0].session
+    drive = simulate("drive", static_s=5.0, distance_m=200.0)[0].session
+    assert cal.metadata.started_at == "2010-05-10T09:00:00Z"
+    assert drive.metadata.started_at == "2010-05-11T10:00:00Z"
+    assert drive.imu.stamp_ns[0] > cal.imu.stamp_ns[-1]
+    paper = simulate_paper(static_s=5.0, calibration=CalibrationOptions(repetitions=1, hold_s=2.0))
+    assert [s.session.metadata.started_at for s in paper] == [
+        "2010-05-10T09:00:00Z", "2010-05-11T10:00:00Z",
+        "2010-05-11T11:00:00Z", "2010-05-11T12:00:00Z",
+    ]  # fmt: skip

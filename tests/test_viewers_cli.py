@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from imulog.cli.common import EXIT_USER_ERROR
 from imulog.cli.main import cli
 from imulog.schemas.writer import write_session
-from imulog.viewers.spawn import display_available
+from imulog.viewers.spawn import _save_reason, display_available
 from tests.conftest import make_session
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="DISPLAY is Linux's")
@@ -122,5 +122,59 @@ def test_calibration_session_is_not_a_drive(tmp_path: Path) -> None:
     write_session(path, session)
     result = CliRunner().invoke(cli, ["view", str(path), "--save", str(tmp_path / "x.rrd")])
     assert result.exit_code == EXIT_USER_ERROR
-    assert "is a calibration session, not a drive" in one_line_error(result.output)
+    line = one_line_error(result.output)
+    assert "is a calibration session, not a drive session" in line
+    assert "a drive session (.mcap)" in line and f"imulog calibrate {path}" in line
     assert not list(tmp_path.glob("*.rrd"))
+
+
+def test_save_must_be_an_rrd_and_never_replaces_a_session(session_file: Path) -> None:
+    """``--save good.mcap`` once replaced a session with a recording: a name not ending in .rrd
+    is refused, with or without --force, and the session is untouched."""
+    before = session_file.read_bytes()
+    other = session_file.with_name("good.mcap")
+    other.write_bytes(before)
+    for extra in ([], ["--force"]):
+        result = CliRunner().invoke(cli, ["view", str(session_file), "--save", str(other), *extra])
+        assert result.exit_code == EXIT_USER_ERROR
+        line = one_line_error(result.output)
+        assert line.startswith(f"imulog: error: {other}: ") and "ending in .rrd" in line
+    assert other.read_bytes() == before == session_file.read_bytes()
+
+
+def test_save_keeps_an_existing_rrd_unless_forced(session_file: Path, tmp_path: Path) -> None:
+    rrd = tmp_path / "old.rrd"
+    rrd.write_bytes(b"an older recording")
+    result = CliRunner().invoke(cli, ["view", str(session_file), "--save", str(rrd)])
+    assert result.exit_code == EXIT_USER_ERROR
+    assert "exists; give --force to replace it" in one_line_error(result.output)
+    assert rrd.read_bytes() == b"an older recording"
+    result = CliRunner().invoke(cli, ["view", str(session_file), "--save", str(rrd), "--force"])
+    assert result.exit_code == 0, result.output
+    assert rrd.read_bytes()[:4] == b"RRF2"  # rerun's file magic
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_force_needs_save(session_file: Path) -> None:
+    result = CliRunner().invoke(cli, ["view", str(session_file), "--force"])
+    assert result.exit_code == EXIT_USER_ERROR
+    assert "--force applies to --save only" in one_line_error(result.output)
+
+
+@linux_only
+@pytest.mark.skipif(not Path("/sys/kernel").is_dir(), reason="needs sysfs")
+def test_save_where_it_cannot_be_written_names_the_rrd(session_file: Path) -> None:
+    """sysfs refuses new files even to root (the case where rerun's own error named its
+    temporary file): the line names the .rrd asked for."""
+    target = "/sys/kernel/imulog-test.rrd"
+    result = CliRunner().invoke(cli, ["view", str(session_file), "--save", target])
+    assert result.exit_code == EXIT_USER_ERROR
+    line = one_line_error(result.output)
+    assert line.startswith(f"imulog: error: {target}: cannot write (")
+    assert ".tmp" not in line
+
+
+def test_rerun_save_error_names_the_rrd_not_its_temporary() -> None:
+    err = RuntimeError("Failed to create file: Permission denied (os error 13), path: "
+                       "/sys/.a.rrd.30802.tmp")  # fmt: skip
+    assert _save_reason(err) == "Permission denied"

@@ -151,7 +151,7 @@ def load_drive_folder(folder: str | Path) -> DriveData:
 
 def drive_from_session(path: str | Path, calibration: str | Path | None = None,
                        params: Params | None = None) -> DriveData:  # fmt: skip
-    """A raw session processed in memory with the pipeline's default parameters (or ``params``),
+    """A drive session processed in memory with the pipeline's default parameters (or ``params``),
     with ``calibration`` (a calibration session or file) or, without one, the drive's in-run bias.
 
     Raises:
@@ -160,8 +160,9 @@ def drive_from_session(path: str | Path, calibration: str | Path | None = None,
     path = Path(path)
     session: Session = read_session(path)
     if session.metadata.kind == "calibration":
-        raise ViewerError(path, "is a calibration session, not a drive (view a drive; use "
-                          "`imulog calibrate` for this one)")  # fmt: skip
+        raise ViewerError(path, "is a calibration session, not a drive session: `imulog view` "
+                          "shows a drive session (.mcap), a processed drive or a results "
+                          f"folder; run `imulog calibrate {path}` for a calibration session")  # fmt: skip
     params = params or Params()
     cal = load_calibration(calibration, params) if calibration is not None else None
     out = process_drive(session, cal, params, drive_id=path.stem,

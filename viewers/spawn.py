@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import socket
 import sys
 import threading
@@ -29,6 +30,7 @@ SPAWN, SAVE, CONNECT, SERVE_WEB = "spawn", "save", "connect", "serve-web"
 KINDS = (SPAWN, SAVE, CONNECT, SERVE_WEB)
 DEFAULT_GRPC_PORT = 9876
 DEFAULT_WEB_PORT = 9090
+RRD_SUFFIX = ".rrd"
 DEFAULT_URL = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
 #: How long to wait for a viewer to answer on its port (s).
 CONNECT_TIMEOUT_S = 2.0
@@ -39,13 +41,14 @@ class Target:
     """Where a recording goes: ``kind`` is ``spawn`` (a new viewer window, or the one already
     listening on ``grpc_port``), ``save`` (the file ``path``), ``connect`` (the viewer at ``url``)
     or ``serve-web`` (rerun's web viewer on ``web_port``, fed from a gRPC server on
-    ``grpc_port``)."""
+    ``grpc_port``). ``overwrite``: a ``save`` may replace an existing ``.rrd``."""
 
     kind: str = SPAWN
     path: Path | None = None
     url: str = DEFAULT_URL
     grpc_port: int = DEFAULT_GRPC_PORT
     web_port: int = DEFAULT_WEB_PORT
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -54,8 +57,8 @@ class Target:
             raise ValueError("a save target needs a path")
 
     @classmethod
-    def save(cls, path: str | Path) -> Target:
-        return cls(SAVE, path=Path(path))
+    def save(cls, path: str | Path, overwrite: bool = False) -> Target:
+        return cls(SAVE, path=Path(path), overwrite=overwrite)
 
     @classmethod
     def connect(cls, url: str = DEFAULT_URL) -> Target:
@@ -85,17 +88,37 @@ def check(target: Target) -> None:
 
     Raises:
         NoDisplayError: a viewer is to be spawned and there is no display.
-        ViewerError: the folder of the ``.rrd`` does not exist.
+        ViewerError: the file to save is not an ``.rrd``, is a folder, exists (without
+        ``overwrite``), or its folder does not exist or cannot be written.
     """
     if target.kind == SPAWN and not display_available():
         raise NoDisplayError("no display to open the viewer on (neither DISPLAY nor "
                              "WAYLAND_DISPLAY is set)")  # fmt: skip
     if target.kind == SAVE:
         assert target.path is not None
-        if not target.path.parent.is_dir():
-            raise ViewerError(target.path, "its folder does not exist")
-        if target.path.is_dir():
-            raise ViewerError(target.path, "is a folder; give the .rrd file to write")
+        path = target.path
+        if path.is_dir():
+            raise ViewerError(path, "is a folder; give the .rrd file to write")
+        if path.suffix != RRD_SUFFIX:
+            raise ViewerError(path, f"a recording is saved as {RRD_SUFFIX}: give a file name "
+                              f"ending in {RRD_SUFFIX}")  # fmt: skip
+        if not path.parent.is_dir():
+            raise ViewerError(path, "its folder does not exist")
+        if path.exists() and not target.overwrite:
+            raise ViewerError(path, "exists; give --force to replace it")
+        if not os.access(path.parent, os.W_OK | os.X_OK):
+            raise ViewerError(path, f"cannot write (no write permission on {path.parent})")
+
+
+def _save_reason(err: BaseException) -> str:
+    """What rerun's save says is wrong, without the temporary file name it names
+    (``Failed to create file: Permission denied (os error 13), path: /x/.a.rrd.123.tmp``)."""
+    if isinstance(err, OSError) and err.strerror:
+        return err.strerror
+    text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    text = text.split(", path:")[0]
+    text = text.removeprefix("Failed to create file: ")
+    return re.sub(r"\s*\(os error \d+\)", "", text)
 
 
 def _listening(host: str, port: int, timeout_s: float = CONNECT_TIMEOUT_S) -> bool:
@@ -137,12 +160,25 @@ class Output:
         self.target = target
         self.blueprint = blueprint
         self.message = ""
-        self.rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
         self._tmp: Path | None = None
         if target.kind == SAVE:
             assert target.path is not None
-            self._tmp = target.path.with_name(f".{target.path.name}.{os.getpid()}.tmp")
-            self.rec.save(self._tmp, default_blueprint=blueprint)
+            # made here first, so that a folder we may not write to is said in our words (and
+            # with the .rrd's name) before rerun holds any data
+            tmp = target.path.with_name(f".{target.path.name}.{os.getpid()}.tmp")
+            try:
+                tmp.open("wb").close()
+            except OSError as err:
+                raise ViewerError(target.path, f"cannot write ({_save_reason(err)})") from err
+            self._tmp = tmp
+        self.rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
+        if target.kind == SAVE:
+            assert target.path is not None and self._tmp is not None
+            try:
+                self.rec.save(self._tmp, default_blueprint=blueprint)
+            except (RuntimeError, OSError) as err:
+                self.abort()
+                raise ViewerError(target.path, f"cannot write ({_save_reason(err)})") from err
             self.message = f"wrote {target.path} (open it with: rerun {target.path})"
         elif target.kind == SPAWN:
             self._spawn()

@@ -1,4 +1,4 @@
-"""``imulog view PATH``: what PATH is (a processed drive, a results folder, a raw session), its
+"""``imulog view PATH``: what PATH is (a processed drive, a results folder, a drive session), its
 recording, and where it goes."""
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ class Recording:
 
 def recording_for(path: str | Path, calibration: str | Path | None = None) -> Recording:
     """The recording of ``path``: a processed drive folder (``OUT/<drive_id>``), a results folder
-    (``OUT``), or a raw drive session (``.mcap``, processed in memory; with ``calibration`` if
+    (``OUT``), or a drive session (``.mcap``, processed in memory; with ``calibration`` if
     given, else with the drive's in-run bias).
 
     Raises:
@@ -47,12 +47,12 @@ def recording_for(path: str | Path, calibration: str | Path | None = None) -> Re
                          lambda rec: folder.log_folder(rec, results))  # fmt: skip
     elif path.is_dir() and next(path.rglob("*.mcap"), None) is not None:
         raise ViewerError(path, "holds sessions, not results: run `imulog process "
-                          f"{path} -o OUT` and view OUT (or view one .mcap)")  # fmt: skip
+                          f"{path} -o OUT` and view OUT (or view one drive session .mcap)")  # fmt: skip
     elif not path.exists():
         raise ViewerError(path, "no such file or folder")
     else:
         raise ViewerError(path, "not a processed drive (<drive>/integrated.parquet), a results "
-                          "folder (summary.parquet) or a session (.mcap)")  # fmt: skip
+                          "folder (summary.parquet) or a drive session (.mcap)")  # fmt: skip
     return Recording(drive.APPLICATION_ID, data.drive_id, drive_blueprint(data.layout()),
                      lambda rec: drive.log_drive(rec, data))  # fmt: skip
 

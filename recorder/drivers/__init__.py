@@ -55,6 +55,21 @@ def make_parser(name: str, options: str = "") -> Parser:
     """
     if name not in PARSERS:
         raise InputError("protocol", f"unknown protocol {name!r} (known: {', '.join(PARSERS)})")
+    kwargs = parse_options(name, options)
+    try:
+        return PARSERS[name](**kwargs)
+    except TypeError as err:
+        raise InputError(f"{name} options", str(err)) from None
+    except ValueError as err:
+        raise InputError(f"{name} options", str(err)) from None
+
+
+def parse_options(name: str, options: str) -> dict[str, object]:
+    """The keyword arguments of parser ``name`` in ``"key=value;key=value"``.
+
+    Raises:
+        InputError: an unknown option or a value that does not convert.
+    """
     kwargs: dict[str, object] = {}
     for item in (p.strip() for p in options.split(";") if p.strip()):
         key, sep, value = item.partition("=")
@@ -72,12 +87,7 @@ def make_parser(name: str, options: str = "") -> Parser:
         except ValueError:
             reason = f"{key}: {value!r} is not a {typ.__name__}"
             raise InputError(f"{name} options", reason) from None
-    try:
-        return PARSERS[name](**kwargs)
-    except TypeError as err:
-        raise InputError(f"{name} options", str(err)) from None
-    except ValueError as err:
-        raise InputError(f"{name} options", str(err)) from None
+    return kwargs
 
 
 __all__ = [
@@ -97,4 +107,5 @@ __all__ = [
     "encode_vectornav_ymr",
     "encode_witmotion",
     "make_parser",
+    "parse_options",
 ]

@@ -12,6 +12,9 @@ from imulog.schemas.earth import DEFAULT_HEIGHT_M, DEFAULT_LATITUDE_DEG
 
 #: Default start of a calibration session (the drives follow, dated later).
 DEFAULT_STARTED_AT = "2010-05-10T09:00:00Z"
+#: Default start of a drive: the day after the default calibration, as the paper's first drive,
+#: so that a drive and a calibration simulated with the defaults pair (calibration first).
+DEFAULT_DRIVE_STARTED_AT = "2010-05-11T10:00:00Z"
 
 # Random streams (the third element of the seed sequence).
 ACCEL_NOISE, GYRO_NOISE, MAG_NOISE, BIAS_WALK, VIBRATION = 1, 2, 3, 4, 5
@@ -56,6 +59,7 @@ class DriveOptions(Common):
     by ``grade_change_deg`` over the middle third, mounting ``tilt_deg``/``roll_deg``/``yaw_deg``,
     ``stops`` extra stops of ``stop_s`` each, mean ``accel``/``decel`` (m/s^2)."""
 
+    started_at: str = DEFAULT_DRIVE_STARTED_AT
     speed_kmh: float = 40.0
     distance_m: float = 750.0
     static_s: float = 60.0

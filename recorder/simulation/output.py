@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -9,6 +10,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from imulog.recorder.outputs import ensure_folder
 from imulog.recorder.simulation.scenarios import TRUTH_METADATA_KEY, SimulatedSession
 from imulog.schemas.errors import SessionFileError
 
@@ -33,10 +35,10 @@ def write_simulation(sim: SimulatedSession, path: str | Path) -> tuple[Path, Pat
 
     path = Path(path)
     truth = truth_path(path)
+    ensure_folder(path)
     tmp_mcap = path.with_name(f".{path.name}.tmp")
     tmp_truth = truth.with_name(f".{truth.name}.tmp")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         write_session(tmp_mcap, sim.session)
         pq.write_table(
             sim.truth,
@@ -47,11 +49,14 @@ def write_simulation(sim: SimulatedSession, path: str | Path) -> tuple[Path, Pat
         )
         os.replace(tmp_mcap, path)
         os.replace(tmp_truth, truth)
+    except SessionFileError as err:  # names the temporary file
+        raise SessionFileError(path, err.reason) from err
     except OSError as err:
         raise SessionFileError(path, f"cannot write: {err.strerror or err}") from err
     finally:
         for tmp in (tmp_mcap, tmp_truth):
-            tmp.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
     return path, truth
 
 
