@@ -5,8 +5,6 @@ from __future__ import annotations
 import functools
 import sys
 from collections.abc import Callable
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _dist_version
 from typing import Any
 
 import click
@@ -17,14 +15,6 @@ from imulog.schemas.errors import ImulogError
 EXIT_USER_ERROR = 2
 #: Exit code when some inputs of a batch failed and the rest were done.
 EXIT_PARTIAL = 1
-
-
-def version() -> str:
-    """The installed imulog version."""
-    try:
-        return _dist_version("imulog")
-    except PackageNotFoundError:
-        return "0+unknown"
 
 
 def fail(message: str, code: int = EXIT_USER_ERROR) -> None:

@@ -8,8 +8,6 @@ from typing import IO, Any
 
 import click
 
-from imulog.cli.common import version
-
 #: Sub-command modules of ``imulog.cli``; each defines one click command (or group) under the
 #: module's own name (``import_`` for ``imulog import``, as ``import`` is a keyword).
 COMMAND_MODULES = (
@@ -110,6 +108,6 @@ def _commands() -> dict[str, str]:
 
 
 @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(version(), prog_name="imulog")
+@click.version_option(package_name="imulog", prog_name="imulog")
 def cli() -> None:
     """Record, process and view low-cost MEMS IMU drives."""

@@ -12,8 +12,6 @@ import hashlib
 import json
 import os
 from collections.abc import Mapping
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _dist_version
 from pathlib import Path
 
 import pyarrow as pa
@@ -29,14 +27,6 @@ KEY_PARAMETERS = "imulog.parameters"
 KEY_SUMMARY = "imulog.summary"
 KEY_NOTES = "imulog.notes"
 TMP_SUFFIX = ".tmp"
-
-
-def imulog_version() -> str:
-    """The installed imulog version (provenance of every output)."""
-    try:
-        return _dist_version("imulog")
-    except PackageNotFoundError:
-        return "0+unknown"
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
@@ -125,7 +115,7 @@ def write_table(
     tmp = _tmp_path(path)
     try:
         with open(tmp, "wb") as f:
-            pq.write_table(table, f, compression="zstd")
+            pq.write_table(table, f, compression="zstd", **_encodings(table.schema))
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -133,6 +123,17 @@ def write_table(
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise OutputError(path, f"cannot write ({_why(err, tmp, path)})") from err
+
+
+def _encodings(schema: pa.Schema) -> dict[str, object]:
+    """Column encodings: dictionaries for strings only (measured floats are all distinct: trying
+    a dictionary for them costs 5x the write time), byte-stream-split for floats (zstd then
+    compresses them 10-20 % smaller, and faster)."""
+    floats = [f.name for f in schema if pa.types.is_floating(f.type)]
+    strings = [
+        f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)
+    ]
+    return {"use_dictionary": strings or False, "use_byte_stream_split": floats or False}
 
 
 def read_table(path: str | Path) -> pa.Table:

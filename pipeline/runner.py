@@ -20,6 +20,7 @@ import concurrent.futures as cf
 import dataclasses
 import json
 import math
+import os
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -41,17 +42,19 @@ from imulog.pipeline.integrate import METHODS, ZUPT, integrate
 from imulog.pipeline.multiposition import MULTI_POSITION
 from imulog.pipeline.static import (
     StaticParams,
-    detect_static,
     interval_mask,
+    intervals_from_mask,
     phase_mask,
     reference_rest_mask,
     reference_speed_at,
     sample_rate,
+    static_mask,
 )
 from imulog.schemas import topics
 from imulog.schemas.errors import ImulogError
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Session
+from imulog.schemas.version import imulog_version
 
 DRIVE = "drive"
 CALIBRATION_KIND = "calibration"
@@ -59,6 +62,7 @@ CALIBRATION_KIND = "calibration"
 DONE, SKIPPED, FAILED = "done", "skipped", "failed"
 KEY_KIND = "imulog.session_kind"
 KEY_START_NS = "imulog.start_ns"
+KEY_INPUT_STAT = "imulog.input_stat"
 KEY_SENSOR = "imulog.sensor"
 #: ``Params.align`` values: no alignment, levelling only, the full mounting alignment.
 ALIGN_NONE, ALIGN_LEVEL, ALIGN_MOUNT = "none", "level", "mount"
@@ -169,16 +173,16 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     if calibration is None:
         calibration = Calibration.none()
     allowed = phase_mask(imu.stamp_ns, session.events) if params.use_events else None
+    rest = static_mask(imu.specific_force, imu.angular_rate, sample_rate(imu.stamp_ns),
+                       params.static, allowed)  # fmt: skip
     ref_topic = speed_reference(session)
     ref = session.speed[ref_topic] if ref_topic else None
     if ref is not None:
         moving_ok = reference_rest_mask(imu.stamp_ns, ref.stamp_ns, ref.speed, ref.resolution,
                                         params.static)  # fmt: skip
-        unvetoed = detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate,
-                                 params.static, allowed)  # fmt: skip
-        allowed = moving_ok if allowed is None else (allowed & moving_ok)
-    intervals = detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate, params.static,
-                              allowed)  # fmt: skip
+        unvetoed = intervals_from_mask(imu.stamp_ns, imu.specific_force, rest, params.static)
+        rest = rest & moving_ok
+    intervals = intervals_from_mask(imu.stamp_ns, imu.specific_force, rest, params.static)
     static = interval_mask(n, intervals)
     if ref is not None:
         ruled_out = interval_mask(n, unvetoed) & ~static
@@ -295,7 +299,7 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         cols.DISTANCE_ERROR_PERCENT: fig.distance_error_percent,
         cols.MAX_SPEED: fig.max_speed,
         cols.NOTES: "; ".join(notes),
-        cols.VERSION: pio.imulog_version(),
+        cols.VERSION: imulog_version(),
     }
     applied_bias = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.bias)
     applied_sf = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.scale_factor)
@@ -341,7 +345,9 @@ def summary_table(
     """The ``summary`` table from summary rows (as :func:`process_drive` makes them)."""
     rows = list(rows)
     data: dict[str, Any] = {name: [r.get(name) for r in rows] for name in cols.SUMMARY.names}
-    data[cols.STARTED_AT] = pa.array(data[cols.STARTED_AT], type=pa.int64()).cast(cols.TS)
+    data[cols.STARTED_AT] = pa.array(
+        data[cols.STARTED_AT], type=cols.TS
+    )  # no cast: no pyarrow.compute
     return cols.SUMMARY.table(data, metadata)
 
 
@@ -371,6 +377,7 @@ class FileInfo:
     kind: str
     start_ns: int
     sensor: str = ""
+    stat: str = ""  # "size:mtime_ns" of the file when it was hashed
 
 
 def _start_ns(session: Session) -> int:
@@ -384,13 +391,48 @@ def _start_ns(session: Session) -> int:
     return session.start_ns
 
 
+def file_stat(path: str) -> str:
+    """``"size:mtime_ns"`` of a file: what says it is unchanged without hashing it."""
+    st = os.stat(path)
+    return f"{st.st_size}:{st.st_mtime_ns}"
+
+
+def cached_info(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
+    """The :class:`FileInfo` of a session from the provenance of its outputs, when they were made
+    from this very file, unchanged since (same size and modification time: as make and rsync
+    judge it); ``None`` otherwise."""
+    stat = file_stat(path)
+    folder = Path(out_dir) / drive_id
+    for spec in (cols.COMPARISON, cols.CALIBRATION):
+        meta = pio.read_metadata(folder / spec.file_name)
+        if (
+            meta
+            and meta.get(KEY_INPUT_STAT) == stat
+            and meta.get(pio.KEY_INPUT_SHA256)
+            and KEY_KIND in meta
+            and meta.get(KEY_START_NS)
+            and KEY_SENSOR in meta
+        ):
+            return FileInfo(path, drive_id, meta[pio.KEY_INPUT_SHA256], meta[KEY_KIND],
+                            int(meta[KEY_START_NS]), meta[KEY_SENSOR], stat)  # fmt: skip
+    return None
+
+
+def _cached_or_none(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
+    try:
+        return cached_info(path, drive_id, out_dir)
+    except OSError:  # unreadable: inspect_file reports it
+        return None
+
+
 def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
     """Hash a session file and find its kind and start time: from the provenance of its outputs
-    when they are for this very file (no need to read it), else by reading it.
+    when they are for this very file (no need to read it), else by reading its head.
 
     Raises:
         SessionFileError: the file cannot be read as a session.
     """
+    stat = file_stat(path)
     sha = pio.sha256_file(path)
     folder = Path(out_dir) / drive_id
     for spec in (cols.COMPARISON, cols.CALIBRATION):
@@ -403,18 +445,20 @@ def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
             and KEY_SENSOR in meta
         ):
             return FileInfo(path, drive_id, sha, meta[KEY_KIND], int(meta[KEY_START_NS]),
-                            meta[KEY_SENSOR])  # fmt: skip
+                            meta[KEY_SENSOR], stat)  # fmt: skip
     session = read_session(path, head_only=True)  # the kind and start: no need for the rest
     kind = session.metadata.kind or DRIVE
-    return FileInfo(path, drive_id, sha, kind, _start_ns(session), session.metadata.sensor or "")
+    return FileInfo(path, drive_id, sha, kind, _start_ns(session), session.metadata.sensor or "",
+                    stat)  # fmt: skip
 
 
 def _provenance(
     info: FileInfo, parameters: str, extra: dict[str, str] | None = None
 ) -> dict[str, str]:
     return {pio.KEY_INPUT_FILE: info.path, pio.KEY_INPUT_SHA256: info.sha256,
-            pio.KEY_PARAMETERS: parameters, pio.KEY_VERSION: pio.imulog_version(),
+            pio.KEY_PARAMETERS: parameters, pio.KEY_VERSION: imulog_version(),
             KEY_KIND: info.kind, KEY_START_NS: str(info.start_ns), KEY_SENSOR: info.sensor,
+            KEY_INPUT_STAT: info.stat,
             **(extra or {})}  # fmt: skip
 
 
@@ -427,7 +471,7 @@ def _up_to_date(
         meta = pio.read_metadata(folder / spec.file_name)
         if (meta is None or meta.get(pio.KEY_INPUT_SHA256) != info.sha256
                 or meta.get(pio.KEY_PARAMETERS) != parameters
-                or meta.get(pio.KEY_VERSION) != pio.imulog_version()):  # fmt: skip
+                or meta.get(pio.KEY_VERSION) != imulog_version()):  # fmt: skip
             return None
     return meta
 
@@ -697,7 +741,13 @@ def process_folder(
 
     # 1. what is each file?
     infos: list[FileInfo] = []
-    jobs = [((p, i), (p, i, str(out))) for p, i in found]
+    jobs = []
+    for p, i in found:  # unchanged files are known from their outputs; the rest are hashed
+        known = None if force else _cached_or_none(p, i, str(out))
+        if known is not None:
+            infos.append(known)
+        else:
+            jobs.append(((p, i), (p, i, str(out))))
     for k, ((path, drive_id), info, err) in enumerate(_run(executor, inspect_file, jobs), 1):
         if err is not None:
             res = FileResult(path, drive_id, "unknown", FAILED, _reason(err, path))
@@ -760,7 +810,7 @@ def process_folder(
     summary = summary_table(rows)
     summary_path = out / "summary.parquet"
     pio.write_table(summary_path, summary, {
-        pio.KEY_VERSION: pio.imulog_version(),
+        pio.KEY_VERSION: imulog_version(),
         pio.KEY_PARAMETERS: pio.parameters_json(params.to_dict()),
     })  # fmt: skip
     results.sort(key=lambda r: r.drive_id)

@@ -172,6 +172,17 @@ def detect_static(
     """
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     mask = static_mask(specific_force, angular_rate, sample_rate(stamp_ns), params, allowed)
+    return intervals_from_mask(stamp_ns, specific_force, mask, params)
+
+
+def intervals_from_mask(
+    stamp_ns: np.ndarray,
+    specific_force: np.ndarray,
+    mask: np.ndarray,
+    params: StaticParams = StaticParams(),  # noqa: B008 - frozen dataclass
+) -> pa.Table:
+    """The ``static_intervals`` table of the runs of ``mask`` (n,) bool (from
+    :func:`static_mask`) that last at least ``params.min_duration_s``."""
     start, end = runs(mask)
     if len(start):
         long_enough = (stamp_ns[end - 1] - stamp_ns[start]) / 1e9 >= params.min_duration_s

@@ -33,8 +33,6 @@ import tomllib
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from decimal import Decimal
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _dist_version
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +52,7 @@ from imulog.schemas.session import (
     SessionMetadata,
     SpeedReadings,
 )
+from imulog.schemas.version import imulog_version
 
 #: Optional ``format`` marker of a mapping file.
 MAPPING_FORMAT = "imulog.csv-mapping/1"
@@ -699,13 +698,6 @@ def match_stamps(
 
 
 # ---- the session ---------------------------------------------------------------------------------
-def _version() -> str:
-    try:
-        return _dist_version("imulog")
-    except PackageNotFoundError:
-        return "0+unknown"
-
-
 def _iso(ns: int) -> str:
     dt = datetime.fromtimestamp(ns // 1_000_000_000, tz=UTC)
     return dt.strftime("%Y-%m-%dT%H:%M:%S") + f".{(ns % 1_000_000_000) // 1_000_000:03d}Z"
@@ -800,7 +792,7 @@ def import_mapping(mapping: Mapping) -> Session:
             s.get("started_at")
             or (_iso(int(imu.stamp_ns[0])) if mapping.accel.time.utc_known else "")
         ),
-        imulog_version=_version(),
+        imulog_version=imulog_version(),
         notes="; ".join(text),
         extra={
             k: str(v)

@@ -42,6 +42,7 @@ from imulog.recorder.status import Console, Snapshot, format_status, format_summ
 from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError, ImulogError, InputError, SessionFileError
 from imulog.schemas.session import SessionMetadata
+from imulog.schemas.version import imulog_version
 from imulog.schemas.writer import SessionWriter
 
 #: Default baud rate per protocol (the devices' factory settings; ignored by TCP and ptys).
@@ -283,7 +284,6 @@ class Recorder:
 
     # -- setup ------------------------------------------------------------------------------------
     def _metadata(self) -> SessionMetadata:
-        from imulog.cli.common import version  # the installed version, not the source tree's
 
         meta = self.config.metadata
         meta.kind = "calibration" if self.guide else meta.kind or "drive"
@@ -294,7 +294,7 @@ class Recorder:
         meta.started_at = (
             datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
         )
-        meta.imulog_version = version()
+        meta.imulog_version = imulog_version()
         meta.extra.setdefault("device", self.config.device)
         return meta
 

@@ -13,8 +13,6 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _dist_version
 
 import numpy as np
 import pyarrow as pa
@@ -34,6 +32,7 @@ from imulog.schemas import topics
 from imulog.schemas.earth import gravity
 from imulog.schemas.errors import InputError
 from imulog.schemas.session import Events, ImuFrames, MagFrames, Session, SessionMetadata
+from imulog.schemas.version import imulog_version
 
 #: Schema metadata key of the truth table holding the parameters (JSON).
 TRUTH_METADATA_KEY = b"imulog.truth"
@@ -73,13 +72,6 @@ def _start_ns(started_at: str) -> int:
 def _iso(start_ns: int) -> str:
     when = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=start_ns // 1000)
     return when.strftime("%Y-%m-%dT%H:%M:%S.%fZ" if when.microsecond else "%Y-%m-%dT%H:%M:%SZ")
-
-
-def _version() -> str:
-    try:
-        return _dist_version("imulog")
-    except PackageNotFoundError:
-        return "0+unknown"
 
 
 def _check_common(opts: Common) -> None:
@@ -205,7 +197,7 @@ def _assemble(
         latitude_deg=float(opts.latitude_deg),
         height_m=float(opts.height_m),
         started_at=_iso(start_ns),
-        imulog_version=_version(),
+        imulog_version=imulog_version(),
         notes=notes,
     )
     session = Session(
