@@ -25,6 +25,7 @@ def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
 
     read = best_of(sizes.repeats, lambda: read_session(path))
     s = read_session(path)
+    hours = s.duration_s / 3600  # the session's own length: figures are per hour of data
     imu, n = s.imu, len(s.imu)
     cal = Calibration.none()
     g = float(gravity(s.metadata.latitude_deg or 56.95, s.metadata.height_m or 0.0))

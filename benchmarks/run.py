@@ -155,6 +155,7 @@ def bench_read(path: Path, hours: float, sizes: Sizes, work: Path) -> list[Resul
     from imulog.schemas import read_session
 
     session = read_session(path)
+    hours = session.duration_s / 3600  # the session's own length: figures are per hour of data
     n_msgs = len(session.imu) + len(session.mag)
     ours = best_of(sizes.repeats, lambda: read_session(path))
     t0 = time.perf_counter()
@@ -167,7 +168,9 @@ def bench_read(path: Path, hours: float, sizes: Sizes, work: Path) -> list[Resul
     sec = "session read"
     per_h = 1.0 / hours
     return [
-        Result(sec, f"messages ({hours:g} h, {path.stat().st_size / 1e6:.1f} MB)", n_msgs, "msgs"),
+        Result(
+            sec, f"messages ({hours:.2f} h, {path.stat().st_size / 1e6:.1f} MB)", n_msgs, "msgs"
+        ),
         Result(
             sec, "imulog read_session, per hour", ours * per_h, "s", "< 0.25 s", ours * per_h < 0.25
         ),

@@ -10,6 +10,7 @@ also the reference the fast path is tested against.
 
 from __future__ import annotations
 
+import mmap
 import struct
 import zlib
 from collections.abc import Iterable
@@ -46,6 +47,8 @@ _MSG_PREFIX_DTYPE = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("
                      ("log_time", "<u8"), ("publish_time", "<u8")]  # fmt: skip
 #: Decompressed bytes gathered before a block of chunks is decoded (bounds memory on long files).
 _BLOCK_BYTES = 8 * 1024 * 1024
+#: Bytes of the mapped file walked before their pages are given back.
+_RELEASE_BYTES = 16 * 1024 * 1024
 _FIXED_TOPICS = {topics.IMU: cdr.imu_dtype, topics.MAG: cdr.mag_dtype}
 _EXPECTED_TYPES = {
     t: (topics.TOPIC_TYPES[t], topics.TOPIC_TYPES[t].replace("/msg/", "/")) for t in _FIXED_TOPICS
@@ -153,21 +156,27 @@ class _SessionReader:
     def read(self, f: BinaryIO, size: int) -> None:
         if f.read(len(MAGIC)) != MAGIC:
             raise SessionFileError(self.path, "not an MCAP file (bad magic bytes)")
-        pos = len(MAGIC)
+        # Mapped, not read: no copy of each record; pages already decoded are handed back to
+        # the OS as the walk goes on, so a long file does not stay resident.
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            self._walk_file(mm, size)
+
+    def _walk_file(self, mm: mmap.mmap, size: int) -> None:
+        pos, released = len(MAGIC), 0
         pending: tuple[bytes, dict[int, np.ndarray]] | None = None
+        header = struct.Struct("<BQ")
         while True:
-            head = f.read(9)
-            if len(head) == 0:
+            if pos == size:
                 self._lost(pos, size, "no footer: the recording did not finish")
                 break
-            if len(head) < 9:
+            if pos + 9 > size:
                 self._lost(pos, size, "incomplete record header")
                 break
-            opcode, length = head[0], int.from_bytes(head[1:], "little")
+            opcode, length = header.unpack_from(mm, pos)
             if length > size - pos - 9:
                 self._lost(pos, size, "incomplete record (the chunk in progress when it stopped)")
                 break
-            body = f.read(length)
+            body = mm[pos + 9 : pos + 9 + length]
             if opcode != _OP_MESSAGE_INDEX and pending is not None:
                 self._add_chunk(*pending)
                 pending = None
@@ -183,8 +192,7 @@ class _SessionReader:
                 entries = np.frombuffer(body, dtype="<i8", offset=6).reshape(-1, 2)
                 pending[1][channel_id] = entries[:, 1]
             elif opcode == _OP_DATA_END:
-                f.seek(size - len(MAGIC))
-                if f.read(len(MAGIC)) != MAGIC:
+                if mm[size - len(MAGIC) : size] != MAGIC:
                     self.loss = ReadLoss(
                         size, 0, self.chunks, "summary or footer cut off; data complete"
                     )
@@ -192,6 +200,10 @@ class _SessionReader:
             else:
                 self._top_level(opcode, memoryview(body))
             pos += 9 + length
+            if pos - released >= _RELEASE_BYTES:
+                end = pos - pos % mmap.PAGESIZE
+                mm.madvise(mmap.MADV_DONTNEED, released, end - released)
+                released = end
         if pending is not None:  # cut inside its message indexes: find the messages by walking
             self._add_chunk(pending[0], {})
         self._decode_block()
