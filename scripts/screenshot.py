@@ -66,7 +66,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="imulog-screenshot-") as tmp:
         results = Path(tmp) / "out"
-        report = process_folder(args.samples.resolve(), results)
+        simulated = Path(tmp) / "in"  # the simulated paper sessions only, not samples/real/
+        simulated.mkdir()
+        for session in sorted(args.samples.resolve().glob("*.mcap")):
+            (simulated / session.name).symlink_to(session)
+        report = process_folder(simulated, results)
         if report.failed:
             print(f"error: {report.failed[0].path}: {report.failed[0].reason}", file=sys.stderr)
             return 1
