@@ -11,8 +11,9 @@ import contextlib
 import hashlib
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import BinaryIO
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -74,8 +75,9 @@ def ensure_folder(folder: str | Path) -> None:
         raise OutputError(folder, f"cannot create the folder ({_why(err)})") from err
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename).
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
+    """Call ``write(f)`` on a temporary file in ``path``'s folder, sync it, then rename it to
+    ``path``: readers see the old file or the whole new one, never a part.
 
     Raises:
         OutputError: ``path`` cannot be written (the message names ``path``, not the temporary).
@@ -85,7 +87,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     tmp = _tmp_path(path)
     try:
         with open(tmp, "wb") as f:
-            f.write(data)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -93,6 +95,11 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise OutputError(path, f"cannot write ({_why(err, tmp, path)})") from err
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
+    atomic_write(path, lambda f: f.write(data))
 
 
 def write_table(
@@ -104,25 +111,15 @@ def write_table(
     Raises:
         OutputError: ``path`` cannot be written (the message names ``path``, not the temporary).
     """
-    path = Path(path)
     if metadata:
         merged = {
             **(table.schema.metadata or {}),
             **{k.encode(): v.encode() for k, v in metadata.items()},
         }
         table = table.replace_schema_metadata(merged)
-    ensure_folder(path.parent)
-    tmp = _tmp_path(path)
-    try:
-        with open(tmp, "wb") as f:
-            pq.write_table(table, f, compression="zstd", **_encodings(table.schema))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise OutputError(path, f"cannot write ({_why(err, tmp, path)})") from err
+    atomic_write(
+        path, lambda f: pq.write_table(table, f, compression="zstd", **_encodings(table.schema))
+    )
 
 
 def _encodings(schema: pa.Schema) -> dict[str, object]:
