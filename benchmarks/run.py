@@ -261,6 +261,11 @@ def main(argv: list[str] | None = None) -> None:
     results += bench_pipeline(data, sizes, work)
     results += bench_recorder(data, sizes, work)
     print_table(results)
+    if args.quick:
+        print(
+            "\n--quick: sizes too small for the targets (start-up costs dominate); run "
+            "python -m benchmarks to judge them."
+        )
     if args.json:
         args.json.write_text(json.dumps([dataclasses.asdict(r) for r in results], indent=1))
     shutil.rmtree(work, ignore_errors=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO
@@ -227,64 +228,67 @@ class SessionWriter:
         self.close()
 
 
+def _rows_bytes(rows: np.ndarray) -> list[bytes]:
+    """The CDR payload of each row of a structured array from :mod:`imulog.schemas.cdr`."""
+    blob, size = rows.tobytes(), rows.dtype.itemsize
+    return [blob[i * size : (i + 1) * size] for i in range(len(rows))]
+
+
+def _payloads(session: Session) -> Iterator[tuple[str, np.ndarray, np.ndarray, list[bytes]]]:
+    """``(topic, stamp_ns, log_ns, CDR payloads)`` of every topic of ``session`` that has data;
+    IMU and magnetometer frames encoded in bulk."""
+    imu, mag = session.imu, session.mag
+    rows = cdr.encode_imu(imu.stamp_ns, imu.specific_force, imu.angular_rate, _FRAME_ID)
+    yield topics.IMU, imu.stamp_ns, imu.log_ns, _rows_bytes(rows)
+    if len(mag):
+        rows = cdr.encode_mag(mag.stamp_ns, mag.magnetic_field, _FRAME_ID)
+        yield topics.MAG, mag.stamp_ns, mag.log_ns, _rows_bytes(rows)
+    readings = [(t, r, r.speed) for t, r in session.speed.items()]
+    readings += [(t, r, r.distance) for t, r in session.distance.items()]
+    for topic, r, values in readings:
+        columns = zip(
+            r.stamp_ns.tolist(), values.tolist(), r.resolution.tolist(), r.source, strict=True
+        )
+        yield (
+            topic,
+            r.stamp_ns,
+            r.log_ns,
+            [cdr.encode_reading(s, "", v, q, str(src)) for s, v, q, src in columns],
+        )
+    ev = session.events
+    columns = zip(ev.stamp_ns.tolist(), ev.kind, ev.label, ev.text, strict=True)
+    yield (
+        topics.EVENTS,
+        ev.stamp_ns,
+        ev.log_ns,
+        [cdr.encode_event(s, "", k, lab, t) for s, k, lab, t in columns],
+    )
+    raw = session.raw_bytes
+    columns = zip(raw.stamp_ns.tolist(), raw.port, raw.data, strict=True)
+    yield (
+        topics.RAW_BYTES,
+        raw.stamp_ns,
+        raw.log_ns,
+        [cdr.encode_raw_bytes(s, "", p, d) for s, p, d in columns],
+    )
+
+
 def write_session(path: str | Path, session: Session, chunk_seconds: float | None = 1.0) -> None:
     """Write a whole in-memory ``Session`` to ``path``, all topics merged in log-time order.
 
     Raises:
         SessionFileError: the file cannot be written.
     """
-    # Every message as (log_ns, stamp_ns, topic, payload bytes); the fixed-size ones encoded in bulk.
-    log_parts, stamp_parts, topic_parts, payloads = [], [], [], []
-
-    def add_bulk(topic: str, stamp: np.ndarray, log: np.ndarray, rows: np.ndarray) -> None:
-        blob = rows.tobytes()
-        size = rows.dtype.itemsize
-        log_parts.append(log)
-        stamp_parts.append(stamp)
-        topic_parts.append(np.full(len(stamp), topic, dtype=object))
-        payloads.extend(blob[i * size : (i + 1) * size] for i in range(len(stamp)))
-
-    def add_each(topic: str, stamp: np.ndarray, log: np.ndarray, data: list[bytes]) -> None:
-        log_parts.append(log)
-        stamp_parts.append(stamp)
-        topic_parts.append(np.full(len(stamp), topic, dtype=object))
-        payloads.extend(data)
-
-    imu, mag = session.imu, session.mag
-    add_bulk(
-        topics.IMU,
-        imu.stamp_ns,
-        imu.log_ns,
-        cdr.encode_imu(imu.stamp_ns, imu.specific_force, imu.angular_rate, _FRAME_ID),
+    parts = [p for p in _payloads(session) if len(p[1])]
+    topic_of = np.concatenate(
+        [np.full(len(stamp), k) for k, (_t, stamp, _l, _d) in enumerate(parts)]
     )
-    if len(mag):
-        add_bulk(
-            topics.MAG,
-            mag.stamp_ns,
-            mag.log_ns,
-            cdr.encode_mag(mag.stamp_ns, mag.magnetic_field, _FRAME_ID),
-        )
-    for topic, r in list(session.speed.items()) + list(session.distance.items()):
-        values = r.speed if topic in session.speed else r.distance
-        data = [cdr.encode_reading(int(s), "", float(v), float(q), str(src))
-                for s, v, q, src in zip(r.stamp_ns, values, r.resolution, r.source, strict=True)]  # fmt: skip
-        add_each(topic, r.stamp_ns, r.log_ns, data)
-    ev = session.events
-    add_each(topics.EVENTS, ev.stamp_ns, ev.log_ns,
-             [cdr.encode_event(int(s), "", k, lab, t)
-              for s, k, lab, t in zip(ev.stamp_ns, ev.kind, ev.label, ev.text, strict=True)])  # fmt: skip
-    raw = session.raw_bytes
-    add_each(topics.RAW_BYTES, raw.stamp_ns, raw.log_ns,
-             [cdr.encode_raw_bytes(int(s), "", p, d)
-              for s, p, d in zip(raw.stamp_ns, raw.port, raw.data, strict=True)])  # fmt: skip
-
-    log_all = np.concatenate(log_parts)
-    stamp_all = np.concatenate(stamp_parts).tolist()
-    topic_all = np.concatenate(topic_parts)
+    stamp_all = np.concatenate([stamp for _t, stamp, _l, _d in parts]).tolist()
+    log_all = np.concatenate([log for _t, _s, log, _d in parts])
+    payloads = [d for _t, _s, _l, data in parts for d in data]
     order = np.argsort(log_all, kind="stable").tolist()
-    log_list = log_all.tolist()
+    log_list, topic_list = log_all.tolist(), topic_of.tolist()
     with SessionWriter(path, session.metadata, chunk_seconds=chunk_seconds) as writer:
-        channel = {t: writer._channel(t) for t in dict.fromkeys(topic_all.tolist())}
-        add = writer._add
+        channel = [writer._channel(topic) for topic, _s, _l, _d in parts]
         for i in order:
-            add(channel[topic_all[i]], stamp_all[i], log_list[i], payloads[i])
+            writer._add(channel[topic_list[i]], stamp_all[i], log_list[i], payloads[i])
