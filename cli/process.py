@@ -14,14 +14,12 @@ import click
 from imulog.cli.common import EXIT_PARTIAL, reports_errors
 from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import IN_RUN
+from imulog.pipeline.drive import ALIGN_CHOICES, ALIGN_LEVEL, Params
 from imulog.pipeline.integrate import METHODS, ZUPT
 from imulog.pipeline.runner import (
-    ALIGN_CHOICES,
-    ALIGN_LEVEL,
     FAILED,
     SKIPPED,
     FileResult,
-    Params,
     RunReport,
     process_folder,
 )

@@ -1,13 +1,13 @@
 """The batch runner: a folder of sessions to Parquet, in parallel, skipping what is up to date.
 
-:func:`process_drive` composes the stages for one drive in memory (no I/O). :func:`process_folder`
-finds every ``*.mcap`` below a folder, estimates each calibration session, pairs each drive with the
-latest calibration of its sensor recorded before it (:func:`pair_calibration`; or the one given),
-and runs the drives on any
-``concurrent.futures.Executor`` (a ``ProcessPoolExecutor`` locally; a Dask ``client.get_executor()``
-works the same, since every job is a top-level function of picklable arguments). Each output is
-written atomically, with provenance in its key-value metadata (input SHA-256, parameters as JSON,
-imulog version); a drive whose outputs all carry the current provenance is skipped.
+:func:`process_folder` finds every ``*.mcap`` below a folder, estimates each calibration session,
+pairs each drive with the latest calibration of its sensor recorded before it
+(:func:`pair_calibration`; or the one given), and runs the drives through
+:func:`imulog.pipeline.drive.process_drive` on any ``concurrent.futures.Executor`` (a
+``ProcessPoolExecutor`` locally; a Dask ``client.get_executor()`` works the same, since every job
+is a top-level function of picklable arguments). Each output is written atomically, with
+provenance in its key-value metadata (input SHA-256, size and mtime, parameters as JSON, imulog
+version); a drive whose outputs all carry the current provenance is skipped.
 
 Layout: ``OUT/<drive_id>/{calibration,static_intervals,corrected,integrated,comparison}.parquet``
 for a drive, ``OUT/<calibration_id>/{calibration_repetitions,static_intervals,calibration}.parquet``
@@ -27,30 +27,14 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow as pa
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline import parquet_io as pio
-from imulog.pipeline.alignment import SPEED_PREFERENCE, estimate_alignment
-from imulog.pipeline.calibration import IN_RUN, Calibration
-from imulog.pipeline.compare import compare, figures
-from imulog.pipeline.correct import NONE, apply_calibration, correct
+from imulog.pipeline.calibration import Calibration
+from imulog.pipeline.drive import Params, process_drive, summary_table
 from imulog.pipeline.errors import CalibrationError, JobError, PipelineError
-from imulog.pipeline.estimate import calibrate_session, site_gravity
-from imulog.pipeline.integrate import METHODS, ZUPT, integrate
-from imulog.pipeline.multiposition import MULTI_POSITION
-from imulog.pipeline.static import (
-    StaticParams,
-    interval_mask,
-    intervals_from_mask,
-    phase_mask,
-    reference_rest_mask,
-    reference_speed_at,
-    sample_rate,
-    static_mask,
-)
-from imulog.schemas import topics
+from imulog.pipeline.estimate import calibrate_session
 from imulog.schemas.errors import ImulogError
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Session
@@ -64,291 +48,6 @@ KEY_KIND = "imulog.session_kind"
 KEY_START_NS = "imulog.start_ns"
 KEY_INPUT_STAT = "imulog.input_stat"
 KEY_SENSOR = "imulog.sensor"
-#: ``Params.align`` values: no alignment, levelling only, the full mounting alignment.
-ALIGN_NONE, ALIGN_LEVEL, ALIGN_MOUNT = "none", "level", "mount"
-ALIGN_CHOICES = (ALIGN_NONE, ALIGN_LEVEL, ALIGN_MOUNT)
-#: With ``align="level"``, a note suggests ``mount`` when the sensor looks turned by more (deg).
-MOUNT_HINT_YAW_DEG = 5.0
-
-
-@dataclass(frozen=True)
-class Params:
-    """Processing parameters (all of them go into the outputs' provenance).
-
-    ``method``: ``zupt`` or ``paper``; ``align``: ``none``, ``level`` (level the sensor with the
-    gravity of the first static interval; the default, and the paper's set-up of a sensor fixed
-    along the car) or ``mount`` (the full sensor-to-vehicle rotation of
-    :mod:`imulog.pipeline.alignment`, for a sensor turned in the car); ``True`` / ``False`` are
-    taken as ``level`` / ``none``; ``use_matrix``: apply the full 3x3 calibration instead of
-    per-axis bias and SF (a multi-position calibration always uses its matrix);
-    ``use_events``: let ``phase`` events restrict where a drive may be static; ``static``: the
-    static-interval detector's settings.
-    """
-
-    method: str = ZUPT
-    align: str = ALIGN_LEVEL
-    use_matrix: bool = False
-    use_events: bool = True
-    static: StaticParams = field(default_factory=StaticParams)
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if isinstance(self.align, bool | np.bool_):  # the former --align/--no-align flag
-            object.__setattr__(self, "align", ALIGN_LEVEL if self.align else ALIGN_NONE)
-        if self.align not in ALIGN_CHOICES:
-            raise ValueError(f"align must be one of {ALIGN_CHOICES}, got {self.align!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-# ---- one drive, in memory ------------------------------------------------------------------------
-@dataclass
-class DriveOutputs:
-    """The tables of one drive (``cols.DRIVE_OUTPUTS``), its summary row (column -> value) and
-    notes."""
-
-    tables: dict[str, pa.Table]
-    summary: dict[str, Any]
-    notes: list[str]
-
-
-def reference_interval(static_intervals: pa.Table, n: int) -> np.ndarray:
-    """Bool (n,): the first static interval (the static initialisation), or nothing."""
-    mask = np.zeros(n, dtype=bool)
-    if static_intervals.num_rows:
-        mask[
-            static_intervals[cols.START_INDEX][0].as_py() : static_intervals[cols.END_INDEX][
-                0
-            ].as_py()
-        ] = True
-    return mask
-
-
-def speed_reference(session: Session) -> str | None:
-    """The speed topic to trust for rest, start speed and forward direction: the car's own (OBD /
-    CAN), then the operator's speedometer, then GPS (it lags); ``None`` without readings."""
-    return next((t for t in SPEED_PREFERENCE if t in session.speed and len(session.speed[t])),
-                None)  # fmt: skip
-
-
-def _span(stamp_ns: np.ndarray, mask: np.ndarray, start_ns: int) -> str:
-    """The runs of ``mask`` as ``a-b s`` (since ``start_ns``), at most three of them."""
-    padded = np.concatenate(([False], mask, [False])).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    parts = [f"{(stamp_ns[a] - start_ns) / 1e9:.1f}-{(stamp_ns[b - 1] - start_ns) / 1e9:.1f} s"
-             for a, b in zip(edges[0::2], edges[1::2], strict=True)]  # fmt: skip
-    return ", ".join(parts[:3]) + (f" and {len(parts) - 3} more" if len(parts) > 3 else "")
-
-
-def process_drive(session: Session, calibration: Calibration | None, params: Params = Params(),  # noqa: B008
-                  drive_id: str = "", source_sha256: str = "",
-                  notes: list[str] | None = None) -> DriveOutputs:  # fmt: skip
-    """Every stage for one drive: static intervals, correction, integration, comparison.
-
-    ``calibration`` ``None`` means none is available: the in-run bias of the drive's first static
-    interval is all that is removed (and a note says so). ``notes``: what the caller knows about
-    the drive (e.g. why no calibration was paired), put first among the drive's notes.
-
-    Static intervals: the detector's, restricted to the ``static`` phases when the session marks
-    phases, and to where the speed reference (:func:`speed_reference`) does not say the car moves.
-    A drive that does not start at rest starts its integration from that reference's speed at the
-    first sample when there is one (``initial_speed``), else from 0.
-
-    Raises:
-        PipelineError: the session has too few IMU samples.
-    """
-    where = drive_id or str(session.path or "drive")
-    imu = session.imu
-    n = len(imu)
-    if n < 2:
-        raise PipelineError(where, f"only {n} IMU sample(s)")
-    notes = list(notes or [])
-    if session.loss is not None:
-        notes.append(session.loss.describe())
-    g, gnotes = site_gravity(session.metadata.latitude_deg, session.metadata.height_m)
-    notes += gnotes
-    uncalibrated = calibration is None
-    if calibration is None:
-        calibration = Calibration.none()
-    allowed = phase_mask(imu.stamp_ns, session.events) if params.use_events else None
-    rest = static_mask(imu.specific_force, imu.angular_rate, sample_rate(imu.stamp_ns),
-                       params.static, allowed)  # fmt: skip
-    ref_topic = speed_reference(session)
-    ref = session.speed[ref_topic] if ref_topic else None
-    if ref is not None:
-        moving_ok = reference_rest_mask(imu.stamp_ns, ref.stamp_ns, ref.speed, ref.resolution,
-                                        params.static)  # fmt: skip
-        unvetoed = intervals_from_mask(imu.stamp_ns, imu.specific_force, rest, params.static)
-        rest = rest & moving_ok
-    intervals = intervals_from_mask(imu.stamp_ns, imu.specific_force, rest, params.static)
-    static = interval_mask(n, intervals)
-    if ref is not None:
-        ruled_out = interval_mask(n, unvetoed) & ~static
-        # a note for a would-be stop, not for the few samples a reading trims off a stop's edge
-        if ruled_out.sum() >= params.static.min_duration_s * sample_rate(imu.stamp_ns):
-            notes.append(f"{ref_topic} reads above {params.static.max_rest_speed:g} m/s where the "
-                         f"IMU looked static ({_span(imu.stamp_ns, ruled_out, session.start_ns)})"
-                         f": not taken as rest")  # fmt: skip
-    reference = reference_interval(intervals, n)
-    first_rest_ns = intervals[cols.START_NS][0].as_py() if intervals.num_rows else None
-    starts_at_rest = first_rest_ns is not None and (
-        first_rest_ns - int(imu.stamp_ns[0]) <= params.static.window_s * 1e9
-    )
-    if uncalibrated:
-        notes.append("no calibration: in-run bias from the drive's first static interval only "
-                     "(scale factor not corrected)" if intervals.num_rows else
-                     "no calibration and no static interval: no bias removed")  # fmt: skip
-    if not intervals.num_rows:
-        notes.append(
-            "no static interval found: no alignment, no in-run bias"
-            + (", no zero-velocity update" if params.method == ZUPT else "")
-        )
-    elif not starts_at_rest:
-        notes.append(
-            f"drive does not start at rest: first static interval at "
-            f"{(intervals[cols.START_NS][0].as_py() - session.start_ns) / 1e9:.1f} s"
-        )
-    initial_speed, initial_source = 0.0, "rest"
-    if not starts_at_rest:
-        v0 = math.nan
-        if ref is not None:
-            v0 = float(reference_speed_at(imu.stamp_ns[:1], ref.stamp_ns, ref.speed,
-                                          params.static.reference_gap_s)[0])  # fmt: skip
-        if np.isfinite(v0):
-            initial_speed, initial_source = v0, str(ref_topic)
-            notes.append(f"integration starts from {ref_topic} at the first sample, "
-                         f"{v0:.2f} m/s ({v0 * 3.6:.1f} km/h)")  # fmt: skip
-        else:
-            initial_source = "assumed"
-            notes.append("integration starts from 0 m/s, assumed: the drive does not start at "
-                         "rest and no speed reference reads at its first sample")  # fmt: skip
-    use_matrix = params.use_matrix
-    if calibration.method == MULTI_POSITION and calibration.has_matrix and not use_matrix:
-        use_matrix = True
-        notes.append("multi-position calibration: its full 3x3 model applied")
-    if use_matrix and not calibration.has_matrix and calibration.method != IN_RUN:
-        notes.append("calibration has no 3x3 matrix: per-axis correction applied")
-    rotation, align_method, yaw, tilt = None, ALIGN_NONE, math.nan, math.nan
-    if params.align == ALIGN_MOUNT:
-        alignment, why = _mount(session, calibration, use_matrix, static, ref_topic)
-        if alignment is not None:
-            rotation, align_method = alignment.rotation, alignment.method
-            yaw, tilt = alignment.yaw_deg, alignment.tilt_deg
-            notes.append(f"mounting alignment ({alignment.method}): roll {alignment.roll_deg:.1f}, "
-                         f"pitch {alignment.pitch_deg:.1f}, yaw {alignment.yaw_deg:.1f}, tilt "
-                         f"{alignment.tilt_deg:.1f} deg")  # fmt: skip
-            notes += alignment.notes
-        elif intervals.num_rows:
-            notes.append(f"no mounting alignment ({why}): levelled only")
-    elif params.align == ALIGN_LEVEL and static.any():
-        # levelling leaves the heading alone: say so when the sensor looks turned in the car
-        alignment, _ = _mount(session, calibration, use_matrix, static, ref_topic)
-        if alignment is not None and abs(alignment.yaw_deg) > MOUNT_HINT_YAW_DEG:
-            notes.append(f"the car's forward axis looks {alignment.yaw_deg:.0f} deg from the "
-                         f"sensor's x ({alignment.method}): levelling does not turn it; try "
-                         f"--align mount")  # fmt: skip
-    corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
-                   calibration, g, use_matrix=use_matrix, align=params.align != ALIGN_NONE,
-                   rotation=rotation)  # fmt: skip
-    aligned = params.align != ALIGN_NONE and np.isfinite(corr.roll_deg)
-    if aligned and rotation is None:
-        align_method = ALIGN_LEVEL
-        tilt = float(np.degrees(np.arccos(np.clip(corr.rotation[2, 2], -1.0, 1.0))))
-    acc = corr.table[cols.ACC[0]].to_numpy()
-    integ = integrate(imu.stamp_ns, acc, static, params.method,
-                      initial_speed if initial_source not in ("rest", "assumed") else None)  # fmt: skip
-    velocity = integ[cols.VELOCITY].to_numpy()
-    distance = integ[cols.DISTANCE].to_numpy()
-    speeds = {t: session.speed[t] for t in session.speed_topics()}
-    odo = {t: d for t, d in session.distance.items() if len(d)}
-    comp = compare(imu.stamp_ns, velocity, distance, speeds, odo)
-    fig = figures(comp, velocity, distance)
-    if topics.ODOMETER not in odo or not np.isfinite(fig.odometer_delta):
-        notes.append("fewer than two odometer readings: no distance error")
-    duration = session.duration_s
-    summary: dict[str, Any] = {
-        cols.DRIVE_ID: drive_id,
-        cols.SOURCE_FILE: str(session.path or ""),
-        cols.SOURCE_SHA256: source_sha256,
-        cols.STARTED_AT: session.start_ns,
-        cols.DURATION_S: duration,
-        cols.SAMPLES: n,
-        cols.RATE_HZ: (n - 1) / duration if duration > 0 else math.nan,
-        cols.CALIBRATION_SOURCE: calibration.source,
-        cols.CORRECTION: corr.kind,
-        cols.ALIGNED: bool(aligned),
-        cols.ALIGN_METHOD: align_method,
-        cols.ALIGN_ROLL: corr.roll_deg,
-        cols.ALIGN_PITCH: corr.pitch_deg,
-        cols.ALIGN_YAW: yaw,
-        cols.ALIGN_TILT: tilt,
-        cols.METHOD: params.method,
-        cols.INITIAL_SPEED: initial_speed,
-        cols.INITIAL_SPEED_SOURCE: initial_source,
-        cols.STATIC_COUNT: intervals.num_rows,
-        cols.STATIC_S: float(np.sum(intervals[cols.DURATION_S].to_numpy()))
-        if intervals.num_rows
-        else 0.0,
-        cols.DISTANCE: fig.distance,
-        cols.ODOMETER_DELTA: fig.odometer_delta,
-        cols.ODOMETER_RESOLUTION: fig.odometer_resolution,
-        cols.DISTANCE_OVER_ODOMETER: fig.distance_over_odometer,
-        cols.DISTANCE_ERROR: fig.distance_error,
-        cols.DISTANCE_ERROR_PERCENT: fig.distance_error_percent,
-        cols.MAX_SPEED: fig.max_speed,
-        cols.NOTES: "; ".join(notes),
-        cols.VERSION: imulog_version(),
-    }
-    applied_bias = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.bias)
-    applied_sf = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.scale_factor)
-    if corr.kind == "matrix":
-        applied_bias = calibration.matrix_bias
-        applied_sf = np.diag(calibration.matrix) - 1
-    for i in range(3):
-        summary[cols.BIAS_XYZ[i]] = float(applied_bias[i])
-        summary[cols.SF_XYZ[i]] = float(applied_sf[i])
-        summary[cols.IN_RUN_XYZ[i]] = float(corr.in_run_bias[i])
-    for topic, name in cols.RMSE_COLUMNS:
-        summary[name] = fig.rmse.get(topic, math.nan)
-    tables = {
-        cols.CALIBRATION.name: calibration.to_table(corr.in_run_bias),
-        cols.STATIC_INTERVALS.name: intervals,
-        cols.CORRECTED.name: corr.table,
-        cols.INTEGRATED.name: integ,
-        cols.COMPARISON.name: comp,
-    }
-    return DriveOutputs(tables, summary, notes)
-
-
-def _mount(session: Session, calibration: Calibration, use_matrix: bool, static: np.ndarray,
-           topic: str | None) -> tuple[Any, str]:  # fmt: skip
-    """The mounting alignment of a drive from its calibrated specific force and its static
-    samples, with ``topic`` as the speed reference; ``(None, why)`` when it cannot be found."""
-    if not static.any():
-        return None, "no static interval"
-    imu = session.imu
-    f, _ = apply_calibration(imu.specific_force, calibration, use_matrix)
-    ref = session.speed[topic] if topic else None
-    try:
-        return estimate_alignment(imu.stamp_ns, f, imu.angular_rate, static,
-                                  ref.stamp_ns if ref else None, ref.speed if ref else None,
-                                  topic or ""), ""  # fmt: skip
-    except ValueError as err:
-        return None, str(err)
-
-
-def summary_table(
-    rows: Iterable[dict[str, Any]], metadata: dict[str, str] | None = None
-) -> pa.Table:
-    """The ``summary`` table from summary rows (as :func:`process_drive` makes them)."""
-    rows = list(rows)
-    data: dict[str, Any] = {name: [r.get(name) for r in rows] for name in cols.SUMMARY.names}
-    data[cols.STARTED_AT] = pa.array(
-        data[cols.STARTED_AT], type=cols.TS
-    )  # no cast: no pyarrow.compute
-    return cols.SUMMARY.table(data, metadata)
 
 
 # ---- files and jobs ------------------------------------------------------------------------------

@@ -24,7 +24,8 @@ import rerun as rr
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline import parquet_io as pio
-from imulog.pipeline.runner import Params, load_calibration, process_drive
+from imulog.pipeline.drive import Params, process_drive
+from imulog.pipeline.runner import load_calibration
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Events, ImuFrames, Session
 from imulog.viewers import entities as ent
