@@ -10,9 +10,11 @@ also the reference the fast path is tested against.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import mmap
 import struct
 import zlib
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
@@ -126,6 +128,10 @@ def _string_map(buf: memoryview, pos: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
+class _CorruptChunkError(Exception):
+    """A chunk that cannot be used; its message is the reason (becomes ``ReadLoss.reason``)."""
+
+
 @dataclass
 class _Fixed:
     """Gathered message records of one fixed-layout channel."""
@@ -151,6 +157,9 @@ class _SessionReader:
         self.loss: ReadLoss | None = None
         self.decompressor = zstandard.ZstdDecompressor()
         self.head_only = False  # stop after the first chunk with IMU frames
+        self.group_chunks = 256  # chunks unpacked together on the worker thread (measured best)
+        self.size = 0
+        self.corrupt = False  # a corrupt chunk was met: the rest of the file is not used
 
     # -- top level --------------------------------------------------------------------------
     def read(self, f: BinaryIO, size: int) -> None:
@@ -162,51 +171,94 @@ class _SessionReader:
             self._walk_file(mm, size)
 
     def _walk_file(self, mm: mmap.mmap, size: int) -> None:
+        """Walk the records; chunks are decompressed and checked in groups on a worker thread
+        (zstd and CRC32 release the GIL) while this thread walks on, then decoded in file order."""
         pos, released = len(MAGIC), 0
-        pending: tuple[bytes, dict[int, np.ndarray]] | None = None
+        group: list[tuple[int, bytes, dict[int, np.ndarray]]] = []  # (offset, chunk body, index)
+        in_index = False  # the last records read were a chunk and its message indexes
         header = struct.Struct("<BQ")
-        while True:
-            if pos == size:
-                self._lost(pos, size, "no footer: the recording did not finish")
-                break
-            if pos + 9 > size:
-                self._lost(pos, size, "incomplete record header")
-                break
-            opcode, length = header.unpack_from(mm, pos)
-            if length > size - pos - 9:
-                self._lost(pos, size, "incomplete record (the chunk in progress when it stopped)")
-                break
-            body = mm[pos + 9 : pos + 9 + length]
-            if opcode != _OP_MESSAGE_INDEX and pending is not None:
-                self._add_chunk(*pending)
-                pending = None
-                if self.head_only and self._has_imu():
-                    return
-            if opcode == _OP_CHUNK:
-                records = self._decompress(memoryview(body), pos)
-                if records is None:
+        with cf.ThreadPoolExecutor(max_workers=1) as worker:
+            queued: deque[tuple[list, cf.Future]] = deque()
+            while True:
+                if pos == size:
+                    self._lost(pos, size, "no footer: the recording did not finish")
                     break
-                pending = (records, {})
-            elif opcode == _OP_MESSAGE_INDEX and pending is not None:
-                (channel_id,) = struct.unpack_from("<H", body, 0)
-                entries = np.frombuffer(body, dtype="<i8", offset=6).reshape(-1, 2)
-                pending[1][channel_id] = entries[:, 1]
-            elif opcode == _OP_DATA_END:
-                if mm[size - len(MAGIC) : size] != MAGIC:
-                    self.loss = ReadLoss(
-                        size, 0, self.chunks, "summary or footer cut off; data complete"
+                if pos + 9 > size:
+                    self._lost(pos, size, "incomplete record header")
+                    break
+                opcode, length = header.unpack_from(mm, pos)
+                if length > size - pos - 9:
+                    self._lost(
+                        pos, size, "incomplete record (the chunk in progress when it stopped)"
                     )
-                break
-            else:
-                self._top_level(opcode, memoryview(body))
-            pos += 9 + length
-            if pos - released >= _RELEASE_BYTES:
-                end = pos - pos % mmap.PAGESIZE
-                mm.madvise(mmap.MADV_DONTNEED, released, end - released)
-                released = end
-        if pending is not None:  # cut inside its message indexes: find the messages by walking
-            self._add_chunk(pending[0], {})
+                    break
+                body = mm[pos + 9 : pos + 9 + length]
+                if opcode != _OP_MESSAGE_INDEX:
+                    in_index = False
+                    if len(group) >= self.group_chunks:
+                        queued.append(
+                            (group, worker.submit(self._unpack_group, [g[1] for g in group]))
+                        )
+                        group = []
+                        if len(queued) > 1 and not self._take(*queued.popleft()):
+                            break
+                        if self.head_only and self._has_imu():
+                            return
+                if opcode == _OP_CHUNK:
+                    group.append((pos, body, {}))
+                    in_index = True
+                elif opcode == _OP_MESSAGE_INDEX and in_index:
+                    (channel_id,) = struct.unpack_from("<H", body, 0)
+                    entries = np.frombuffer(body, dtype="<i8", offset=6).reshape(-1, 2)
+                    group[-1][2][channel_id] = entries[:, 1]
+                elif opcode == _OP_DATA_END:
+                    in_index = False
+                    if mm[size - len(MAGIC) : size] != MAGIC:
+                        self.loss = ReadLoss(size, 0, 0, "summary or footer cut off; data complete")
+                    break
+                elif opcode != _OP_MESSAGE_INDEX:
+                    self._top_level(opcode, memoryview(body))
+                pos += 9 + length
+                if pos - released >= _RELEASE_BYTES:
+                    end = pos - pos % mmap.PAGESIZE
+                    mm.madvise(mmap.MADV_DONTNEED, released, end - released)
+                    released = end
+            if (
+                in_index and group
+            ):  # cut inside the last chunk's indexes: find its messages by walking
+                group[-1] = (group[-1][0], group[-1][1], {})
+            if group:
+                queued.append((group, worker.submit(self._unpack_group, [g[1] for g in group])))
+            while queued:
+                self._take(*queued.popleft())
+        if self.loss is not None and not self.corrupt:
+            self.loss.complete_chunks = self.chunks  # the walk's loss, counted now all are taken
         self._decode_block()
+
+    def _unpack_group(self, bodies: list[bytes]) -> list[bytes | str]:
+        """Decompressed and CRC-checked records of each chunk body, or why it is corrupt (runs on
+        the worker thread)."""
+        out: list[bytes | str] = []
+        for body in bodies:
+            try:
+                out.append(self._unpack_chunk(memoryview(body)))
+            except _CorruptChunkError as err:
+                out.append(str(err))
+        return out
+
+    def _take(self, group: list[tuple[int, bytes, dict[int, np.ndarray]]], done: cf.Future) -> bool:
+        """Queue the unpacked chunks of ``group`` for decoding, in file order; at a corrupt chunk
+        record the loss there and return False: nothing after it is used."""
+        for (pos, _body, index), records in zip(group, done.result(), strict=True):
+            if self.corrupt:
+                return False
+            if isinstance(records, str):
+                self.corrupt = True
+                self.loss = ReadLoss(pos, self.size - pos, self.chunks, records)
+                return False
+            self.chunks += 1
+            self._add_chunk(records, index)
+        return True
 
     def _has_imu(self) -> bool:
         """Decode what is queued; True once some IMU frames are decoded (for ``head_only``)."""
@@ -218,7 +270,12 @@ class _SessionReader:
             offset=pos, lost_bytes=size - pos, complete_chunks=self.chunks, reason=reason
         )
 
-    def _decompress(self, body: memoryview, pos: int) -> bytes | None:
+    def _unpack_chunk(self, body: memoryview) -> bytes:
+        """The records of a chunk record's body, decompressed and checked against its CRC.
+
+        Raises:
+            _CorruptChunkError: the data does not decompress or does not match its size or CRC.
+        """
         _start, _end, usize, crc = struct.unpack_from("<QQQI", body, 0)
         compression, p = _string(body, 28)
         (clen,) = struct.unpack_from("<Q", body, p)
@@ -233,14 +290,11 @@ class _SessionReader:
 
                 records = lz4.frame.decompress(bytes(data))
             else:
-                raise SessionFileError(self.path, f"unsupported chunk compression {compression!r}")
-        except zstandard.ZstdError:
-            self._lost(pos, pos, "corrupt chunk (zstd)")
-            return None
+                raise _CorruptChunkError(f"unsupported chunk compression {compression!r}")
+        except zstandard.ZstdError as err:
+            raise _CorruptChunkError("corrupt chunk (zstd)") from err
         if len(records) != usize or (crc and zlib.crc32(records) != crc):
-            self._lost(pos, pos, "corrupt chunk (CRC mismatch)")
-            return None
-        self.chunks += 1
+            raise _CorruptChunkError("corrupt chunk (CRC mismatch)")
         return records
 
     def _top_level(self, opcode: int, body: memoryview) -> None:
@@ -425,16 +479,21 @@ def _concat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: Any) -> np.n
     return np.concatenate(parts) if parts else np.zeros(shape, dtype=dtype)
 
 
-def read_session(path: str | Path, *, raw_bytes: bool = False, head_only: bool = False) -> Session:
+def read_session(
+    path: str | Path, *, raw_bytes: bool = False, head_only: bool = False, require_imu: bool = True
+) -> Session:
     """Read a session file into per-topic arrays (see :mod:`imulog.schemas.session`).
 
     A truncated file (a recorder killed mid-write) is read up to its last complete chunk and
     ``session.loss`` says what was lost. ``raw_bytes`` also decodes ``/imu/raw_bytes``.
     ``head_only`` reads only up to the first chunk with IMU frames: the metadata and the start,
-    cheaply (``loss`` then says nothing about the rest of the file).
+    cheaply (``loss`` then says nothing about the rest of the file). Without ``require_imu`` a
+    file with no ``/imu/data_raw`` frames (a recording made with the wrong ``--protocol`` keeps
+    only its raw bytes) reads as a session with no IMU frames.
 
     Raises:
-        SessionFileError: the file is missing, empty, not MCAP, or has no ``/imu/data_raw`` frames.
+        SessionFileError: the file is missing, empty, not MCAP, or (with ``require_imu``) has no
+            ``/imu/data_raw`` frames.
     """
     path = Path(path)
     try:
@@ -448,17 +507,19 @@ def read_session(path: str | Path, *, raw_bytes: bool = False, head_only: bool =
         reader = _SessionReader(path)
         reader.channels_by_topic = {}
         reader.head_only = head_only
+        reader.group_chunks = 1 if head_only else reader.group_chunks
+        reader.size = size
         try:
             reader.read(f, size)
         except (struct.error, UnicodeDecodeError, ValueError, IndexError) as err:
             raise SessionFileError(path, f"malformed MCAP record ({err})") from err
-    return _assemble(reader, raw_bytes)
+    return _assemble(reader, raw_bytes, require_imu)
 
 
-def _assemble(reader: _SessionReader, raw_bytes: bool) -> Session:
+def _assemble(reader: _SessionReader, raw_bytes: bool, require_imu: bool = True) -> Session:
     path = reader.path
     imu_channels = [c for c in reader.channels.values() if c.topic == topics.IMU]
-    if not imu_channels:
+    if not imu_channels and require_imu:
         extra = "" if reader.chunks else " and no complete chunk"
         raise SessionFileError(path, f"no {topics.IMU} topic{extra} (not an imulog session?)")
     imu_f = reader.fixed[topics.IMU]
@@ -466,7 +527,7 @@ def _assemble(reader: _SessionReader, raw_bytes: bool) -> Session:
         _concat(imu_f.stamp, (0,), np.int64), _concat(imu_f.log, (0,), np.int64),
         _concat(imu_f.a, (0, 3), np.float64), _concat(imu_f.b, (0, 3), np.float64),
     )  # fmt: skip
-    if len(stamp) == 0:
+    if len(stamp) == 0 and require_imu:
         raise SessionFileError(
             path,
             f"no {topics.IMU} messages" + (f" ({reader.loss.describe()})" if reader.loss else ""),
