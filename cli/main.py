@@ -11,7 +11,8 @@ import click
 #: Sub-command modules of ``imulog.cli``; each defines one click command (or group) under the
 #: module's own name (``import_`` for ``imulog import``, as ``import`` is a keyword).
 COMMAND_MODULES = (
-    "info", "simulate", "process", "calibrate", "record", "recover", "view", "import_",
+    "info", "simulate", "process", "calibrate", "record", "recover", "reparse", "view",
+    "import_",
 )  # fmt: skip
 
 

@@ -90,7 +90,7 @@ class RecordConfig:
     duration_s: float | None = None
     keyboard_fd: int | None = None
     flush_interval_s: float = 0.5
-    raw_batch_s: float = 0.1
+    raw_batch_s: float = 0.1  # 0: one /imu/raw_bytes block per read (reparse then is exact)
     fsync: bool = True
     queue_size: int = 20000
     status_interval_s: float = 0.5
@@ -592,11 +592,11 @@ class Recorder:
 
     def _raw_bytes(self, chunk: Chunk) -> None:
         entry = self._raw.get(chunk.port)
-        if entry is None:
-            self._raw[chunk.port] = (chunk.host_ns, bytearray(chunk.data))
-            return
+        if entry is None:  # a block's stamp is its first read's host time
+            entry = self._raw[chunk.port] = (chunk.host_ns, bytearray())
         first_ns, buf = entry
         buf += chunk.data
+        # raw_batch_s=0: one block per read, so imulog reparse sees each read's own host time.
         if chunk.host_ns - first_ns >= self.config.raw_batch_s * 1e9 or len(buf) >= 65536:
             self._flush_raw(chunk.port)
 

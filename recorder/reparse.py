@@ -1,0 +1,218 @@
+"""``imulog reparse``: read a session's ``/imu/raw_bytes`` again with a (fixed, or other) parser.
+
+The recorder keeps the untouched byte stream of each port, so a parser bug can be fixed and old
+drives re-read, and a recording made with the wrong ``--protocol`` (which keeps only raw bytes)
+can be rescued. :func:`reparse_session` feeds the blocks of the IMU port, in order, to a fresh
+parser with each block's stamp (its host receive time) as the host time, and stamps the samples
+as the recorder does (:class:`~imulog.recorder.stamping.Stamper`, same options); a disconnect
+gap of the port in ``/events`` starts a new parser, as the recorder does when the port is back.
+Every other topic (speeds, distances, events, raw bytes) and the metadata are kept; the metadata
+gets the new ``protocol`` and a note.
+
+The recorder batches the reads of a port into blocks of ``raw_batch_s``, so a block's stamp is
+the host time of its first read: the samples completed by later reads of a block get that time.
+Sample values are exactly what the parser makes of the bytes; stamps equal the recorded ones only
+where blocks are single reads (``raw_batch_s=0``) or the stamps come from a device clock that
+does not depend on the host time of each read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from imulog.recorder.outputs import check_output, write_atomically
+from imulog.recorder.recording import make_parser
+from imulog.recorder.stamping import Stamper
+from imulog.schemas import topics
+from imulog.schemas.errors import InputError, SessionFileError
+from imulog.schemas.reader import read_session
+from imulog.schemas.session import ImuFrames, MagFrames, Session
+from imulog.schemas.version import imulog_version
+from imulog.schemas.writer import write_session
+
+
+@dataclass
+class ReparseResult:
+    """What :func:`reparse_session` made of the raw bytes of ``port``."""
+
+    port: str
+    protocol: str
+    blocks: int
+    bytes: int
+    frames: int  # IMU frames (samples with specific force)
+    mag_frames: int
+    incomplete: int  # samples without specific force (not written to /imu/data_raw)
+    stats: dict[str, int] = field(default_factory=dict)  # parser counters, summed
+    replaced: int = 0  # IMU frames the input held
+    output: Path | None = None
+
+    def describe(self) -> str:
+        where = f"wrote {self.output}: " if self.output else ""
+        return (
+            f"{where}{self.frames} IMU frames and {self.mag_frames} magnetometer frames from "
+            f"{self.bytes} bytes of {self.port} ({self.protocol}; the input had {self.replaced} "
+            f"IMU frames); rejected {self.stats.get('rejected_frames', 0)}, checksum errors "
+            f"{self.stats.get('checksum_errors', 0)}, skipped {self.stats.get('skipped_bytes', 0)} "
+            "bytes"
+        )
+
+
+def imu_port(session: Session, port: str | None = None) -> str:
+    """The port whose raw bytes are the IMU's: ``port`` if given, else the recorded ``device``
+    (metadata), else the only port.
+
+    Raises:
+        InputError: ``port`` is not in the file, or several ports and none is known as the IMU's.
+    """
+    ports = list(dict.fromkeys(session.raw_bytes.port.tolist()))
+    if port is not None:
+        if port not in ports:
+            raise InputError("--port", f"no raw bytes from {port!r} (ports: {', '.join(ports)})")
+        return port
+    device = session.metadata.extra.get("device")
+    if device in ports:
+        return str(device)
+    if len(ports) == 1:
+        return ports[0]
+    raise InputError("--port", f"several ports ({', '.join(ports)}): say which is the IMU's")
+
+
+def _disconnects(session: Session, port: str) -> list[int]:
+    """Stamps (ns) at which ``port`` was lost (the recorder's ``gap``/``disconnect`` events)."""
+    ev = session.events
+    return sorted(
+        int(stamp)
+        for stamp, kind, label, text in zip(ev.stamp_ns, ev.kind, ev.label, ev.text, strict=True)
+        if kind == "gap" and label == "disconnect" and f"port={port} " in f"{text} "
+    )
+
+
+def reparse_session(
+    session: Session,
+    protocol: str,
+    parser_options: dict[str, Any] | None = None,
+    *,
+    port: str | None = None,
+    device_clock: bool = False,
+) -> tuple[Session, ReparseResult]:
+    """``session`` with its IMU and magnetometer frames parsed again from its raw bytes.
+
+    ``rate_hz`` for the stamper is the session's nominal rate (metadata), as when recording.
+
+    Raises:
+        SessionFileError: the session has no raw bytes (names its file).
+        InputError: the port is unknown or ambiguous, bad parser options, or not one frame of
+            ``protocol`` in the port's bytes.
+    """
+    raw = session.raw_bytes
+    if len(raw) == 0:
+        raise SessionFileError(
+            session.path or "session", f"no {topics.RAW_BYTES} messages: nothing to re-read"
+        )
+    name = imu_port(session, port)
+    options = dict(parser_options or {})
+    parser = make_parser(protocol, options)
+    retired: list[Any] = []
+    stamper = Stamper(session.metadata.rate_hz, device_clock=device_clock)
+    gaps = _disconnects(session, name)
+    mine = np.flatnonzero(raw.port == name)  # blocks are sorted by stamp
+    stamps: list[int] = []
+    samples: list[Any] = []
+    n_bytes = 0
+    for i in mine.tolist():
+        host_ns, data = int(raw.stamp_ns[i]), raw.data[i]
+        if gaps and host_ns > gaps[0]:  # the port came back: a new stream, a new parser
+            while gaps and host_ns > gaps[0]:
+                gaps.pop(0)
+            retired.append(parser.stats)
+            parser = make_parser(protocol, options)
+        n_bytes += len(data)
+        batch = parser.feed(data, host_ns)
+        stamps.extend(stamper.stamp_batch(batch))
+        samples.extend(batch)
+    stats: dict[str, int] = {}
+    for st in [*retired, parser.stats]:
+        for key, value in vars(st).items():
+            stats[key] = stats.get(key, 0) + int(value)
+    if not samples:
+        raise InputError(
+            "--protocol",
+            f"no {protocol} frames in {n_bytes} bytes from {name}: wrong --protocol"
+            + (" or --columns?" if protocol == "csv" else "?"),
+        )
+    imu = [(s, st) for s, st in zip(samples, stamps, strict=True) if s.specific_force is not None]
+    mag = [(s, st) for s, st in zip(samples, stamps, strict=True) if s.magnetic_field is not None]
+    new_imu = ImuFrames(
+        np.array([st for _, st in imu], dtype=np.int64).reshape(-1),
+        np.array([s.specific_force for s, _ in imu], dtype=np.float64).reshape(-1, 3),
+        np.array(
+            [s.angular_rate if s.angular_rate is not None else (np.nan,) * 3 for s, _ in imu],
+            dtype=np.float64,
+        ).reshape(-1, 3),
+        np.array([s.host_ns for s, _ in imu], dtype=np.int64).reshape(-1),
+    )
+    new_mag = MagFrames(
+        np.array([st for _, st in mag], dtype=np.int64).reshape(-1),
+        np.array([s.magnetic_field for s, _ in mag], dtype=np.float64).reshape(-1, 3),
+        np.array([s.host_ns for s, _ in mag], dtype=np.int64).reshape(-1),
+    )
+    old = session.metadata
+    note = f"reparsed from {topics.RAW_BYTES} of {name} as {protocol} by imulog {imulog_version()}"
+    if old.protocol and old.protocol != protocol:
+        note += f" (recorded as {old.protocol})"
+    metadata = replace(
+        old,
+        protocol=protocol,
+        sensor=old.sensor if old.sensor and old.sensor != old.protocol else protocol,
+        notes=f"{old.notes}; {note}" if old.notes else note,
+        extra=dict(old.extra),
+    )
+    result = ReparseResult(
+        port=name,
+        protocol=protocol,
+        blocks=len(mine),
+        bytes=n_bytes,
+        frames=len(imu),
+        mag_frames=len(mag),
+        incomplete=len(samples) - len(imu),
+        stats=stats,
+        replaced=len(session.imu),
+    )
+    return replace(session, metadata=metadata, imu=new_imu, mag=new_mag, loss=None), result
+
+
+def reparse(
+    path: str | Path,
+    output: str | Path,
+    protocol: str,
+    parser_options: dict[str, Any] | None = None,
+    *,
+    port: str | None = None,
+    device_clock: bool = False,
+    force: bool = False,
+) -> ReparseResult:
+    """Read ``path`` with its raw bytes, :func:`reparse_session` it, write the result to ``output``.
+
+    Raises:
+        SessionFileError: ``path`` cannot be read or has no raw bytes; ``output`` is ``path``,
+            does not end in ``.mcap``, exists (without ``force``) or cannot be written.
+        InputError: see :func:`reparse_session`.
+    """
+    source, out = Path(path), Path(output)
+    if out.exists() and out.resolve() == source.resolve():
+        raise SessionFileError(out, "the output must not overwrite the input")
+    check_output(out, force=force)
+    session = read_session(source, raw_bytes=True, require_imu=False)
+    new, result = reparse_session(
+        session, protocol, parser_options, port=port, device_clock=device_clock
+    )
+    write_atomically(out, lambda tmp: write_session(tmp, new))
+    result.output = out
+    return result
+
+
+__all__ = ["ReparseResult", "imu_port", "reparse", "reparse_session"]
