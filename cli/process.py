@@ -23,6 +23,7 @@ from imulog.pipeline.runner import (
     RunReport,
     process_folder,
 )
+from imulog.schemas.reader import unpack_on_thread
 
 _PHASES = {"inspect": "reading", "calibrate": "calibrating", "process": "processing"}
 
@@ -160,7 +161,9 @@ def process(folder: Path, output: Path, calibration_file: Path | None, method: s
     if jobs > 1:
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["imulog.pipeline.runner"])  # workers start with it imported
-        executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+        # One worker per core: the reader's unpacking thread would only compete there.
+        executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                                          initializer=unpack_on_thread, initargs=(False,))  # fmt: skip
     try:
         report = process_folder(folder, output, params, calibration=calibration_file,
                                 executor=executor, force=force, progress=progress)  # fmt: skip

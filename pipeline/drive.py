@@ -215,11 +215,14 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         elif intervals.num_rows:
             notes.append(f"no mounting alignment ({why}): levelled only")
     elif params.align == ALIGN_LEVEL and static.any():
-        # levelling leaves the heading alone: say so when the sensor looks turned in the car
-        alignment, _ = _mount(session, calibration, use_matrix, static, ref_topic)
-        if alignment is not None and abs(alignment.yaw_deg) > MOUNT_HINT_YAW_DEG:
-            notes.append(f"the car's forward axis looks {alignment.yaw_deg:.0f} deg from the "
-                         f"sensor's x ({alignment.method}): levelling does not turn it; try "
+        # Levelling leaves the heading alone: say so when the sensor looks turned in the car.
+        # The principal direction is enough for that (and cheap); its sign is open, so the
+        # angle is folded into 0-90 deg.
+        alignment, _ = _mount(session, calibration, use_matrix, static, None)
+        turned = None if alignment is None else abs((alignment.yaw_deg + 90.0) % 180.0 - 90.0)
+        if turned is not None and turned > MOUNT_HINT_YAW_DEG:
+            notes.append(f"the car's forward axis looks {turned:.0f} deg off the sensor's x "
+                         f"axis ({alignment.method}): levelling does not turn it; try "
                          f"--align mount")  # fmt: skip
     corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
                    calibration, g, use_matrix=use_matrix, align=params.align != ALIGN_NONE,

@@ -11,6 +11,7 @@ also the reference the fast path is tested against.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import mmap
 import struct
 import zlib
@@ -128,6 +129,31 @@ def _string_map(buf: memoryview, pos: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
+#: Unpack chunks on a worker thread (set off by :func:`unpack_on_thread` in processes that
+#: already have every core busy, such as the workers of ``imulog process -j N``).
+_UNPACK_ON_THREAD = True
+
+
+def unpack_on_thread(enabled: bool) -> None:
+    """Whether :func:`read_session` decompresses and checks chunks on a second thread (default
+    yes: it overlaps with the walk, 15 % faster on a free core; in a process pool with one worker
+    per core the thread only competes)."""
+    global _UNPACK_ON_THREAD
+    _UNPACK_ON_THREAD = enabled
+
+
+class _InPlace(contextlib.AbstractContextManager):
+    """An executor that runs each call at once, in this thread."""
+
+    def submit(self, fn: Any, *args: Any) -> cf.Future:
+        done: cf.Future = cf.Future()
+        done.set_result(fn(*args))
+        return done
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
 class _CorruptChunkError(Exception):
     """A chunk that cannot be used; its message is the reason (becomes ``ReadLoss.reason``)."""
 
@@ -177,7 +203,8 @@ class _SessionReader:
         group: list[tuple[int, bytes, dict[int, np.ndarray]]] = []  # (offset, chunk body, index)
         in_index = False  # the last records read were a chunk and its message indexes
         header = struct.Struct("<BQ")
-        with cf.ThreadPoolExecutor(max_workers=1) as worker:
+        threaded = _UNPACK_ON_THREAD and not self.head_only
+        with cf.ThreadPoolExecutor(max_workers=1) if threaded else _InPlace() as worker:
             queued: deque[tuple[list, cf.Future]] = deque()
             while True:
                 if pos == size:
