@@ -10,13 +10,12 @@ from typing import TYPE_CHECKING
 import click
 
 from imulog.cli.common import reports_errors
+from imulog.cli.parser_options import CLOCK, COLUMNS, PROTOCOL, parser_config
 from imulog.recorder import recording
 from imulog.recorder.annotations import HELP
-from imulog.recorder.drivers import parse_options
 from imulog.recorder.outputs import check_output
-from imulog.recorder.recording import PROTOCOLS, CalibrationOptions, RecordConfig
+from imulog.recorder.recording import CalibrationOptions, RecordConfig
 from imulog.recorder.status import Console
-from imulog.schemas.errors import InputError
 from imulog.schemas.session import SessionMetadata
 
 if TYPE_CHECKING:
@@ -37,20 +36,14 @@ if TYPE_CHECKING:
     metavar="PORT_OR_URL",
     help="IMU port: /dev/ttyUSB0, COM3, a pyserial URL, or host:port (motionnode).",
 )
-@click.option("--protocol", type=click.Choice(PROTOCOLS), required=True, help="IMU protocol.")
+@PROTOCOL
 @click.option(
     "--baud",
     type=click.IntRange(min=1),
     default=None,
     help="IMU baud rate (default: the protocol's).",
 )
-@click.option(
-    "--columns",
-    default=None,
-    metavar="MAP",
-    help="csv only: column map, e.g. 't_us=0,ax=1,ay=2,az=3,gx=4,gy=5,gz=6', optionally "
-    "followed by scales to SI units, e.g. ';acc_scale=9.80665;gyro_scale=0.0174533'.",
-)
+@COLUMNS
 @click.option(
     "--obd", default=None, metavar="PORT", help="ELM327 OBD-II adapter (speed, odometer)."
 )
@@ -87,14 +80,7 @@ if TYPE_CHECKING:
     default=None,
     help="The device's nominal output rate (metadata; spreads samples without a clock).",
 )
-@click.option(
-    "--clock",
-    type=click.Choice(["anchored", "device"]),
-    default="anchored",
-    show_default=True,
-    help="Stamps: device time anchored to the host clock (follows it), or device time "
-    "plus a fixed offset (keeps the device's spacing exactly).",
-)
+@CLOCK
 @click.option(
     "--duration",
     type=click.FloatRange(0.1, None),
@@ -167,13 +153,7 @@ def record(
     unplugged device is reopened and the gap marked in /events.
     """
     check_output(output, force=force)
-    options: dict[str, object] = {}
-    if protocol == "csv":
-        if not columns:
-            raise InputError("--columns", "the csv protocol needs a column map")
-        options = parse_options("csv", f"columns={columns}")  # "map[;acc_scale=9.80665;...]"
-    elif columns:
-        raise InputError("--columns", "only for --protocol csv")
+    options = parser_config(protocol, columns)
     use_keyboard = os.isatty(sys.stdin.fileno()) if keyboard is None else keyboard
     config = RecordConfig(
         output=output,

@@ -7,35 +7,20 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import reports_errors
-from imulog.recorder.drivers import parse_options
-from imulog.recorder.recording import PROTOCOLS
-from imulog.schemas.errors import InputError
+from imulog.cli.parser_options import CLOCK, COLUMNS, PROTOCOL, parser_config
 
 
 @click.command("reparse")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--protocol", type=click.Choice(PROTOCOLS), required=True, help="IMU protocol.")
-@click.option(
-    "--columns",
-    default=None,
-    metavar="MAP",
-    help="csv only: column map, e.g. 't_us=0,ax=1,ay=2,az=3,gx=4,gy=5,gz=6', optionally "
-    "followed by scales to SI units, e.g. ';acc_scale=9.80665;gyro_scale=0.0174533'.",
-)
+@PROTOCOL
+@COLUMNS
 @click.option(
     "--port",
     default=None,
     metavar="NAME",
     help="The port whose raw bytes are the IMU's (default: the recorded --device, or the only one).",
 )
-@click.option(
-    "--clock",
-    type=click.Choice(["anchored", "device"]),
-    default="anchored",
-    show_default=True,
-    help="Stamps as imulog record --clock: device time anchored to the host clock, or device "
-    "time plus a fixed offset.",
-)
+@CLOCK
 @click.option(
     "-o",
     "--output",
@@ -58,13 +43,7 @@ def reparse(
     IMU and magnetometer frames, every other topic and the metadata copied."""
     from imulog.recorder.reparse import reparse as reparse_file
 
-    options: dict[str, object] = {}
-    if protocol == "csv":
-        if not columns:
-            raise InputError("--columns", "the csv protocol needs a column map")
-        options = parse_options("csv", f"columns={columns}")
-    elif columns:
-        raise InputError("--columns", "only for --protocol csv")
+    options = parser_config(protocol, columns)
     result = reparse_file(
         file, output, protocol, options, port=port, device_clock=clock == "device", force=force
     )
