@@ -18,8 +18,9 @@ def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
     from imulog.pipeline.calibration import Calibration
     from imulog.pipeline.compare import compare
     from imulog.pipeline.correct import correct
-    from imulog.pipeline.drive import Params, process_drive, reference_interval
+    from imulog.pipeline.drive import process_drive, reference_interval
     from imulog.pipeline.integrate import integrate
+    from imulog.pipeline.params import Params
     from imulog.pipeline.static import detect_static, interval_mask
     from imulog.schemas import gravity, read_session
 

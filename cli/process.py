@@ -5,6 +5,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import math
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import sys
 from pathlib import Path
@@ -12,19 +13,13 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import EXIT_PARTIAL, reports_errors
-from imulog.pipeline import columns as cols
-from imulog.pipeline.calibration import IN_RUN
-from imulog.pipeline.drive import ALIGN_CHOICES, ALIGN_LEVEL, Params
-from imulog.pipeline.integrate import METHODS, ZUPT
-from imulog.pipeline.runner import (
-    FAILED,
-    SKIPPED,
-    FileResult,
-    RunReport,
-    process_folder,
-)
-from imulog.schemas.reader import unpack_on_thread
+from imulog.pipeline import last_run
+from imulog.pipeline import names as cols
+from imulog.pipeline.params import ALIGN_CHOICES, ALIGN_LEVEL, METHODS, ZUPT, Params
+from imulog.pipeline.report import CALIBRATION_KIND, FAILED, SKIPPED, FileResult, RunReport
 
+#: What a worker process needs; the fork server imports it once and forks the workers from it.
+WORKER_MODULE = "imulog.pipeline.runner"
 _PHASES = {"inspect": "reading", "calibrate": "calibrating", "process": "processing"}
 
 
@@ -48,15 +43,18 @@ class _Progress:
             click.echo("\r" + " " * self.width + "\r", nl=False, err=True)
 
 
+def _known(value: object) -> bool:
+    """Not None and not NaN: a summary value computed from JSON (None) or from the drive (NaN)."""
+    return value is not None and not (isinstance(value, float) and not math.isfinite(value))
+
+
 def _num(value: object, fmt: str) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
-    return format(value, fmt)
+    return format(value, fmt) if _known(value) else "-"
 
 
 def _shown_path(path: str, folder: Path | None) -> str:
     """``path`` relative to ``folder`` when it is inside it, else as it is."""
-    if folder is None or path in ("", IN_RUN):
+    if folder is None or path in ("", cols.IN_RUN):
         return path
     try:
         return Path(path).resolve().relative_to(folder.resolve()).as_posix()
@@ -71,21 +69,21 @@ def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
               "rmse spd m/s", "max km/h", "")  # fmt: skip
     rows = [header]
     by_id = {r.drive_id: r for r in report.results}
-    # started_at stays out: a nanosecond timestamp does not fit a Python datetime
-    for row in report.summary.drop_columns([cols.STARTED_AT]).to_pylist():
-        res = by_id.get(row[cols.DRIVE_ID])
-        cal = _shown_path(row[cols.CALIBRATION_SOURCE] or "", folder)
-        odo = row[cols.ODOMETER_DELTA]
-        odo_text = (
-            "-" if odo is None else f"{odo:.0f} ±{_num(row[cols.ODOMETER_RESOLUTION], '.0f')}"
-        )
+    for row in report.summary_rows:
+        res = by_id.get(row.get(cols.DRIVE_ID))
+        cal = _shown_path(row.get(cols.CALIBRATION_SOURCE) or "", folder)
+        odo = _num(row.get(cols.ODOMETER_DELTA), ".0f")
+        resolution = _num(row.get(cols.ODOMETER_RESOLUTION), ".0f")
+        odo_text = odo if odo == "-" else f"{odo} ±{resolution}"
         # RMSE against the first speed reference present (speedometer, then OBD, then GPS)
-        rmse = next((row[c] for _, c in cols.RMSE_COLUMNS if row[c] is not None), None)
-        max_speed = row[cols.MAX_SPEED]
+        rmse = next((row.get(c) for _, c in cols.RMSE_COLUMNS if _known(row.get(c))), None)
+        max_speed = row.get(cols.MAX_SPEED)
         rows.append((
-            row[cols.DRIVE_ID], cal, row[cols.METHOD], _num(row[cols.DISTANCE], ".1f"), odo_text,
-            _num(row[cols.DISTANCE_ERROR], "+.1f"), _num(row[cols.DISTANCE_ERROR_PERCENT], "+.2f"),
-            _num(rmse, ".2f"), _num(None if max_speed is None else max_speed * 3.6, ".1f"),
+            row.get(cols.DRIVE_ID), cal, row.get(cols.METHOD),
+            _num(row.get(cols.DISTANCE), ".1f"), odo_text,
+            _num(row.get(cols.DISTANCE_ERROR), "+.1f"),
+            _num(row.get(cols.DISTANCE_ERROR_PERCENT), "+.2f"), _num(rmse, ".2f"),
+            _num(max_speed * 3.6 if _known(max_speed) else None, ".1f"),
             "(up to date)" if res is not None and res.status == SKIPPED else "",
         ))  # fmt: skip
     widths = [max(len(str(r[i])) for r in rows) for i in range(len(header))]
@@ -155,23 +153,37 @@ def process(folder: Path, output: Path, calibration_file: Path | None, method: s
     OUTPUT/summary.parquet (columns: docs/outputs.md), and prints the summary.
     """
     params = Params(method=method, align=align, use_matrix=use_matrix)
-    jobs = jobs or os.cpu_count() or 1
+    key = last_run.run_key(folder, params, calibration_file)
+    report = None if force else last_run.unchanged_run(folder, output, key)
+    if report is None:
+        report = _run(folder, output, params, calibration_file, jobs or os.cpu_count() or 1, force)
+    _report(report, output, folder)
+
+
+def _run(folder: Path, output: Path, params: Params, calibration_file: Path | None, jobs: int,
+         force: bool) -> RunReport:  # fmt: skip
+    """The run itself, with ``jobs`` worker processes (none for one job)."""
+    if jobs > 1:
+        # Started first, the fork server imports the pipeline while this process does the same.
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload([WORKER_MODULE])
+        multiprocessing.forkserver.ensure_running()
+    from imulog.pipeline.runner import process_folder
+    from imulog.schemas.reader import unpack_on_thread
+
     progress = _Progress()
     executor = None
     if jobs > 1:
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["imulog.pipeline.runner"])  # workers start with it imported
         # One worker per core: the reader's unpacking thread would only compete there.
         executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
                                           initializer=unpack_on_thread, initargs=(False,))  # fmt: skip
     try:
-        report = process_folder(folder, output, params, calibration=calibration_file,
-                                executor=executor, force=force, progress=progress)  # fmt: skip
+        return process_folder(folder, output, params, calibration=calibration_file,
+                              executor=executor, force=force, progress=progress)  # fmt: skip
     finally:
         progress.close()
         if executor is not None:
             executor.shutdown(cancel_futures=True)
-    _report(report, output, folder)
 
 
 def _report(report: RunReport, output: Path, folder: Path) -> None:
@@ -187,7 +199,7 @@ def _report(report: RunReport, output: Path, folder: Path) -> None:
         click.echo(f"note: {note}")
     done = sum(r.status != FAILED and r.status != SKIPPED for r in drives)
     skipped = sum(r.status == SKIPPED for r in drives)
-    cals = sum(r.kind == "calibration" and r.status != FAILED for r in report.results)
+    cals = sum(r.kind == CALIBRATION_KIND and r.status != FAILED for r in report.results)
     click.echo(f"{len(drives)} drive(s) in {report.summary_path} ({done} processed, {skipped} up "
                f"to date), {cals} calibration session(s), {len(report.failed)} failed")  # fmt: skip
     for res in report.failed:

@@ -43,7 +43,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from imulog.pipeline.integrate import ZUPT, integrate
+from imulog.pipeline.integrate import integrate
+from imulog.pipeline.params import ZUPT
 from imulog.pipeline.static import (
     StaticParams,
     detect_static,

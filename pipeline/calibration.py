@@ -24,8 +24,7 @@ from imulog.pipeline import columns as cols
 from imulog.pipeline.errors import CalibrationError
 
 #: ``method`` values.
-SIX_POSITION = "six-position"
-IN_RUN = "in-run"
+SIX_POSITION = "six-position"  # and cols.IN_RUN
 #: JSON ``format`` marker.
 JSON_FORMAT = "imulog.calibration/1"
 
@@ -79,7 +78,7 @@ class Calibration:
     @classmethod
     def none(cls) -> Calibration:
         """No calibration: bias 0, scale factor 0 (the drive falls back to its in-run bias)."""
-        return cls(np.zeros(3), np.zeros(3), source=IN_RUN, method=IN_RUN)
+        return cls(np.zeros(3), np.zeros(3), source=cols.IN_RUN, method=cols.IN_RUN)
 
     @property
     def has_matrix(self) -> bool:

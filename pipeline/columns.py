@@ -1,8 +1,9 @@
 """Every column the pipeline writes: name, Arrow type, unit and meaning, defined once.
 
 The same definitions give the Parquet schemas (each field carries ``unit`` and ``description`` in
-its field metadata) and the tables of ``docs/outputs.md`` (:func:`markdown`). Stages refer to
-columns through the name constants below, never through string literals.
+its field metadata) and the tables of ``docs/outputs.md`` (:func:`markdown`). The names
+themselves are in :mod:`imulog.pipeline.names` and re-exported here: stages refer to columns as
+``cols.NAME``, never through string literals.
 """
 
 from __future__ import annotations
@@ -13,59 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow as pa
 
-# ---- names -----------------------------------------------------------------------------------
-STAMP_NS = "stamp_ns"
-TIME_S = "time_s"
-START_INDEX = "start_index"
-END_INDEX = "end_index"
-START_NS = "start_ns"
-END_NS = "end_ns"
-DURATION_S = "duration_s"
-SAMPLES = "samples"
-POSITION = "position"
-REPETITION = "repetition"
-MEAN = ("mean_x", "mean_y", "mean_z")
-STD = ("std_x", "std_y", "std_z")
-
-AXIS = "axis"
-BIAS = "bias"
-SCALE_FACTOR = "scale_factor"
-BIAS_DEVIATION = "bias_deviation"
-SCALE_FACTOR_DEVIATION = "scale_factor_deviation"
-REPETITIONS = "repetitions"
-MATRIX = ("matrix_x", "matrix_y", "matrix_z")
-MATRIX_BIAS = "matrix_bias"
-RESIDUAL = "residual"
-GRAVITY = "gravity"
-IN_RUN_BIAS = "in_run_bias"
-SOURCE = "source"
-METHOD = "method"
-UP_MEAN = "up_mean"
-DOWN_MEAN = "down_mean"
-UP_SAMPLES = "up_samples"
-DOWN_SAMPLES = "down_samples"
-
-ACC = ("acc_x", "acc_y", "acc_z")
-RATE = ("rate_x", "rate_y", "rate_z")
-STATIC = "static"
-
-ACCELERATION = "acceleration"
-VELOCITY = "velocity"
-DISTANCE = "distance"
-ZERO_VELOCITY = "zero_velocity"
-VELOCITY_UNCORRECTED = "velocity_uncorrected"
-
-TOPIC = "topic"
-QUANTITY = "quantity"
-REFERENCE = "reference"
-RESOLUTION = "resolution"
-ESTIMATE = "estimate"
-ERROR = "error"
-
-#: Values of the ``quantity`` column of the comparison table.
-SPEED_QUANTITY = "speed"
-DISTANCE_QUANTITY = "distance"
-AXES = ("x", "y", "z")
+from imulog.pipeline.names import *  # noqa: F403 - every name, re-exported as cols.NAME
 
 
 @dataclass(frozen=True)
@@ -281,41 +230,6 @@ COMPARISON = TableSpec(
     ),
 )  # fmt: skip
 
-#: Reference topics with their own RMSE column in the summary: (topic, column name).
-RMSE_COLUMNS = (
-    ("/vehicle/speedometer", "rmse_speedometer"),
-    ("/vehicle/obd_speed", "rmse_obd_speed"),
-    ("/gps/speed", "rmse_gps_speed"),
-)
-
-DRIVE_ID = "drive_id"
-SOURCE_FILE = "source_file"
-SOURCE_SHA256 = "source_sha256"
-STARTED_AT = "started_at"
-RATE_HZ = "rate_hz"
-CALIBRATION_SOURCE = "calibration"
-CORRECTION = "correction"
-ALIGNED = "aligned"
-ALIGN_ROLL = "align_roll_deg"
-ALIGN_PITCH = "align_pitch_deg"
-ALIGN_YAW = "align_yaw_deg"
-ALIGN_TILT = "align_tilt_deg"
-ALIGN_METHOD = "align_method"
-INITIAL_SPEED = "initial_speed"
-INITIAL_SPEED_SOURCE = "initial_speed_source"
-BIAS_XYZ = ("bias_x", "bias_y", "bias_z")
-SF_XYZ = ("scale_factor_x", "scale_factor_y", "scale_factor_z")
-IN_RUN_XYZ = ("in_run_bias_x", "in_run_bias_y", "in_run_bias_z")
-STATIC_COUNT = "static_intervals"
-STATIC_S = "static_s"
-ODOMETER_DELTA = "odometer_delta"
-ODOMETER_RESOLUTION = "odometer_resolution"
-DISTANCE_OVER_ODOMETER = "distance_over_odometer"
-DISTANCE_ERROR = "distance_error"
-DISTANCE_ERROR_PERCENT = "distance_error_percent"
-MAX_SPEED = "max_speed"
-NOTES = "notes"
-VERSION = "imulog_version"
 
 SUMMARY = TableSpec(
     name="summary",

@@ -4,10 +4,9 @@ runner (:mod:`imulog.pipeline.runner`) reads the sessions and writes the tables.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -15,15 +14,15 @@ import pyarrow as pa
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline.alignment import SPEED_PREFERENCE, estimate_alignment
-from imulog.pipeline.calibration import IN_RUN, Calibration
+from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.compare import compare, figures
 from imulog.pipeline.correct import NONE, apply_calibration, correct
 from imulog.pipeline.errors import PipelineError
 from imulog.pipeline.estimate import site_gravity
-from imulog.pipeline.integrate import METHODS, ZUPT, integrate
+from imulog.pipeline.integrate import integrate
 from imulog.pipeline.multiposition import MULTI_POSITION
+from imulog.pipeline.params import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, ZUPT, Params
 from imulog.pipeline.static import (
-    StaticParams,
     interval_mask,
     intervals_from_mask,
     phase_mask,
@@ -36,43 +35,8 @@ from imulog.schemas import topics
 from imulog.schemas.session import Session
 from imulog.schemas.version import imulog_version
 
-#: ``Params.align`` values: no alignment, levelling only, the full mounting alignment.
-ALIGN_NONE, ALIGN_LEVEL, ALIGN_MOUNT = "none", "level", "mount"
-ALIGN_CHOICES = (ALIGN_NONE, ALIGN_LEVEL, ALIGN_MOUNT)
 #: With ``align="level"``, a note suggests ``mount`` when the sensor looks turned by more (deg).
 MOUNT_HINT_YAW_DEG = 5.0
-
-
-@dataclass(frozen=True)
-class Params:
-    """Processing parameters (all of them go into the outputs' provenance).
-
-    ``method``: ``zupt`` or ``paper``; ``align``: ``none``, ``level`` (level the sensor with the
-    gravity of the first static interval; the default, and the paper's set-up of a sensor fixed
-    along the car) or ``mount`` (the full sensor-to-vehicle rotation of
-    :mod:`imulog.pipeline.alignment`, for a sensor turned in the car); ``True`` / ``False`` are
-    taken as ``level`` / ``none``; ``use_matrix``: apply the full 3x3 calibration instead of
-    per-axis bias and SF (a multi-position calibration always uses its matrix);
-    ``use_events``: let ``phase`` events restrict where a drive may be static; ``static``: the
-    static-interval detector's settings.
-    """
-
-    method: str = ZUPT
-    align: str = ALIGN_LEVEL
-    use_matrix: bool = False
-    use_events: bool = True
-    static: StaticParams = field(default_factory=StaticParams)
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if isinstance(self.align, bool | np.bool_):  # the former --align/--no-align flag
-            object.__setattr__(self, "align", ALIGN_LEVEL if self.align else ALIGN_NONE)
-        if self.align not in ALIGN_CHOICES:
-            raise ValueError(f"align must be one of {ALIGN_CHOICES}, got {self.align!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
 
 
 # ---- one drive, in memory ------------------------------------------------------------------------
@@ -200,7 +164,7 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     if calibration.method == MULTI_POSITION and calibration.has_matrix and not use_matrix:
         use_matrix = True
         notes.append("multi-position calibration: its full 3x3 model applied")
-    if use_matrix and not calibration.has_matrix and calibration.method != IN_RUN:
+    if use_matrix and not calibration.has_matrix and calibration.method != cols.IN_RUN:
         notes.append("calibration has no 3x3 matrix: per-axis correction applied")
     rotation, align_method, yaw, tilt = None, ALIGN_NONE, math.nan, math.nan
     if params.align == ALIGN_MOUNT:

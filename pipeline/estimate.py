@@ -35,7 +35,8 @@ import pyarrow as pa
 from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import SIX_POSITION, Calibration
 from imulog.pipeline.errors import CalibrationError
-from imulog.pipeline.static import StaticParams, detect_static, interval_table
+from imulog.pipeline.params import StaticParams
+from imulog.pipeline.static import detect_static, interval_table
 from imulog.schemas.earth import DEFAULT_HEIGHT_M, DEFAULT_LATITUDE_DEG, gravity
 from imulog.schemas.session import Events, Session
 

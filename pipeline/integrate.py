@@ -23,10 +23,7 @@ import numpy as np
 import pyarrow as pa
 
 from imulog.pipeline import columns as cols
-
-PAPER = "paper"
-ZUPT = "zupt"
-METHODS = (PAPER, ZUPT)
+from imulog.pipeline.params import METHODS, ZUPT
 
 
 def cumulative(values: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -43,7 +43,8 @@ from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.errors import CalibrationError
 from imulog.pipeline.estimate import not_a_calibration, site_gravity
-from imulog.pipeline.static import StaticParams, detect_static, interval_table
+from imulog.pipeline.params import StaticParams
+from imulog.pipeline.static import detect_static, interval_table
 from imulog.schemas.session import Session
 
 #: ``Calibration.method`` of this calibration.

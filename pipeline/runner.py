@@ -19,31 +19,36 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import json
-import math
-import os
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-import pyarrow as pa
-
 from imulog.pipeline import columns as cols
+from imulog.pipeline import last_run
 from imulog.pipeline import parquet_io as pio
 from imulog.pipeline.calibration import Calibration
-from imulog.pipeline.drive import Params, process_drive, summary_table
-from imulog.pipeline.errors import CalibrationError, JobError, PipelineError
+from imulog.pipeline.discover import discover, file_stat
+from imulog.pipeline.drive import process_drive, summary_table
+from imulog.pipeline.errors import CalibrationError, JobError
 from imulog.pipeline.estimate import calibrate_session
+from imulog.pipeline.params import Params
+from imulog.pipeline.report import (
+    CALIBRATION_KIND,
+    DONE,
+    DRIVE,
+    FAILED,
+    SKIPPED,
+    FileResult,
+    RunReport,
+    jsonable,
+)
 from imulog.schemas.errors import ImulogError
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Session
 from imulog.schemas.version import imulog_version
 
-DRIVE = "drive"
-CALIBRATION_KIND = "calibration"
-#: Result status of one file.
-DONE, SKIPPED, FAILED = "done", "skipped", "failed"
 KEY_KIND = "imulog.session_kind"
 KEY_START_NS = "imulog.start_ns"
 KEY_INPUT_STAT = "imulog.input_stat"
@@ -51,20 +56,6 @@ KEY_SENSOR = "imulog.sensor"
 
 
 # ---- files and jobs ------------------------------------------------------------------------------
-@dataclass
-class FileResult:
-    """What happened to one file: ``status`` done / skipped / failed, with the reason when failed,
-    the summary row of a drive, and notes."""
-
-    path: str
-    drive_id: str
-    kind: str
-    status: str
-    reason: str = ""
-    summary: dict[str, Any] | None = None
-    notes: list[str] = field(default_factory=list)
-
-
 @dataclass
 class FileInfo:
     """A session found in the folder: its id, hash, kind, start time and the sensor its metadata
@@ -88,12 +79,6 @@ def _start_ns(session: Session) -> int:
         except ValueError:
             pass
     return session.start_ns
-
-
-def file_stat(path: str) -> str:
-    """``"size:mtime_ns"`` of a file: what says it is unchanged without hashing it."""
-    st = os.stat(path)
-    return f"{st.st_size}:{st.st_mtime_ns}"
 
 
 def cached_info(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
@@ -248,55 +233,14 @@ def drive_job(
     for spec in cols.DRIVE_OUTPUTS:
         extra = {pio.KEY_NOTES: json.dumps(out.notes)}
         if spec is cols.COMPARISON:
-            extra[pio.KEY_SUMMARY] = json.dumps(_jsonable(out.summary))
+            extra[pio.KEY_SUMMARY] = json.dumps(jsonable(out.summary))
         pio.write_table(folder / spec.file_name, out.tables[spec.name], {**prov, **extra})
     return FileResult(info.path, info.drive_id, DRIVE, DONE, summary=out.summary, notes=out.notes)
 
 
-def _jsonable(row: dict[str, Any]) -> dict[str, Any]:
-    return {
-        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()
-    }
-
-
 # ---- the folder ----------------------------------------------------------------------------------
-@dataclass
-class RunReport:
-    """Everything a run did: one result per session file, and the summary table written."""
-
-    results: list[FileResult]
-    summary: pa.Table
-    summary_path: Path
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def failed(self) -> list[FileResult]:
-        return [r for r in self.results if r.status == FAILED]
-
-    @property
-    def drives(self) -> list[FileResult]:
-        return [r for r in self.results if r.kind == DRIVE and r.status != FAILED]
-
-
 #: ``progress(phase, done, total, result_or_None)``: called after every job.
 Progress = Callable[[str, int, int, "FileResult | None"], None]
-
-
-def discover(input_path: str | Path, out_dir: str | Path | None = None) -> list[tuple[str, str]]:
-    """``(path, drive_id)`` of every ``*.mcap`` below ``input_path`` (or the file itself), sorted;
-    the id is the path below the folder without ``.mcap``. Files inside ``out_dir`` are skipped."""
-    root = Path(input_path)
-    if root.is_file():
-        return [(str(root), root.stem)]
-    if not root.is_dir():
-        raise PipelineError(root, "no such folder")
-    out = Path(out_dir).resolve() if out_dir is not None else None
-    found = []
-    for path in sorted(root.rglob("*.mcap")):
-        if not path.is_file() or (out is not None and out in path.resolve().parents):
-            continue
-        found.append((str(path), path.relative_to(root).with_suffix("").as_posix()))
-    return found
 
 
 def _reason(err: BaseException, path: str) -> str:
@@ -418,6 +362,9 @@ def process_folder(
     """
     out = Path(out_dir)
     found = discover(input_path, out)
+    key = None if isinstance(calibration, Calibration) else \
+        last_run.run_key(input_path, params, calibration)  # fmt: skip
+    stats = last_run.session_stats(found)  # before anything is read: a later change shows
     given_notes: list[str] = []
     given: set[Path] = set()  # the calibration given, and the session it was estimated from
     if calibration is not None and not isinstance(calibration, Calibration):
@@ -503,14 +450,22 @@ def process_folder(
         done_count += 1
         tick("process", done_count, len(drive_infos), res)
 
-    # 4. summary
-    rows = sorted((r.summary for r in results if r.kind == DRIVE and r.summary is not None),
-                  key=lambda s: s[cols.DRIVE_ID])  # fmt: skip
-    summary = summary_table(rows)
-    summary_path = out / "summary.parquet"
-    pio.write_table(summary_path, summary, {
+    # 4. summary, and the record of this run
+    results.sort(key=lambda r: r.drive_id)
+    report = RunReport(results, out / cols.SUMMARY.file_name, report_notes)
+    pio.write_table(report.summary_path, summary_table(report.summary_rows), {
         pio.KEY_VERSION: imulog_version(),
         pio.KEY_PARAMETERS: pio.parameters_json(params.to_dict()),
     })  # fmt: skip
-    results.sort(key=lambda r: r.drive_id)
-    return RunReport(results, summary, summary_path, report_notes)
+    record = out / last_run.FILE_NAME
+    if key is not None and stats is not None and not report.failed:
+        outputs = [
+            out / r.drive_id / spec.file_name
+            for r in results
+            for spec in (cols.DRIVE_OUTPUTS if r.kind == DRIVE else cols.CALIBRATION_OUTPUTS)
+        ]
+        outputs.append(report.summary_path)
+        pio.atomic_write_bytes(record, last_run.encode(key, stats, report, outputs, out))
+    else:
+        record.unlink(missing_ok=True)
+    return report

@@ -16,39 +16,16 @@ the runner combines it with the operator's phase marks (:func:`phase_mask`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pyarrow as pa
 
 from imulog.pipeline import columns as cols
+from imulog.pipeline.params import StaticParams
 from imulog.schemas.session import Events
 
 #: Event kind and label that mark a static phase of a drive.
 PHASE_KIND = "phase"
 STATIC_PHASE = "static"
-
-
-@dataclass(frozen=True)
-class StaticParams:
-    """Detector settings. ``window_s``: moving-variance window (s); ``factor``: threshold over the
-    noise floor; ``quantile``: which low quantile of the moving variance is the noise floor;
-    ``min_duration_s``: shortest interval kept (s; 3 s keeps a short real stop, e.g. the last one
-    of the VehSense trip, and makes no false stop on the simulated drives); ``max_rest_speed``: a speed reference reading
-    above this (m/s, or above its resolution if that is coarser) rules rest out;
-    ``reference_gap_s``: a reading speaks for the samples within this many seconds of it."""
-
-    window_s: float = 2.0
-    factor: float = 2.0
-    quantile: float = 0.05
-    min_duration_s: float = 3.0
-    max_rest_speed: float = 0.5
-    reference_gap_s: float = 3.0
-
-    def __post_init__(self) -> None:
-        if (self.window_s <= 0 or self.factor <= 1 or not 0 < self.quantile < 1
-                or not self.max_rest_speed >= 0 or not self.reference_gap_s >= 0):  # fmt: skip
-            raise ValueError(f"invalid static-detector parameters: {self}")
 
 
 def sample_rate(stamp_ns: np.ndarray) -> float:

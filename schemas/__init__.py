@@ -6,21 +6,28 @@ Unix epoch (UTC). ``header.stamp`` is the sample time, ``publish_time`` equals i
 the host receive time.
 """
 
-from imulog.schemas.earth import gravity
-from imulog.schemas.errors import ImulogError, SessionFileError
-from imulog.schemas.reader import read_session
-from imulog.schemas.session import (
-    DistanceReadings,
-    Events,
-    ImuFrames,
-    MagFrames,
-    RawByteBlocks,
-    ReadLoss,
-    Session,
-    SessionMetadata,
-    SpeedReadings,
-)
-from imulog.schemas.writer import SessionWriter, write_session
+import importlib
+from typing import Any
+
+#: Public name -> the module that defines it. Loaded on first use (PEP 562), so that importing a
+#: light submodule (``imulog.schemas.errors``, say) does not load numpy and mcap.
+_EXPORTS = {
+    "gravity": "earth",
+    "ImulogError": "errors",
+    "SessionFileError": "errors",
+    "read_session": "reader",
+    **dict.fromkeys(("DistanceReadings", "Events", "ImuFrames", "MagFrames", "RawByteBlocks",
+                     "ReadLoss", "Session", "SessionMetadata", "SpeedReadings"), "session"),
+    "SessionWriter": "writer",
+    "write_session": "writer",
+}  # fmt: skip
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+
 
 __all__ = [
     "DistanceReadings",

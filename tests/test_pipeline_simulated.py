@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline.drive import Params, process_drive
+from imulog.pipeline.drive import process_drive
 from imulog.pipeline.estimate import calibrate_session
-from imulog.pipeline.static import StaticParams
+from imulog.pipeline.params import Params, StaticParams
 from imulog.recorder.simulation import (
     PAPER_DRIVES,
     POSITION_ORDER,

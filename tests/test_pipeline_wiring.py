@@ -16,12 +16,13 @@ from scipy.spatial.transform import Rotation
 from imulog.cli.main import cli
 from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import Calibration
-from imulog.pipeline.drive import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, Params, process_drive
+from imulog.pipeline.drive import process_drive
 from imulog.pipeline.estimate import calibrate_session
 from imulog.pipeline.integrate import integrate
 from imulog.pipeline.multiposition import misalignment_matrix
+from imulog.pipeline.params import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, Params, StaticParams
 from imulog.pipeline.runner import FileInfo, inspect_file, pair_calibration, process_folder
-from imulog.pipeline.static import StaticParams, detect_static, reference_rest_mask
+from imulog.pipeline.static import detect_static, reference_rest_mask
 from imulog.recorder.simulation import (
     CalibrationOptions,
     DriveOptions,

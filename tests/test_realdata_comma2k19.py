@@ -8,7 +8,8 @@ import pytest
 from conftest import REPO, SHARED
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline.drive import Params, process_drive
+from imulog.pipeline.drive import process_drive
+from imulog.pipeline.params import Params
 from imulog.recorder.csv_import import import_csv
 from imulog.schemas import topics
 

@@ -24,7 +24,8 @@ from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.correct import correct
 from imulog.pipeline.estimate import site_gravity
 from imulog.pipeline.integrate import integrate
-from imulog.pipeline.static import StaticParams, detect_static
+from imulog.pipeline.params import StaticParams
+from imulog.pipeline.static import detect_static
 from imulog.recorder.csv_import import import_csv
 from imulog.schemas import topics
 from imulog.schemas.writer import write_session

@@ -24,7 +24,8 @@ import rerun as rr
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline import parquet_io as pio
-from imulog.pipeline.drive import Params, process_drive
+from imulog.pipeline.drive import process_drive
+from imulog.pipeline.params import Params
 from imulog.pipeline.runner import load_calibration
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Events, ImuFrames, Session

@@ -1,0 +1,35 @@
+"""Finding the session files below a folder, and what says a file is unchanged."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from imulog.pipeline.errors import PipelineError
+
+
+def discover(input_path: str | Path, out_dir: str | Path | None = None) -> list[tuple[str, str]]:
+    """``(path, drive_id)`` of every ``*.mcap`` below ``input_path`` (or the file itself), sorted;
+    the id is the path below the folder without ``.mcap``. Files inside ``out_dir`` are skipped.
+
+    Raises:
+        PipelineError: ``input_path`` does not exist.
+    """
+    root = Path(input_path)
+    if root.is_file():
+        return [(str(root), root.stem)]
+    if not root.is_dir():
+        raise PipelineError(root, "no such folder")
+    out = Path(out_dir).resolve() if out_dir is not None else None
+    found = []
+    for path in sorted(root.rglob("*.mcap")):
+        if not path.is_file() or (out is not None and out in path.resolve().parents):
+            continue
+        found.append((str(path), path.relative_to(root).with_suffix("").as_posix()))
+    return found
+
+
+def file_stat(path: str | Path) -> str:
+    """``"size:mtime_ns"`` of a file: what says it is unchanged without hashing it."""
+    st = os.stat(path)
+    return f"{st.st_size}:{st.st_mtime_ns}"
