@@ -60,10 +60,19 @@ def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
     return out
 
 
-def run_process(folder: Path, out: Path, jobs: int) -> float:
+#: ``imulog process`` with the reader's unpacking thread off: ``-j 1`` on one core only, to show
+#: how much of the ``-j 1`` figure is that thread's work on the second core.
+_ONE_CORE = (
+    "import sys, imulog.cli; from imulog.schemas.reader import unpack_on_thread; "
+    "unpack_on_thread(False); from imulog.cli.main import cli; cli(sys.argv[1:])"
+)
+
+
+def run_process(folder: Path, out: Path, jobs: int, unpack_thread: bool = True) -> float:
     """Wall time (s) of ``imulog process FOLDER -o OUT -j JOBS`` as a user runs it."""
+    command = ["-m", "imulog.cli"] if unpack_thread else ["-c", _ONE_CORE]
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "imulog.cli", "process", str(folder), "-o", str(out),
+    subprocess.run([sys.executable, *command, "process", str(folder), "-o", str(out),
                     "-j", str(jobs)], check=True, capture_output=True)  # fmt: skip
     return time.perf_counter() - t0
 
@@ -74,17 +83,20 @@ def bench_process(data: Path, sizes: Sizes, work: Path) -> list[Result]:
         make_drive(folder, sizes.folder_hours, seed=100 + k)
     for leftover in folder.glob(".*"):
         leftover.unlink()
-    out1, out2 = work / "out_j1", work / "out_j2"
-    for o in (out1, out2):
+    outs = {name: work / f"out_{name}" for name in ("j1", "j1_one_core", "j2")}
+    for o in outs.values():
         shutil.rmtree(o, ignore_errors=True)
-    j1 = run_process(folder, out1, 1)
-    j2 = run_process(folder, out2, 2)
-    again = run_process(folder, out2, 2)
+    j1 = run_process(folder, outs["j1"], 1)
+    one_core = run_process(folder, outs["j1_one_core"], 1, unpack_thread=False)
+    j2 = run_process(folder, outs["j2"], 2)
+    again = run_process(folder, outs["j2"], 2)
     sec = f"imulog process ({sizes.folder_drives} drives x {sizes.folder_hours:g} h)"
     return [
         Result(sec, "-j 1", j1, "s"),
         Result(sec, "-j 2", j2, "s"),
         Result(sec, "speed-up -j 2 / -j 1", j1 / j2, "x", ">= 1.7x", j1 / j2 >= 1.7),
+        Result(sec, "  -j 1 without the reader's unpacking thread", one_core, "s"),
+        Result(sec, "  -j 2 / that (the worker pool's own scaling)", one_core / j2, "x"),
         Result(sec, "unchanged re-run (-j 2)", again, "s"),
         Result(sec, "re-run / first run", again / j2, "x", "<= 0.05", again / j2 <= 0.05),
     ]
