@@ -14,7 +14,7 @@ import click
 
 from imulog.cli.common import EXIT_PARTIAL, reports_errors
 from imulog.pipeline import last_run
-from imulog.pipeline import names as cols
+from imulog.pipeline import names as cols  # the column names alone: no pyarrow
 from imulog.pipeline.params import ALIGN_CHOICES, ALIGN_LEVEL, METHODS, ZUPT, Params
 from imulog.pipeline.report import CALIBRATION_KIND, FAILED, SKIPPED, FileResult, RunReport
 
@@ -160,23 +160,29 @@ def process(folder: Path, output: Path, calibration_file: Path | None, method: s
     _report(report, output, folder)
 
 
+def worker_pool(jobs: int) -> cf.ProcessPoolExecutor:
+    """``jobs`` worker processes forked from a fork server that imports the pipeline once. Called
+    before this process imports the pipeline, so that both import it at the same time; one worker
+    per core, and no unpacking thread in them (it would only compete there)."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload([WORKER_MODULE])
+    multiprocessing.forkserver.ensure_running()
+    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_start_worker)
+
+
+def _start_worker() -> None:
+    from imulog.schemas.reader import unpack_on_thread
+
+    unpack_on_thread(False)
+
+
 def _run(folder: Path, output: Path, params: Params, calibration_file: Path | None, jobs: int,
          force: bool) -> RunReport:  # fmt: skip
     """The run itself, with ``jobs`` worker processes (none for one job)."""
-    if jobs > 1:
-        # Started first, the fork server imports the pipeline while this process does the same.
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload([WORKER_MODULE])
-        multiprocessing.forkserver.ensure_running()
+    executor = worker_pool(jobs) if jobs > 1 else None
     from imulog.pipeline.runner import process_folder
-    from imulog.schemas.reader import unpack_on_thread
 
     progress = _Progress()
-    executor = None
-    if jobs > 1:
-        # One worker per core: the reader's unpacking thread would only compete there.
-        executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
-                                          initializer=unpack_on_thread, initargs=(False,))  # fmt: skip
     try:
         return process_folder(folder, output, params, calibration=calibration_file,
                               executor=executor, force=force, progress=progress)  # fmt: skip

@@ -7,7 +7,9 @@ pairs each drive with the latest calibration of its sensor recorded before it
 ``ProcessPoolExecutor`` locally; a Dask ``client.get_executor()`` works the same, since every job
 is a top-level function of picklable arguments). Each output is written atomically, with
 provenance in its key-value metadata (input SHA-256, size and mtime, parameters as JSON, imulog
-version); a drive whose outputs all carry the current provenance is skipped.
+version); a drive whose outputs all carry the current provenance is skipped. After a run in which
+no file failed, :mod:`imulog.pipeline.last_run` records what it saw, so that the next run can tell
+at once that nothing changed (the command line asks it before importing this module).
 
 Layout: ``OUT/<drive_id>/{calibration,static_intervals,corrected,integrated,comparison}.parquet``
 for a drive, ``OUT/<calibration_id>/{calibration_repetitions,static_intervals,calibration}.parquet``
