@@ -69,7 +69,8 @@ _ONE_CORE = (
 
 
 def run_process(folder: Path, out: Path, jobs: int, unpack_thread: bool = True) -> float:
-    """Wall time (s) of ``imulog process FOLDER -o OUT -j JOBS`` as a user runs it."""
+    """Wall time (s) of ``imulog process FOLDER -o OUT -j JOBS`` as a user runs it (a new
+    interpreter, start-up included)."""
     command = ["-m", "imulog.cli"] if unpack_thread else ["-c", _ONE_CORE]
     t0 = time.perf_counter()
     subprocess.run([sys.executable, *command, "process", str(folder), "-o", str(out),
@@ -83,13 +84,20 @@ def bench_process(data: Path, sizes: Sizes, work: Path) -> list[Result]:
         make_drive(folder, sizes.folder_hours, seed=100 + k)
     for leftover in folder.glob(".*"):
         leftover.unlink()
-    outs = {name: work / f"out_{name}" for name in ("j1", "j1_one_core", "j2")}
-    for o in outs.values():
-        shutil.rmtree(o, ignore_errors=True)
-    j1 = run_process(folder, outs["j1"], 1)
-    one_core = run_process(folder, outs["j1_one_core"], 1, unpack_thread=False)
-    j2 = run_process(folder, outs["j2"], 2)
-    again = run_process(folder, outs["j2"], 2)
+    out = work / "out"
+
+    def first_run(jobs: int, unpack_thread: bool = True) -> float:
+        """Best wall time of ``sizes.process_repeats`` runs, each into an empty folder."""
+        times = []
+        for _ in range(sizes.process_repeats):
+            shutil.rmtree(out, ignore_errors=True)
+            times.append(run_process(folder, out, jobs, unpack_thread))
+        return min(times)
+
+    j1 = first_run(1)
+    one_core = first_run(1, unpack_thread=False)
+    j2 = first_run(2)
+    again = min(run_process(folder, out, 2) for _ in range(sizes.process_repeats))
     sec = f"imulog process ({sizes.folder_drives} drives x {sizes.folder_hours:g} h)"
     return [
         Result(sec, "-j 1", j1, "s"),

@@ -49,10 +49,13 @@ class Sizes:
     folder_drives: int
     folder_hours: float
     repeats: int
+    process_repeats: int  # runs of each ``imulog process`` configuration (the best one counts)
 
 
-FULL = Sizes(read_hours=1.0, long_hours=10.0, folder_drives=16, folder_hours=1.0, repeats=3)
-QUICK = Sizes(read_hours=0.05, long_hours=0.2, folder_drives=4, folder_hours=0.05, repeats=2)
+FULL = Sizes(read_hours=1.0, long_hours=10.0, folder_drives=16, folder_hours=1.0, repeats=3,
+             process_repeats=2)  # fmt: skip
+QUICK = Sizes(read_hours=0.05, long_hours=0.2, folder_drives=4, folder_hours=0.05, repeats=2,
+              process_repeats=1)  # fmt: skip
 
 
 def best_of(repeats: int, func: Callable[[], object]) -> float:
