@@ -24,4 +24,10 @@ Stages are pure functions from numpy arrays (or a ``pyarrow.Table``) and paramet
 
 :mod:`~imulog.pipeline.runner` composes them over a folder of sessions and writes Parquet
 (:mod:`~imulog.pipeline.parquet_io`). The pipeline imports only :mod:`imulog.schemas`.
+
+Plain data, with no numpy or pyarrow, so the command line can use them before it loads the rest:
+:mod:`~imulog.pipeline.params` (the processing parameters), :mod:`~imulog.pipeline.names` (the
+column names), :mod:`~imulog.pipeline.report` (what a run did),
+:mod:`~imulog.pipeline.discover` (the sessions below a folder) and
+:mod:`~imulog.pipeline.last_run` (the record that lets an unchanged re-run do nothing).
 """

@@ -64,7 +64,7 @@ class Params:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if type(self.align).__name__ in ("bool", "bool_"):  # the former --align/--no-align flag
+        if isinstance(self.align, bool):  # the former --align/--no-align flag
             object.__setattr__(self, "align", ALIGN_LEVEL if self.align else ALIGN_NONE)
         if self.align not in ALIGN_CHOICES:
             raise ValueError(f"align must be one of {ALIGN_CHOICES}, got {self.align!r}")
