@@ -36,6 +36,21 @@ def sample_rate(stamp_ns: np.ndarray) -> float:
     return float(1.0 / dt) if dt > 0 else 0.0
 
 
+def _moving_sums(rows: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving sums over ``window`` samples along axis 1 of ``rows`` (k, n), the ends
+    padded with the first and last value; shape (k, n). Rows, not columns: numpy's cumulative sums
+    and reductions run several times faster along the contiguous axis."""
+    k, n = rows.shape
+    left = window // 2
+    sums = np.empty((k, n + window), dtype=np.float64)
+    sums[:, 0] = 0.0
+    sums[:, 1 : left + 1] = rows[:, :1]
+    sums[:, left + 1 : left + 1 + n] = rows
+    sums[:, left + 1 + n :] = rows[:, -1:]
+    np.cumsum(sums, axis=1, out=sums)
+    return sums[:, window:] - sums[:, :-window]
+
+
 def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
     """Centred moving mean of ``values`` (n,) or (n, k) over ``window`` samples along axis 0, the
     ends padded with the first and last value (``scipy.ndimage.uniform_filter1d``, mode
@@ -44,22 +59,21 @@ def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
     window = max(int(window), 1)
     if len(x) == 0:
         return x.copy()
-    left, right = window // 2, window - 1 - window // 2
-    padded = np.concatenate([np.repeat(x[:1], left, axis=0), x, np.repeat(x[-1:], right, axis=0)])
-    sums = np.cumsum(padded, axis=0)
-    sums = np.concatenate([np.zeros_like(sums[:1]), sums])
-    return (sums[window:] - sums[:-window]) / window
+    rows = np.ascontiguousarray(x.reshape(len(x), -1).T)
+    return (_moving_sums(rows, window) / window).T.reshape(x.shape)
 
 
 def moving_variance(values: np.ndarray, window: int) -> np.ndarray:
     """Sum over columns of the centred moving variance of ``values`` (n, k) over ``window``
     samples; shape (n,), in the squared unit of ``values``."""
     x = np.asarray(values, dtype=np.float64)
-    x = x - x.mean(axis=0) if len(x) else x
     window = max(int(window), 1)
-    m = moving_mean(x, window)
-    m2 = moving_mean(x * x, window)
-    return np.maximum(m2 - m * m, 0.0).sum(axis=1)
+    if len(x) == 0:
+        return np.zeros(0)
+    rows = np.ascontiguousarray(x.T) - x.mean(axis=0)[:, None]
+    m = _moving_sums(rows, window) / window
+    m2 = _moving_sums(rows * rows, window) / window
+    return np.maximum(m2 - m * m, 0.0).sum(axis=0)
 
 
 def static_mask(
@@ -81,7 +95,8 @@ def static_mask(
         var = moving_variance(values, window)
         floor = float(np.quantile(var, params.quantile))
         # noise-free data: the floor is rounding error, relative to the data's overall spread
-        rounding = 1e-12 * float(np.sum(np.var(values, axis=0))) + 1e-30
+        rows = np.ascontiguousarray(np.asarray(values, dtype=np.float64).T)
+        rounding = 1e-12 * float(np.var(rows, axis=1).sum()) + 1e-30
         mask &= var <= params.factor * max(floor, rounding)
     if allowed is not None:
         mask &= np.asarray(allowed, dtype=bool)
@@ -107,13 +122,15 @@ def interval_table(
     mean and standard deviation of ``specific_force`` (n, 3) m/s^2 over each."""
     f = np.asarray(specific_force, dtype=np.float64)
     ref = f.mean(axis=0) if len(f) else np.zeros(3)
-    d = f - ref
-    cs = np.vstack([np.zeros((1, 3)), np.cumsum(d, axis=0)])
-    cs2 = np.vstack([np.zeros((1, 3)), np.cumsum(d * d, axis=0)])
+    rows = np.ascontiguousarray(f.T) - ref[:, None]  # (3, n): see _moving_sums
+    cs = np.zeros((3, len(f) + 1))
+    cs2 = np.zeros((3, len(f) + 1))
+    np.cumsum(rows, axis=1, out=cs[:, 1:])
+    np.cumsum(rows * rows, axis=1, out=cs2[:, 1:])
     count = (end - start).astype(np.float64)[:, None]
-    mean = (cs[end] - cs[start]) / count
+    mean = (cs[:, end] - cs[:, start]).T / count
     var = (
-        np.maximum((cs2[end] - cs2[start]) / count - mean**2, 0.0)
+        np.maximum((cs2[:, end] - cs2[:, start]).T / count - mean**2, 0.0)
         * count
         / np.maximum(count - 1, 1)
     )
