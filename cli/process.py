@@ -154,6 +154,7 @@ def process(folder: Path, output: Path, calibration_file: Path | None, method: s
     """
     params = Params(method=method, align=align, use_matrix=use_matrix)
     key = last_run.run_key(folder, params, calibration_file)
+    # nothing changed since the last run: its record answers, before numpy or pyarrow is loaded
     report = None if force else last_run.unchanged_run(folder, output, key)
     if report is None:
         report = _run(folder, output, params, calibration_file, jobs or os.cpu_count() or 1, force)
@@ -171,6 +172,7 @@ def worker_pool(jobs: int) -> cf.ProcessPoolExecutor:
 
 
 def _start_worker() -> None:
+    """Each worker process reads sessions without the unpacking thread."""
     from imulog.schemas.reader import unpack_on_thread
 
     unpack_on_thread(False)
