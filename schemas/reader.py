@@ -1,9 +1,10 @@
 """Reading sessions: MCAP -> per-topic numpy arrays, fast.
 
 The file is walked record by record (no summary needed, so a file cut short by a crash reads up to
-its last complete chunk). Each chunk is decompressed once; the message index records after it
-locate every message of a channel, and the fixed-size IMU and magnetometer records of a whole block
-of chunks are decoded with one numpy structured view. Records that do not fit the fixed layout (a
+its last complete chunk). Chunks are taken in groups of about 2 MB decompressed: each chunk is
+decompressed once, the message index records after the chunks locate every message of a channel
+(all the group's indexes decoded at once), and the fixed-size IMU and magnetometer records of the
+group are decoded with one numpy structured view. Records that do not fit the fixed layout (a
 different ``frame_id`` length, big-endian CDR, ...) fall back to ``mcap_ros2``'s decoder, which is
 also the reference the fast path is tested against.
 """
@@ -48,9 +49,11 @@ _OP_MESSAGE_INDEX, _OP_METADATA, _OP_DATA_END = 0x07, 0x0C, 0x0F
 _MSG_PREFIX = 1 + 8 + 2 + 4 + 8 + 8
 _MSG_PREFIX_DTYPE = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
                      ("log_time", "<u8"), ("publish_time", "<u8")]  # fmt: skip
-#: Decompressed bytes gathered before a block of chunks is decoded (bounds memory on long files;
-#: 2 MB keeps a block in cache while it is decoded: 6 % faster than 8 MB without the thread).
-_BLOCK_BYTES = 2 * 1024 * 1024
+#: Decompressed bytes of a group of chunks, decoded together (bounds memory on long files; 2 MB
+#: keeps a group in cache while it is decoded: 6 % faster than 8 MB without the thread).
+_GROUP_BYTES = 2 * 1024 * 1024
+#: At most this many chunks in a group (a group is one task for the unpacking thread).
+_GROUP_CHUNKS = 64
 #: Bytes of the mapped file walked before their pages are given back.
 _RELEASE_BYTES = 16 * 1024 * 1024
 _FIXED_TOPICS = {topics.IMU: cdr.imu_dtype, topics.MAG: cdr.mag_dtype}
@@ -169,6 +172,30 @@ class _Fixed:
     b: list[np.ndarray] = field(default_factory=list)
 
 
+@dataclass
+class _Group:
+    """Chunk records walked together, with the message index records that follow each."""
+
+    pos: list[int] = field(default_factory=list)  # file offset of each chunk record
+    bodies: list[bytes] = field(default_factory=list)  # each chunk record's body
+    index_bodies: list[bytes] = field(default_factory=list)  # message index record bodies
+    index_chunk: list[int] = field(default_factory=list)  # the chunk each index belongs to
+    unindexed: set[int] = field(default_factory=set)  # chunks whose indexes were cut off
+    usize: int = 0  # decompressed bytes of the chunks
+
+    def __len__(self) -> int:
+        return len(self.pos)
+
+    def add_chunk(self, pos: int, body: bytes) -> None:
+        self.pos.append(pos)
+        self.bodies.append(body)
+        self.usize += struct.unpack_from("<Q", body, 16)[0]
+
+    def add_index(self, body: bytes) -> None:
+        self.index_bodies.append(body)
+        self.index_chunk.append(len(self.pos) - 1)
+
+
 class _SessionReader:
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -177,14 +204,11 @@ class _SessionReader:
         self.metadata: dict[str, str] | None = None
         self.fixed: dict[str, _Fixed] = {t: _Fixed() for t in _FIXED_TOPICS}
         self.other: dict[str, list[tuple[int, bytes]]] = {}  # topic -> (log_ns, data)
-        self.block: list[bytes] = []  # decompressed chunks waiting to be decoded together
-        self.block_offsets: dict[int, list[np.ndarray]] = {}  # channel -> offsets in the block
-        self.block_bytes = 0
         self.chunks = 0
         self.loss: ReadLoss | None = None
         self.decompressor = zstandard.ZstdDecompressor()
         self.head_only = False  # stop after the first chunk with IMU frames
-        self.group_chunks = 64  # chunks unpacked together on the worker thread: about a block
+        self.group_chunks = _GROUP_CHUNKS
         self.size = 0
         self.corrupt = False  # a corrupt chunk was met: the rest of the file is not used
 
@@ -201,12 +225,12 @@ class _SessionReader:
         """Walk the records; chunks are decompressed and checked in groups on a worker thread
         (zstd and CRC32 release the GIL) while this thread walks on, then decoded in file order."""
         pos, released = len(MAGIC), 0
-        group: list[tuple[int, bytes, dict[int, np.ndarray]]] = []  # (offset, chunk body, index)
+        group = _Group()
         in_index = False  # the last records read were a chunk and its message indexes
         header = struct.Struct("<BQ")
         threaded = _UNPACK_ON_THREAD and not self.head_only
         with cf.ThreadPoolExecutor(max_workers=1) if threaded else _InPlace() as worker:
-            queued: deque[tuple[list, cf.Future]] = deque()
+            queued: deque[tuple[_Group, cf.Future]] = deque()
             while True:
                 if pos == size:
                     self._lost(pos, size, "no footer: the recording did not finish")
@@ -223,22 +247,18 @@ class _SessionReader:
                 body = mm[pos + 9 : pos + 9 + length]
                 if opcode != _OP_MESSAGE_INDEX:
                     in_index = False
-                    if len(group) >= self.group_chunks:
-                        queued.append(
-                            (group, worker.submit(self._unpack_group, [g[1] for g in group]))
-                        )
-                        group = []
+                    if len(group) >= self.group_chunks or group.usize >= _GROUP_BYTES:
+                        queued.append((group, worker.submit(self._unpack_group, group.bodies)))
+                        group = _Group()
                         if len(queued) > 1 and not self._take(*queued.popleft()):
                             break
                         if self.head_only and self._has_imu():
                             return
                 if opcode == _OP_CHUNK:
-                    group.append((pos, body, {}))
+                    group.add_chunk(pos, body)
                     in_index = True
                 elif opcode == _OP_MESSAGE_INDEX and in_index:
-                    (channel_id,) = struct.unpack_from("<H", body, 0)
-                    entries = np.frombuffer(body, dtype="<i8", offset=6).reshape(-1, 2)
-                    group[-1][2][channel_id] = entries[:, 1]
+                    group.add_index(body)
                 elif opcode == _OP_DATA_END:
                     in_index = False
                     if mm[size - len(MAGIC) : size] != MAGIC:
@@ -251,17 +271,14 @@ class _SessionReader:
                     end = pos - pos % mmap.PAGESIZE
                     mm.madvise(mmap.MADV_DONTNEED, released, end - released)
                     released = end
-            if (
-                in_index and group
-            ):  # cut inside the last chunk's indexes: find its messages by walking
-                group[-1] = (group[-1][0], group[-1][1], {})
-            if group:
-                queued.append((group, worker.submit(self._unpack_group, [g[1] for g in group])))
+            if in_index and len(group):  # cut inside the last chunk's indexes: walk it instead
+                group.unindexed.add(len(group) - 1)
+            if len(group):
+                queued.append((group, worker.submit(self._unpack_group, group.bodies)))
             while queued:
                 self._take(*queued.popleft())
         if self.loss is not None and not self.corrupt:
             self.loss.complete_chunks = self.chunks  # the walk's loss, counted now all are taken
-        self._decode_block()
 
     def _unpack_group(self, bodies: list[bytes]) -> list[bytes | str]:
         """Decompressed and CRC-checked records of each chunk body, or why it is corrupt (runs on
@@ -274,23 +291,24 @@ class _SessionReader:
                 out.append(str(err))
         return out
 
-    def _take(self, group: list[tuple[int, bytes, dict[int, np.ndarray]]], done: cf.Future) -> bool:
-        """Queue the unpacked chunks of ``group`` for decoding, in file order; at a corrupt chunk
-        record the loss there and return False: nothing after it is used."""
-        for (pos, _body, index), records in zip(group, done.result(), strict=True):
-            if self.corrupt:
-                return False
-            if isinstance(records, str):
+    def _take(self, group: _Group, done: cf.Future) -> bool:
+        """Decode the unpacked chunks of ``group``, in file order; at a corrupt chunk record the
+        loss there and return False: nothing after it is used."""
+        if self.corrupt:
+            return False
+        records: list[bytes] = []
+        for pos, unpacked in zip(group.pos, done.result(), strict=True):
+            if isinstance(unpacked, str):
                 self.corrupt = True
-                self.loss = ReadLoss(pos, self.size - pos, self.chunks, records)
-                return False
-            self.chunks += 1
-            self._add_chunk(records, index)
-        return True
+                self.loss = ReadLoss(pos, self.size - pos, self.chunks, unpacked)
+                break
+            records.append(unpacked)
+        self.chunks += len(records)
+        self._decode(records, self._message_offsets(group, records))
+        return not self.corrupt
 
     def _has_imu(self) -> bool:
-        """Decode what is queued; True once some IMU frames are decoded (for ``head_only``)."""
-        self._decode_block()
+        """True once some IMU frames are decoded (for ``head_only``)."""
         return any(len(a) for a in self.fixed[topics.IMU].stamp)
 
     def _lost(self, pos: int, size: int, reason: str) -> None:
@@ -356,16 +374,48 @@ class _SessionReader:
                 self._other(channel, int(log), bytes(body[22:]))
 
     # -- chunks -----------------------------------------------------------------------------
-    def _add_chunk(self, records: bytes, index: dict[int, np.ndarray]) -> None:
-        """Queue a chunk for block decoding. Without message indexes, find its messages by walking."""
-        if not index:  # a writer that writes none, or the indexes were cut off
-            index = self._walk(records, 0, len(records), messages=True)
-        for cid, offsets in index.items():  # offsets within the block from now on
-            self.block_offsets.setdefault(cid, []).append(offsets + self.block_bytes)
-        self.block.append(records)
-        self.block_bytes += len(records)
-        if self.block_bytes >= _BLOCK_BYTES:
-            self._decode_block()
+    def _message_offsets(self, group: _Group, records: list[bytes]) -> dict[int, np.ndarray]:
+        """Channel -> offsets of its message records in ``b"".join(records)`` (the group's
+        chunks up to the first corrupt one), chunk by chunk in file order, from all the group's
+        message indexes at once; a chunk without indexes (a writer that writes none, or cut off)
+        is walked instead."""
+        starts = np.cumsum([0] + [len(r) for r in records])  # each chunk's place in the block
+        found: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}  # channel -> (chunk, offset)
+        with_index = set(group.index_chunk) - group.unindexed
+        for k, chunk in enumerate(records):
+            if k not in with_index:
+                for cid, offsets in self._walk(chunk, 0, len(chunk), messages=True).items():
+                    found.setdefault(cid, []).append(
+                        (np.full(len(offsets), k), offsets + starts[k])
+                    )
+        keep = [i for i, k in enumerate(group.index_chunk) if k < len(records) and k in with_index]
+        if keep:
+            # a message index body: u16 channel id, u32 byte length, then (u64 log time, u64
+            # offset) entries
+            bodies = [group.index_bodies[i] for i in keep]
+            blob = np.frombuffer(b"".join(bodies), dtype=np.uint8)
+            size = np.array([len(b) for b in bodies], dtype=np.int64)
+            if np.any((size - 6) % 16):
+                raise ValueError("message index length is not a whole number of entries")
+            at, count = np.cumsum(size) - size, (size - 6) // 16
+            index = np.repeat(np.arange(len(bodies)), count)
+            entry = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+            chunk = np.array([group.index_chunk[i] for i in keep], dtype=np.int64)[index]
+            offsets = _u64_at(blob, at[index] + 14 + 16 * entry).astype(np.int64) + starts[chunk]
+            of_index = blob[at].astype(np.int64) | blob[at + 1].astype(np.int64) << 8
+            channel = of_index[index]
+            for cid in np.unique(of_index).tolist():
+                mine = channel == cid
+                found.setdefault(cid, []).append((chunk[mine], offsets[mine]))
+        by_channel = {}
+        for cid, parts in found.items():
+            if len(parts) == 1:
+                by_channel[cid] = parts[0][1]
+                continue
+            chunk = np.concatenate([c for c, _ in parts])
+            offsets = np.concatenate([o for _, o in parts])
+            by_channel[cid] = offsets[np.argsort(chunk, kind="stable")]
+        return by_channel
 
     def _walk(
         self, records: bytes | memoryview, start: int, stop: int, messages: bool
@@ -385,12 +435,12 @@ class _SessionReader:
             pos += 9 + length
         return {cid: np.array(offs, dtype=np.int64) for cid, offs in found.items()}
 
-    def _decode_block(self) -> None:
-        """Decode the queued chunks: fixed-layout channels in bulk, the rest one by one."""
-        if not self.block:
+    def _decode(self, records: list[bytes], by_channel: dict[int, np.ndarray]) -> None:
+        """Decode a group's chunks laid back to back: fixed-layout channels in bulk, the rest one
+        by one."""
+        if not records:
             return
-        buf = np.frombuffer(b"".join(self.block), dtype=np.uint8)
-        by_channel = {cid: np.concatenate(parts) for cid, parts in self.block_offsets.items()}
+        buf = np.frombuffer(b"".join(records), dtype=np.uint8)
         self._read_unindexed(buf, by_channel.values())
         for cid, offsets in by_channel.items():
             channel = self.channels.get(cid)
@@ -402,7 +452,6 @@ class _SessionReader:
             for off in offsets.tolist():
                 _op, length, _cid, _seq, log = struct.unpack_from("<BQHIQ", buf, off)
                 self._other(channel, log, buf[off + _MSG_PREFIX : off + 9 + length].tobytes())
-        self.block, self.block_offsets, self.block_bytes = [], {}, 0
 
     def _read_unindexed(self, buf: np.ndarray, indexed: Iterable[np.ndarray]) -> None:
         """Read the records between indexed messages (schemas, channels) of the queued chunks.

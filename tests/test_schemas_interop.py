@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import io
 import json
 import shutil
 import subprocess
+from collections import Counter
 
 import numpy as np
 import pytest
 from conftest import SAMPLES, T0_NS, conformance, make_session
+from mcap.stream_reader import StreamReader
+from mcap.writer import IndexType
+from mcap.writer import Writer as McapWriter
 from mcap_ros2.writer import Writer
 
 from imulog.schemas import read_session, topics, write_session
@@ -59,12 +64,24 @@ def test_rerun_reads_accelerometer_scalars_of_a_sample(tmp_path):
     )
 
 
-def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path):
+#: How a third party may lay out a file: mcap's own writer options.
+LAYOUTS = {
+    "default": {},
+    "small chunks": {"chunk_size": 2000},
+    "no message indexes": {"chunk_size": 2000, "index_types": IndexType.ALL & ~IndexType.MESSAGE},
+    "no chunks": {"use_chunking": False},
+}
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path, layout):
     """A third party (plain mcap_ros2.writer, its own encoder) writing our topics and types."""
     path = tmp_path / "third_party.mcap"
     n = 120
     with open(path, "wb") as f:
-        w = Writer(f)
+        w = Writer(io.BytesIO())
+        w._writer = McapWriter(f, **LAYOUTS[layout])  # the same writer, with these options
+        w._writer.start(profile="ros2", library="test")
         schemas = {
             t: w.register_msgdef(t, schema_text(t)) for t in set(topics.TOPIC_TYPES.values())
         }
@@ -102,6 +119,10 @@ def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path):
                                 {"header": plain, "port": "/dev/ttyUSB0", "data": bytes([i, 1, 2])},
                                 log_time=stamp)  # fmt: skip
         w.finish()
+    with open(path, "rb") as f:
+        kinds = Counter(type(r).__name__ for r in StreamReader(f, emit_chunks=True).records)
+    assert (kinds["Chunk"] > 1) == (layout in ("small chunks", "no message indexes"))
+    assert (kinds["MessageIndex"] > 0) == (layout != "no message indexes" and kinds["Chunk"] > 0)
     s = read_session(path, raw_bytes=True)
     assert s.metadata.kind == "calibration" and s.metadata.latitude_deg == 45.0
     np.testing.assert_array_equal(s.imu.specific_force[:, 0], 0.1 * np.arange(n))
