@@ -25,9 +25,11 @@ from imulog.pipeline.params import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, ZUPT, P
 from imulog.pipeline.static import (
     interval_mask,
     intervals_from_mask,
+    long_runs,
     phase_mask,
     reference_rest_mask,
     reference_speed_at,
+    runs_mask,
     sample_rate,
     static_mask,
 )
@@ -116,12 +118,12 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     if ref is not None:
         moving_ok = reference_rest_mask(imu.stamp_ns, ref.stamp_ns, ref.speed, ref.resolution,
                                         params.static)  # fmt: skip
-        unvetoed = intervals_from_mask(imu.stamp_ns, imu.specific_force, rest, params.static)
+        unvetoed = long_runs(imu.stamp_ns, rest, params.static.min_duration_s)
         rest = rest & moving_ok
     intervals = intervals_from_mask(imu.stamp_ns, imu.specific_force, rest, params.static)
     static = interval_mask(n, intervals)
     if ref is not None:
-        ruled_out = interval_mask(n, unvetoed) & ~static
+        ruled_out = runs_mask(n, *unvetoed) & ~static
         # a note for a would-be stop, not for the few samples a reading trims off a stop's edge
         if ruled_out.sum() >= params.static.min_duration_s * sample_rate(imu.stamp_ns):
             notes.append(f"{ref_topic} reads above {params.static.max_rest_speed:g} m/s where the "

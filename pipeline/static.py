@@ -177,18 +177,34 @@ def intervals_from_mask(
 ) -> pa.Table:
     """The ``static_intervals`` table of the runs of ``mask`` (n,) bool (from
     :func:`static_mask`) that last at least ``params.min_duration_s``."""
+    start, end = long_runs(stamp_ns, mask, params.min_duration_s)
+    return interval_table(stamp_ns, specific_force, start, end)
+
+
+def long_runs(
+    stamp_ns: np.ndarray, mask: np.ndarray, min_duration_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (exclusive) indices of the runs of True in ``mask`` (n,) that last at least
+    ``min_duration_s`` (s) by ``stamp_ns`` (n,) int64 ns."""
     start, end = runs(mask)
     if len(start):
-        long_enough = (stamp_ns[end - 1] - stamp_ns[start]) / 1e9 >= params.min_duration_s
+        long_enough = (stamp_ns[end - 1] - stamp_ns[start]) / 1e9 >= min_duration_s
         start, end = start[long_enough], end[long_enough]
-    return interval_table(stamp_ns, specific_force, start, end)
+    return start, end
 
 
 def interval_mask(n: int, intervals: pa.Table) -> np.ndarray:
     """Boolean (n,) that is True inside the intervals of a ``static_intervals`` table."""
+    return runs_mask(
+        n, intervals[cols.START_INDEX].to_numpy(), intervals[cols.END_INDEX].to_numpy()
+    )
+
+
+def runs_mask(n: int, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Boolean (n,) that is True inside the runs ``[start, end)`` (sample indices)."""
     delta = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(delta, intervals[cols.START_INDEX].to_numpy(), 1)
-    np.add.at(delta, intervals[cols.END_INDEX].to_numpy(), -1)
+    np.add.at(delta, start, 1)
+    np.add.at(delta, end, -1)
     return np.cumsum(delta[:-1]) > 0
 
 
