@@ -409,12 +409,12 @@ class _SessionReader:
                 found.setdefault(cid, []).append((chunk[mine], offsets[mine]))
         by_channel = {}
         for cid, parts in found.items():
-            if len(parts) == 1:
-                by_channel[cid] = parts[0][1]
-                continue
-            chunk = np.concatenate([c for c, _ in parts])
-            offsets = np.concatenate([o for _, o in parts])
-            by_channel[cid] = offsets[np.argsort(chunk, kind="stable")]
+            offsets = parts[0][1]
+            if len(parts) > 1:
+                chunk = np.concatenate([c for c, _ in parts])
+                offsets = np.concatenate([o for _, o in parts])[np.argsort(chunk, kind="stable")]
+            if len(offsets):  # an index may list no message at all
+                by_channel[cid] = offsets
         return by_channel
 
     def _walk(

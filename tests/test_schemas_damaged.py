@@ -165,3 +165,27 @@ def test_foreign_topics_are_ignored_and_a_wrong_reference_type_is_named(tmp_path
     write(bad, topics.EVENT_TYPE)  # an Event on the odometer topic
     with pytest.raises(SessionFileError, match="/vehicle/odometer has schema"):
         read_session(bad)
+
+
+def test_a_message_index_that_lists_no_message_is_ignored(tmp_path):
+    """Index records with no entries (legal MCAP; mcap's own writer writes none such) after
+    every chunk, for every channel id and one that does not exist: the same session as without."""
+    session = make_session(n=1200)
+    path = tmp_path / "plain.mcap"
+    write_session(path, session, chunk_seconds=1.0)
+    data = path.read_bytes()
+    # a message index record: opcode, length, then u16 channel id and u32 entries length 0
+    empty = b"".join(struct.pack("<BQHI", 0x07, 6, cid, 0) for cid in (*range(8), 999))
+    padded = bytearray()
+    last = 0
+    for end in chunk_ends(data):
+        padded += data[last:end] + empty
+        last = end
+    padded += data[last:]
+    other = tmp_path / "with_empty_indexes.mcap"
+    other.write_bytes(bytes(padded))
+    a, b = read_session(path), read_session(other)
+    assert len(chunk_ends(data)) > 3 and len(b.imu) == len(a.imu) == 1200
+    for name in ("stamp_ns", "specific_force", "angular_rate", "log_ns"):
+        np.testing.assert_array_equal(getattr(b.imu, name), getattr(a.imu, name))
+    np.testing.assert_array_equal(b.mag.magnetic_field, a.mag.magnetic_field)
