@@ -19,6 +19,7 @@ for a calibration session, ``OUT/summary.parquet``.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import json
 from collections.abc import Callable, Iterable, Iterator
@@ -33,7 +34,7 @@ from imulog.pipeline import parquet_io as pio
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.discover import discover, file_stat
 from imulog.pipeline.drive import process_drive, summary_table
-from imulog.pipeline.errors import CalibrationError, JobError
+from imulog.pipeline.errors import CalibrationError, JobError, OutputError
 from imulog.pipeline.estimate import calibrate_session
 from imulog.pipeline.params import Params
 from imulog.pipeline.report import (
@@ -459,15 +460,20 @@ def process_folder(
         pio.KEY_VERSION: imulog_version(),
         pio.KEY_PARAMETERS: pio.parameters_json(params.to_dict()),
     })  # fmt: skip
-    record = out / last_run.FILE_NAME
-    if key is not None and stats is not None and not report.failed:
-        outputs = [
-            out / r.drive_id / spec.file_name
-            for r in results
-            for spec in (cols.DRIVE_OUTPUTS if r.kind == DRIVE else cols.CALIBRATION_OUTPUTS)
-        ]
-        outputs.append(report.summary_path)
-        pio.atomic_write_bytes(record, last_run.encode(key, stats, report, outputs, out))
-    else:
-        record.unlink(missing_ok=True)
+    _record(out, key, stats, report)
     return report
+
+
+def _record(out: Path, key: str | None, stats: list[list[str]] | None, report: RunReport) -> None:
+    """Write the record of this run (:mod:`imulog.pipeline.last_run`) when no file failed. It is
+    only a shortcut: when it cannot be written (or an output has gone meanwhile), there is none,
+    and the next run looks at every file."""
+    record = out / last_run.FILE_NAME
+    with contextlib.suppress(OSError, OutputError):
+        record.unlink(missing_ok=True)
+        if key is not None and stats is not None and not report.failed:
+            kinds = {DRIVE: cols.DRIVE_OUTPUTS, CALIBRATION_KIND: cols.CALIBRATION_OUTPUTS}
+            outputs = [out / r.drive_id / spec.file_name for r in report.results
+                       for spec in kinds[r.kind]]  # fmt: skip
+            outputs.append(report.summary_path)
+            pio.atomic_write_bytes(record, last_run.encode(key, stats, report, outputs, out))

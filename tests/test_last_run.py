@@ -177,3 +177,13 @@ def test_a_run_with_a_failed_file_leaves_no_record(processed):
         again = _process(folder, out)
         assert again.exit_code == 1 and "broken.mcap" in again.output
         assert not (out / last_run.FILE_NAME).exists()
+
+
+def test_a_record_that_cannot_be_written_costs_only_the_shortcut(processed):
+    folder, out = processed
+    (out / last_run.FILE_NAME).unlink()
+    (out / last_run.FILE_NAME).mkdir()  # in the way: neither removable nor writable as a file
+    again = _process(folder, out)
+    assert again.exit_code == 0 and "0 processed, 2 up to date" in again.output
+    assert _unchanged(folder, out) is None  # no record: the next run looks at every file
+    assert "0 processed, 2 up to date" in _process(folder, out).output
