@@ -20,23 +20,6 @@ class SpeedSample:
     device_time_ns: int | None = None
     """The source's own time of the reading (GPS fix time, UTC), if it has one."""
 
-    # Aliases read by recorder/recording.py (``stamp_ns`` is the host time: the IMU is stamped on
-    # the host clock too, and a car's laptop clock may be seconds away from GPS time).
-    @property
-    def stamp_ns(self) -> int:
-        """The reading's time for ``header.stamp`` (ns, UTC): ``host_ns``."""
-        return self.host_ns
-
-    @property
-    def speed(self) -> float:
-        """Alias of ``speed_mps`` (m/s)."""
-        return self.speed_mps
-
-    @property
-    def resolution(self) -> float:
-        """Alias of ``resolution_mps`` (m/s)."""
-        return self.resolution_mps
-
 
 @dataclass(frozen=True)
 class DistanceSample:
@@ -49,21 +32,6 @@ class DistanceSample:
     resolution_m: float
     """Quantisation step (m): 100 m for OBD PID 0xA6."""
     source: str = ""
-
-    @property
-    def stamp_ns(self) -> int:
-        """The reading's time for ``header.stamp`` (ns, UTC): ``host_ns``."""
-        return self.host_ns
-
-    @property
-    def distance(self) -> float:
-        """Alias of ``distance_m`` (m)."""
-        return self.distance_m
-
-    @property
-    def resolution(self) -> float:
-        """Alias of ``resolution_m`` (m)."""
-        return self.resolution_m
 
 
 @dataclass
