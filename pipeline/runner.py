@@ -250,7 +250,7 @@ def _reason(err: BaseException, path: str) -> str:
     """One line naming the file and what is wrong."""
     if isinstance(err, ImulogError):
         text = str(err)
-    elif isinstance(err, cf.process.BrokenProcessPool):
+    elif isinstance(err, cf.BrokenExecutor):  # a worker pool that lost a process
         text = "worker process died (out of memory or killed?)"
     else:
         text = f"internal error: {type(err).__name__}: {err}"
