@@ -21,6 +21,7 @@ from imulog.pipeline.errors import PipelineError
 from imulog.pipeline.estimate import site_gravity
 from imulog.pipeline.integrate import integrate
 from imulog.pipeline.multiposition import MULTI_POSITION
+from imulog.pipeline.noise_model import NoiseModel
 from imulog.pipeline.params import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, ZUPT, Params
 from imulog.pipeline.static import (
     interval_mask,
@@ -82,12 +83,15 @@ def _span(stamp_ns: np.ndarray, mask: np.ndarray, start_ns: int) -> str:
 
 def process_drive(session: Session, calibration: Calibration | None, params: Params = Params(),  # noqa: B008
                   drive_id: str = "", source_sha256: str = "",
-                  notes: list[str] | None = None) -> DriveOutputs:  # fmt: skip
+                  notes: list[str] | None = None,
+                  noise: NoiseModel | None = None) -> DriveOutputs:  # fmt: skip
     """Every stage for one drive: static intervals, correction, integration, comparison.
 
     ``calibration`` ``None`` means none is available: the in-run bias of the drive's first static
     interval is all that is removed (and a note says so). ``notes``: what the caller knows about
-    the drive (e.g. why no calibration was paired), put first among the drive's notes.
+    the drive (e.g. why no calibration was paired), put first among the drive's notes. ``noise``:
+    the sensor's noise model (from its calibration session or a file) for the ``ins`` method;
+    ``None``: ``ins`` measures it from the drive itself.
 
     Static intervals: the detector's, restricted to the ``static`` phases when the session marks
     phases, and to where the speed reference (:func:`speed_reference`) does not say the car moves.
