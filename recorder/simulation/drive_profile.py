@@ -3,6 +3,8 @@ for the requested distance."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from imulog.recorder.simulation import references as refs
@@ -113,3 +115,71 @@ def drive_profile(opts: DriveOptions) -> tuple[list[tr.Segment], float]:
     per_leg = _split(extra, np.ones(legs))
     segments = _drive_segments(opts, [_split(per_leg[c], w) for c, w in enumerate(weights)], plan)
     return segments, opts.distance_m / _profile_distance(segments, rate)
+
+
+def profile_duration_s(segments: list[tr.Segment], rate_hz: float) -> float:
+    """Length (s) of a profile: from its first to its last sample at ``rate_hz``."""
+    return (tr.segments_length(segments) - 1) / rate_hz
+
+
+def with_duration(opts: DriveOptions) -> DriveOptions:
+    """``opts`` with ``distance_m`` solved so that the session lasts ``duration_s`` (s; unchanged
+    when ``duration_s`` is None): the shortest drive (no cruise) plus cruise at ``speed_kmh`` for
+    the rest, then corrected twice by the duration the profile actually has (the cruise's small
+    speed changes make it longer). The result is within a sample or two of ``duration_s``.
+
+    Raises:
+        InputError: ``duration_s`` is too short for the rests, stops, accelerating and braking.
+    """
+    if opts.duration_s is None:
+        return opts
+    v, rate = opts.speed_kmh * refs.KMH, opts.rate_hz
+    if not v > 0:
+        raise InputError("drive", "speed must be positive")
+    legs = opts.stops + 1
+    plan = {"accelerate": [_accelerate(stream_rng(opts, PROFILE), v, opts)] * legs}
+    plan["changes"] = [[]] * legs
+    shortest = _drive_segments(opts, [[0]] * legs, plan)
+    spare_s = opts.duration_s - profile_duration_s(shortest, rate)
+    if spare_s <= 2.0 * legs:
+        raise InputError(
+            "drive",
+            f"{opts.duration_s:g} s is too short for the rests, {opts.stops} stop(s), "
+            f"accelerating to {opts.speed_kmh:g} km/h and braking",
+        )
+    distance = _profile_distance(shortest, rate) + v * spare_s
+    for _ in range(2):
+        segments, _ = drive_profile(dataclasses.replace(opts, distance_m=distance))
+        distance += v * (opts.duration_s - profile_duration_s(segments, rate))
+    return dataclasses.replace(opts, distance_m=float(distance))
+
+
+def legs(segments: list[tr.Segment]) -> list[tuple[int, int]]:
+    """Sample indices ``(start, end)`` of each drive between two rests: ``start`` is the rest's
+    last sample (still at rest), ``end`` the first sample at rest again (the brake's last)."""
+    out: list[tuple[int, int]] = []
+    index, start = 0, None
+    for seg in segments:
+        if seg.phase == tr.STATIC:
+            if start is not None:
+                out.append((start, index))
+            start = None
+        elif start is None:
+            start = index
+        index += seg.n
+    if start is not None:
+        out.append((start, index))
+    return out
+
+
+def phase_runs(segments: list[tr.Segment], phase: str) -> list[tuple[int, int]]:
+    """Sample indices ``(first, last)`` of each run of consecutive segments of ``phase``."""
+    out: list[tuple[int, int]] = []
+    index = 0
+    for seg in segments:
+        if seg.phase == phase and out and out[-1][1] == index:
+            out[-1] = (out[-1][0], index + seg.n)
+        elif seg.phase == phase:
+            out.append((index, index + seg.n))
+        index += seg.n
+    return out

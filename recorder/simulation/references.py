@@ -1,4 +1,5 @@
-"""The car's own references, as a driver reads them: speedometer and odometer.
+"""The car's own references, as a driver reads them: speedometer and odometer; and, when asked
+for, OBD-II and GPS speed.
 
 Speedometer: the dial reads high, as real ones do (UN ECE R39 allows 0 to +10 % + 4 km/h):
 ``reading_kmh = round(gain * v_kmh + offset_kmh)`` while ``v_kmh >= 1``, else 0, at 1 km/h
@@ -96,6 +97,87 @@ def odometer(
         stamp_ns=stamp_ns[index],
         distance=np.floor(count / res) * res,
         resolution=res,
+        source=SOURCE,
+        log_ns=stamp_ns[index] + latency,
+    )
+
+
+def odometer_at(
+    rng: np.random.Generator,
+    stamp_ns: np.ndarray,
+    distance: np.ndarray,
+    start_count_m: float,
+    params: ReferenceParameters,
+    index: np.ndarray,
+) -> DistanceReadings:
+    """Odometer readings (m) at the samples ``index`` (e.g. the first, every stop, the last), as
+    :func:`odometer` does at the first and last."""
+    index = np.asarray(index, dtype=np.int64)
+    count = start_count_m + params.odometer_gain * distance[index]
+    res = params.odometer_resolution_m
+    latency = np.rint(rng.uniform(*params.latency_s, size=len(index)) * 1e9).astype(np.int64)
+    return DistanceReadings(
+        stamp_ns=stamp_ns[index],
+        distance=np.floor(count / res) * res,
+        resolution=res,
+        source=SOURCE,
+        log_ns=stamp_ns[index] + latency,
+    )
+
+
+#: OBD-II PID 0x0D: vehicle speed as an integer km/h; ELM327 answers take 50-150 ms.
+OBD_RESOLUTION_KMH = 1.0
+OBD_LATENCY_S = (0.05, 0.15)
+#: GPS speed over ground: NMEA RMC knots with 2 decimals; 1-sigma noise of a consumer receiver.
+GPS_RESOLUTION_MPS = 0.01 * 1852.0 / 3600.0
+GPS_NOISE_MPS = 0.05
+
+
+def sample_grid(t_s: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Indices of the samples nearest to a ``rate_hz`` grid over ``t_s`` (s), unique."""
+    times = np.arange(0.0, t_s[-1] + 1e-12, 1.0 / rate_hz)
+    return np.unique(np.clip(np.searchsorted(t_s, times), 0, len(t_s) - 1))
+
+
+def obd_speed(
+    rng: np.random.Generator,
+    stamp_ns: np.ndarray,
+    t_s: np.ndarray,
+    velocity: np.ndarray,
+    rate_hz: float,
+) -> SpeedReadings:
+    """OBD-II speed readings (m/s) every ``1 / rate_hz`` s over the session: the true speed
+    rounded to whole km/h (PID 0x0D; the wheel-speed signal itself taken as exact)."""
+    index = sample_grid(t_s, rate_hz)
+    latency = np.rint(rng.uniform(*OBD_LATENCY_S, size=len(index)) * 1e9).astype(np.int64)
+    kmh = np.round(np.abs(velocity[index]) / KMH / OBD_RESOLUTION_KMH) * OBD_RESOLUTION_KMH
+    return SpeedReadings(
+        stamp_ns=stamp_ns[index],
+        speed=kmh * KMH,
+        resolution=OBD_RESOLUTION_KMH * KMH,
+        source=SOURCE,
+        log_ns=stamp_ns[index] + latency,
+    )
+
+
+def gps_speed(
+    rng: np.random.Generator,
+    stamp_ns: np.ndarray,
+    t_s: np.ndarray,
+    horizontal_speed: np.ndarray,
+    rate_hz: float,
+) -> SpeedReadings:
+    """GPS speed over ground (m/s) every ``1 / rate_hz`` s: ``|v_h + noise|`` (``GPS_NOISE_MPS``
+    1-sigma, so a car at rest reads a few cm/s), rounded to 0.01 knot; ``horizontal_speed`` is
+    the speed in the horizontal plane (m/s: ``v cos(grade)``). Stamped at the fix; received
+    0.1-0.3 s later."""
+    index = sample_grid(t_s, rate_hz)
+    noisy = np.abs(horizontal_speed[index] + rng.standard_normal(len(index)) * GPS_NOISE_MPS)
+    latency = np.rint(rng.uniform(0.1, 0.3, size=len(index)) * 1e9).astype(np.int64)
+    return SpeedReadings(
+        stamp_ns=stamp_ns[index],
+        speed=np.round(noisy / GPS_RESOLUTION_MPS) * GPS_RESOLUTION_MPS,
+        resolution=GPS_RESOLUTION_MPS,
         source=SOURCE,
         log_ns=stamp_ns[index] + latency,
     )

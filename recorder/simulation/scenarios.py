@@ -11,17 +11,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pyarrow as pa
 
+from imulog.recorder.simulation import kinematics as kin
 from imulog.recorder.simulation import options as st
 from imulog.recorder.simulation import references as refs
+from imulog.recorder.simulation import road as rd
 from imulog.recorder.simulation import sensor_model as sm
 from imulog.recorder.simulation import trajectory as tr
-from imulog.recorder.simulation.drive_profile import drive_profile
+from imulog.recorder.simulation.drive_profile import drive_profile, legs, phase_runs, with_duration
 from imulog.recorder.simulation.options import (
     DEFAULT_STARTED_AT,
     CalibrationOptions,
@@ -44,6 +47,15 @@ TRUTH_COLUMNS = (
     "acceleration", "velocity", "distance", "pitch",
     "bias_x", "bias_y", "bias_z",
     "moving",
+)  # fmt: skip
+#: Columns a drive's truth table has after :data:`TRUTH_COLUMNS` when ``road_truth`` is on (units
+#: and frames in samples/README.md): the road, the vehicle's attitude, its rates and velocity in
+#: the vehicle frame, and the drive between two stops each sample belongs to (-1 at rest).
+ROAD_TRUTH_COLUMNS = (
+    "road_pitch", "road_roll", "vehicle_pitch", "vehicle_roll", "yaw",
+    "yaw_rate", "lateral_acceleration",
+    "vehicle_velocity_x", "vehicle_velocity_y", "vehicle_velocity_z",
+    "segment",
 )  # fmt: skip
 #: Order of the calibration positions within one repetition.
 POSITION_ORDER = ("x_up", "x_down", "y_up", "y_down", "z_up", "z_down")
@@ -102,6 +114,7 @@ class _Motion:
     vibration_speed: np.ndarray  # (n,) m/s, drives the road vibration
     engine_on: bool
     vehicle_to_sensor: np.ndarray  # (3, 3)
+    road: dict[str, np.ndarray] | None = None  # ROAD_TRUTH_COLUMNS but "segment", per sample
 
 
 def _sense(
@@ -123,7 +136,7 @@ def _sense(
     )
     accel = sm.accelerometer_output(motion.specific_force, bias, p, disturbance)
     gyro_bias = np.asarray(p.gyro_bias) + gyro_turn_on
-    gyro = motion.angular_rate + gyro_bias
+    gyro = sm.gyro_output(motion.angular_rate, p) + gyro_bias
     gyro += sm.white_noise(st.rng(opts, st.GYRO_NOISE), n, p.gyro_noise_density, rate)
     mag = motion.magnetic_field + st.rng(opts, st.MAG_NOISE).standard_normal((n, 3)) * p.mag_noise
     drawn = {
@@ -135,7 +148,13 @@ def _sense(
     return accel, gyro, mag, bias, drawn
 
 
-def _truth_table(stamp_ns: np.ndarray, motion: _Motion, bias: np.ndarray, meta: dict) -> pa.Table:
+def _truth_table(
+    stamp_ns: np.ndarray,
+    motion: _Motion,
+    bias: np.ndarray,
+    meta: dict,
+    segment: np.ndarray | None = None,
+) -> pa.Table:
     f, w = motion.specific_force, motion.angular_rate
     columns = [
         stamp_ns,
@@ -154,7 +173,11 @@ def _truth_table(stamp_ns: np.ndarray, motion: _Motion, bias: np.ndarray, meta: 
         bias[:, 2],
         motion.moving,
     ]
-    table = pa.table(dict(zip(TRUTH_COLUMNS, columns, strict=True)))
+    data = dict(zip(TRUTH_COLUMNS, columns, strict=True))
+    if motion.road is not None and segment is not None:
+        data.update({k: motion.road[k] for k in ROAD_TRUTH_COLUMNS[:-1]})
+        data["segment"] = segment.astype(np.int32)
+    table = pa.table(data)
     return table.replace_schema_metadata({TRUTH_METADATA_KEY: json.dumps(meta, sort_keys=True)})
 
 
@@ -168,8 +191,11 @@ def _assemble(
     distance: dict,
     scenario: dict,
     notes: str,
+    extra_meta: Callable[[np.ndarray], dict] | None = None,
+    segment: np.ndarray | None = None,
 ) -> SimulatedSession:
-    """Build the Session and truth table from the true motion (I/O free)."""
+    """Build the Session and truth table from the true motion (I/O free). ``extra_meta(stamp_ns)``
+    adds keys to the truth metadata; ``segment`` is the truth's per-sample segment column."""
     n = len(motion.velocity)
     start_ns = _start_ns(opts.started_at)
     stamp_ns, t_s = tr.sample_times(n, opts.rate_hz, start_ns)
@@ -221,8 +247,9 @@ def _assemble(
             for k, v in dataclasses.asdict(opts.references).items()
         },
         **drawn,
+        **(extra_meta(stamp_ns) if extra_meta is not None else {}),
     }
-    return SimulatedSession(name, session, _truth_table(stamp_ns, motion, bias, meta))
+    return SimulatedSession(name, session, _truth_table(stamp_ns, motion, bias, meta, segment))
 
 
 # --- calibration ---------------------------------------------------------------------------------
@@ -309,16 +336,158 @@ def simulate_calibration(
 
 
 def _options_json(opts: Common) -> dict[str, object]:
+    """The options as JSON; the road options only where they are not at their defaults (so a
+    session made before they existed keeps its metadata byte for byte)."""
     out = {}
     for f in dataclasses.fields(opts):
         if f.name in ("sensor", "references"):
             continue
         value = getattr(opts, f.name)
+        if f.name in st.ROAD_FIELDS and value == f.default:
+            continue
         out[f.name] = list(value) if isinstance(value, tuple) else value
     return out
 
 
 # --- drive ---------------------------------------------------------------------------------------
+
+
+def is_plain(opts: DriveOptions) -> bool:
+    """The straight drive of the paper: no road feature, no mounting turn, no extra stop, grade
+    constant 0 (then it is made exactly as before the road features existed)."""
+    road = any(
+        getattr(opts, name) != _field_default(name)
+        for name in st.ROAD_FIELDS
+        if name != "road_truth"
+    )
+    turned = any(
+        (opts.grade_deg, opts.grade_change_deg, opts.tilt_deg, opts.roll_deg, opts.yaw_deg)
+    )
+    return not (road or turned or opts.stops)
+
+
+def _field_default(name: str) -> object:
+    return DriveOptions.__dataclass_fields__[name].default
+
+
+def _wants_road_truth(opts: DriveOptions) -> bool:
+    return opts.road_truth if opts.road_truth is not None else not is_plain(opts)
+
+
+def _is_3d(opts: DriveOptions) -> bool:
+    """Whether the drive needs the 3-D kinematics (turns, hills, bank, body motion)."""
+    return any(getattr(opts, name) != _field_default(name) for name in st.KINEMATIC_FIELDS)
+
+
+def _road(opts: DriveOptions, segments: list[tr.Segment], distance: np.ndarray) -> rd.Road:
+    """The road of the drive: its features drawn from the ``ROAD`` stream (turns and hills from
+    sub-streams of their own), the grade step in the middle of the longest cruise."""
+    total = float(distance[-1])
+    v = opts.speed_kmh * refs.KMH
+    base = [opts.seed, opts.session, st.ROAD]
+    turns = rd.turn_set(
+        np.random.default_rng([*base, 0]),
+        total,
+        opts.turns,
+        np.radians(opts.turn_deg),
+        v,
+        opts.turn_lateral_accel,
+    )
+    hills = rd.hill_chain(
+        np.random.default_rng([*base, 1]), total, np.radians(opts.hills_deg), opts.hill_length_m
+    )
+    step = rd.Features()
+    cruises = phase_runs(segments, tr.CRUISE)
+    if opts.grade_step_deg and cruises:
+        first, last = max(cruises, key=lambda run: distance[run[1]] - distance[run[0]])
+        span = (float(distance[first]), float(distance[last]))
+        step = rd.grade_step_in(span, np.radians(opts.grade_step_deg), opts.grade_step_m)
+    return rd.Road(
+        total_m=opts.distance_m,
+        grade=float(np.radians(opts.grade_deg)),
+        grade_change=float(np.radians(opts.grade_change_deg)),
+        hills=hills,
+        grade_steps=step,
+        turns=turns,
+        bank=float(np.radians(opts.bank_deg)),
+        crossfall=float(np.radians(opts.crossfall_deg)),
+    )
+
+
+def _straight_kinematics(
+    opts: DriveOptions,
+    acceleration: np.ndarray,
+    velocity: np.ndarray,
+    distance: np.ndarray,
+    g: float,
+) -> dict[str, np.ndarray]:
+    """The straight drive with a pitch profile only (the model before the road features; kept
+    so that those drives stay bit-identical): vehicle frame quantities and attitude."""
+    theta, theta_rate = tr.road_pitch(
+        distance,
+        velocity,
+        opts.distance_m,
+        np.radians(opts.grade_deg),
+        np.radians(opts.grade_change_deg),
+    )
+    zeros = np.zeros_like(theta)
+    return {
+        "specific_force": tr.vehicle_specific_force(acceleration, velocity, theta, theta_rate, g),
+        "angular_rate": tr.vehicle_angular_rate(theta_rate),
+        "vehicle_to_level": tr.pitch_matrices(theta),
+        "road_pitch": theta,
+        "road_roll": zeros,
+        "vehicle_pitch": theta,
+        "vehicle_roll": zeros,
+        "yaw": zeros,
+        "yaw_rate": zeros,
+        "lateral_acceleration": zeros,
+        "vehicle_velocity": np.stack([velocity, zeros, zeros], axis=-1),
+    }
+
+
+def _road_kinematics(
+    opts: DriveOptions,
+    road: rd.Road,
+    jerk: np.ndarray,
+    acceleration: np.ndarray,
+    velocity: np.ndarray,
+    distance: np.ndarray,
+    g: float,
+) -> dict[str, np.ndarray]:
+    """The 3-D drive (:mod:`~imulog.recorder.simulation.kinematics`): the road's grade, roll and
+    heading at each sample's distance, body pitch ``k_p a`` and body roll ``k_r v^2 kappa`` on
+    top, their exact time derivatives (``ds/dt = v``), attitude, specific force and angular rate
+    in the vehicle frame."""
+    v, a = velocity, acceleration
+    grade, grade_ds = road.grade_at(distance)
+    yaw, curvature, curvature_ds = road.heading_at(distance)
+    road_roll, road_roll_ds = road.roll_at(distance)
+    k_pitch, k_roll = (
+        np.radians(opts.body_pitch_deg_per_mps2),
+        np.radians(opts.body_roll_deg_per_mps2),
+    )
+    body_pitch, body_pitch_rate = k_pitch * a, k_pitch * jerk
+    body_roll = k_roll * v**2 * curvature
+    body_roll_rate = k_roll * (2 * v * a * curvature + v**3 * curvature_ds)
+    yaw_rate, grade_rate = curvature * v, grade_ds * v
+    pitch, pitch_rate = grade + body_pitch, grade_rate + body_pitch_rate
+    roll, roll_rate = road_roll + body_roll, road_roll_ds * v + body_roll_rate
+    body_to_nav = kin.attitude_matrices(yaw, pitch, roll)
+    acc_n = kin.nav_acceleration(a, v, yaw, yaw_rate, grade, grade_rate)
+    return {
+        "specific_force": kin.specific_force(body_to_nav, acc_n, g),
+        "angular_rate": kin.body_rate(pitch, roll, yaw_rate, pitch_rate, roll_rate),
+        "vehicle_to_level": body_to_nav,
+        "road_pitch": grade,
+        "road_roll": road_roll,
+        "vehicle_pitch": pitch,
+        "vehicle_roll": roll,
+        "yaw": yaw,
+        "yaw_rate": yaw_rate,
+        "lateral_acceleration": v * yaw_rate * np.cos(grade),
+        "vehicle_velocity": kin.to_body(body_to_nav, v[:, None] * kin.track_direction(yaw, grade)),
+    }
 
 
 def _drive_motion(opts: DriveOptions) -> tuple[_Motion, list[tuple[int, str, str, str]], dict]:
@@ -327,21 +496,21 @@ def _drive_motion(opts: DriveOptions) -> tuple[_Motion, list[tuple[int, str, str
     _, t_s = tr.sample_times(tr.segments_length(segments), rate, 0)
     acceleration = tr.acceleration_profile(segments, t_s) * scale
     velocity, distance = tr.integrate(acceleration, t_s)
-    theta, theta_rate = tr.road_pitch(
-        distance,
-        velocity,
-        opts.distance_m,
-        np.radians(opts.grade_deg),
-        np.radians(opts.grade_change_deg),
-    )
+    road = _road(opts, segments, distance)
+    if _is_3d(opts):
+        jerk = tr.jerk_profile(segments, t_s, rate) * scale
+        k = _road_kinematics(opts, road, jerk, acceleration, velocity, distance, g)
+    else:
+        k = _straight_kinematics(opts, acceleration, velocity, distance, g)
     mount = tr.mounting_rotation(opts.roll_deg, opts.tilt_deg, opts.yaw_deg)
-    vehicle_to_level = tr.pitch_matrices(theta)
-    sensor_to_level = vehicle_to_level @ mount
+    sensor_to_level = k["vehicle_to_level"] @ mount
     b_level = sm.earth_magnetic_field(opts.latitude_deg, opts.heading_deg)
+    velocity_b = k.pop("vehicle_velocity")
+    for axis, name in enumerate("xyz"):
+        k[f"vehicle_velocity_{name}"] = velocity_b[:, axis]
     motion = _Motion(
-        specific_force=tr.vehicle_specific_force(acceleration, velocity, theta, theta_rate, g)
-        @ mount,
-        angular_rate=tr.vehicle_angular_rate(theta_rate) @ mount,
+        specific_force=k.pop("specific_force") @ mount,
+        angular_rate=k.pop("angular_rate") @ mount,
         magnetic_field=np.einsum("nji,j->ni", sensor_to_level, b_level),
         acceleration=acceleration,
         velocity=velocity,
@@ -351,21 +520,77 @@ def _drive_motion(opts: DriveOptions) -> tuple[_Motion, list[tuple[int, str, str
         vibration_speed=np.abs(velocity),
         engine_on=True,
         vehicle_to_sensor=mount.T,
+        road={name: k[name] for name in ROAD_TRUTH_COLUMNS[:-1]}
+        if _wants_road_truth(opts)
+        else None,
     )
     events = [(i, "phase", phase, "") for i, phase in tr.phase_starts(segments)]
     moving_t = t_s[motion.moving]
     window = (float(moving_t[0]), float(moving_t[-1]))
-    return motion, events, {"t_s": t_s, "window": window, "scale": scale}
+    extra = {
+        "t_s": t_s,
+        "window": window,
+        "scale": scale,
+        "legs": legs(segments),
+        "road": road,
+        "cos_grade": np.cos(k["road_pitch"]),
+    }
+    return motion, events, extra
+
+
+def segment_column(n: int, legs: list[tuple[int, int]]) -> np.ndarray:
+    """(n,) int32: ``k`` for the samples strictly inside drive ``k`` (between its rest's last
+    sample and the first sample at rest again), -1 at rest."""
+    out = np.full(n, -1, dtype=np.int32)
+    for k, (start, end) in enumerate(legs):
+        out[start + 1 : end] = k
+    return out
+
+
+def segments_json(
+    stamp_ns: np.ndarray, distance: np.ndarray, legs: list[tuple[int, int]]
+) -> dict[str, list[dict[str, object]]]:
+    """The truth metadata's ``segments`` (one per drive between two rests: ``index``,
+    ``start_ns``, ``end_ns`` (int, ns), ``duration_s`` (s), ``distance_m`` (m, the true
+    along-track distance from start to end)) and ``rests`` (``start_ns``, ``end_ns``,
+    ``duration_s`` of each rest: the first, every stop, the last)."""
+    segments = [
+        {
+            "index": k,
+            "start_ns": int(stamp_ns[a]),
+            "end_ns": int(stamp_ns[b]),
+            "duration_s": float(stamp_ns[b] - stamp_ns[a]) * 1e-9,
+            "distance_m": float(distance[b] - distance[a]),
+        }
+        for k, (a, b) in enumerate(legs)
+    ]
+    bounds = [0, *[i for leg in legs for i in leg], len(stamp_ns) - 1]
+    rests = [
+        {
+            "start_ns": int(stamp_ns[a]),
+            "end_ns": int(stamp_ns[b]),
+            "duration_s": float(stamp_ns[b] - stamp_ns[a]) * 1e-9,
+        }
+        for a, b in zip(bounds[0::2], bounds[1::2], strict=True)
+    ]
+    return {"segments": segments, "rests": rests}
 
 
 def simulate_drive(opts: DriveOptions | None = None, name: str = "drive") -> SimulatedSession:
-    """A straight drive: static ``static_s``, accelerate (gear-shift dips) to ``speed_kmh``, cruise
+    """A drive: static ``static_s``, accelerate (gear-shift dips) to ``speed_kmh``, cruise
     with small speed changes, brake to a stop (``stops`` more times: pause ``stop_s``, accelerate,
-    cruise, brake), static ``end_static_s``. The true distance is ``distance_m``. Events: kind
+    cruise, brake), static ``end_static_s``. The true distance is ``distance_m`` (or the distance
+    that makes the session ``duration_s`` long). The road has the turns, hills, bank and grade
+    steps of ``opts``, the body pitches and rolls as asked (:class:`DriveOptions`). Events: kind
     ``phase``, label ``static``/``accelerate``/``cruise``/``brake``, at each phase's first sample.
-    References: speedometer (every 5-10 s while moving) and odometer (first and last sample)."""
+    References: speedometer (every 5-10 s while moving) and odometer (first and last sample, and
+    at every stop with ``odometer_at_stops``); OBD and GPS speed with ``obd_rate_hz`` /
+    ``gps_rate_hz``. With ``road_truth`` the truth table has :data:`ROAD_TRUTH_COLUMNS` too and
+    its metadata ``segments``, ``rests`` and ``road``."""
     opts = opts or DriveOptions()
     _check_common(opts)
+    _check_road(opts)
+    opts = with_duration(opts)
     motion, events, extra = _drive_motion(opts)
     start_count = float(st.rng(opts, st.ODOMETER).uniform(5_000_000.0, 150_000_000.0))
 
@@ -378,13 +603,38 @@ def simulate_drive(opts: DriveOptions | None = None, name: str = "drive") -> Sim
             extra["window"],
             opts.references,
         )
-        return {topics.SPEEDOMETER: readings}
+        out = {topics.SPEEDOMETER: readings}
+        if opts.obd_rate_hz > 0:
+            out[topics.OBD_SPEED] = refs.obd_speed(
+                st.rng(opts, st.OBD_SPEED), stamp_ns, t_s, motion.velocity, opts.obd_rate_hz
+            )
+        if opts.gps_rate_hz > 0:
+            horizontal = motion.velocity * extra["cos_grade"]
+            out[topics.GPS_SPEED] = refs.gps_speed(
+                st.rng(opts, st.GPS_SPEED), stamp_ns, t_s, horizontal, opts.gps_rate_hz
+            )
+        return out
 
     def distance(stamp_ns: np.ndarray) -> dict:
-        readings = refs.odometer(
-            st.rng(opts, st.ODOMETER + 100), stamp_ns, motion.distance, start_count, opts.references
-        )
+        rng = st.rng(opts, st.ODOMETER + 100)
+        if opts.odometer_at_stops:
+            at = [0, *[leg[1] for leg in extra["legs"][:-1]], len(stamp_ns) - 1]
+            readings = refs.odometer_at(
+                rng, stamp_ns, motion.distance, start_count, opts.references, np.array(at)
+            )
+        else:
+            readings = refs.odometer(rng, stamp_ns, motion.distance, start_count, opts.references)
         return {topics.ODOMETER: readings}
+
+    road_truth = motion.road is not None
+
+    def extra_meta(stamp_ns: np.ndarray) -> dict:
+        if not road_truth:
+            return {}
+        return {
+            **segments_json(stamp_ns, motion.distance, extra["legs"]),
+            "road": extra["road"].to_json(),
+        }
 
     scenario = {
         "name": "drive",
@@ -400,8 +650,57 @@ def simulate_drive(opts: DriveOptions | None = None, name: str = "drive") -> Sim
         f"static {opts.static_s:g} s, {opts.stops} extra stop(s), "
         f"grade {opts.grade_deg:g} deg, tilt {opts.tilt_deg:g} deg, "
         f"seed {opts.seed}"
+    ) + _road_notes(opts)
+    segment = segment_column(len(motion.velocity), extra["legs"]) if road_truth else None
+    return _assemble(
+        name, "drive", opts, motion, events, speed, distance, scenario, notes, extra_meta, segment
     )
-    return _assemble(name, "drive", opts, motion, events, speed, distance, scenario, notes)
+
+
+def _road_notes(opts: DriveOptions) -> str:
+    """The road features of a drive for its notes ('' for the plain drive)."""
+    parts = []
+    if opts.turns:
+        parts.append(f"{opts.turns} turn(s) up to {opts.turn_deg:g} deg")
+    if opts.hills_deg:
+        parts.append(f"hills +-{opts.hills_deg:g} deg")
+    if opts.grade_step_deg:
+        parts.append(f"grade step {opts.grade_step_deg:g} deg over {opts.grade_step_m:g} m")
+    if opts.bank_deg or opts.crossfall_deg:
+        parts.append(f"bank {opts.bank_deg:g} deg, crossfall {opts.crossfall_deg:g} deg")
+    if opts.body_pitch_deg_per_mps2 or opts.body_roll_deg_per_mps2:
+        parts.append(
+            f"body pitch {opts.body_pitch_deg_per_mps2:g}, roll {opts.body_roll_deg_per_mps2:g} "
+            "deg per m/s^2"
+        )
+    if opts.yaw_deg or opts.roll_deg:
+        parts.append(f"mount roll {opts.roll_deg:g}, yaw {opts.yaw_deg:g} deg")
+    return "; " + ", ".join(parts) if parts else ""
+
+
+def _check_road(opts: DriveOptions) -> None:
+    """Reject road options no road has.
+
+    Raises:
+        InputError: naming the option.
+    """
+    checks = [
+        (opts.turns >= 0, "turns", "must be >= 0"),
+        (opts.turn_lateral_accel > 0, "turn_lateral_accel", "must be positive (m/s^2)"),
+        (abs(opts.turn_deg) <= 360, "turn_deg", "must be within +-360 deg"),
+        (abs(opts.hills_deg) < 30, "hills_deg", "must be below 30 deg"),
+        (0 < opts.hill_length_m[0] <= opts.hill_length_m[1], "hill_length_m", "needs 0 < lo <= hi"),
+        (abs(opts.grade_step_deg) < 30, "grade_step_deg", "must be below 30 deg"),
+        (opts.grade_step_m > 0, "grade_step_m", "must be positive (m)"),
+        (abs(opts.bank_deg) < 30 and abs(opts.crossfall_deg) < 30, "bank", "must be below 30 deg"),
+        (abs(opts.body_pitch_deg_per_mps2) <= 5, "body_pitch", "must be within +-5 deg per m/s^2"),
+        (abs(opts.body_roll_deg_per_mps2) <= 5, "body_roll", "must be within +-5 deg per m/s^2"),
+        (opts.duration_s is None or opts.duration_s > 0, "duration", "must be positive (s)"),
+        (opts.obd_rate_hz >= 0 and opts.gps_rate_hz >= 0, "reference rate", "must be >= 0 Hz"),
+    ]
+    for ok, name, what in checks:
+        if not ok:
+            raise InputError(name, what)
 
 
 # --- the paper ------------------------------------------------------------------------------------

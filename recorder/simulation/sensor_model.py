@@ -6,7 +6,12 @@ Accelerometer, per the paper's equation 1 extended by a misalignment matrix::
 
 with ``f`` the true specific force in the sensor frame (m/s^2; an axis pointing up reads +g) and
 ``bias(t) = bias + turn_on + random_walk(t)``. The defaults are the paper's Table 1 (MotionNode).
-Gyroscope: ``omega_out = omega + gyro_bias + noise`` (rad/s). Magnetometer: ``B + noise`` (T).
+Gyroscope, the same form::
+
+    omega_out = diag(1 + gyro_scale_factor) @ gyro_misalignment @ omega + gyro_bias + noise
+
+(rad/s; scale factor 0 and misalignment identity by default, so ``omega_out = omega + gyro_bias +
+noise``). Magnetometer: ``B + noise`` (T).
 
 White noise is given as a density (unit/sqrt(Hz)) so that a session at any rate has the same
 noise per unit bandwidth: the standard deviation of one sample is ``density * sqrt(rate_hz)``.
@@ -47,7 +52,9 @@ class SensorParameters:
     (the day-to-day turn-on repeatability; Table 1's deviations). ``misalignment``: 3x3 matrix
     applied before the scale factors (identity = no misalignment). Vibration: ``engine_vibration``
     (m/s^2 rms, engine running, vehicle at rest) plus ``road_vibration_per_speed`` (m/s^2 rms per
-    m/s of speed), weighted per vehicle axis by ``vibration_axis_weights``.
+    m/s of speed), weighted per vehicle axis by ``vibration_axis_weights``. Gyro:
+    ``gyro_scale_factor`` per axis (1) and ``gyro_misalignment`` (3x3, applied before the scale
+    factors, as the accelerometer's; :func:`misalignment_matrix` builds a small one).
     """
 
     bias: tuple[float, float, float] = TABLE1_BIAS
@@ -63,12 +70,16 @@ class SensorParameters:
     engine_vibration: float = 0.03
     road_vibration_per_speed: float = 0.004
     vibration_axis_weights: tuple[float, float, float] = (0.5, 0.4, 1.0)
+    gyro_scale_factor: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_misalignment: list[list[float]] = field(default_factory=_identity)
 
     def __post_init__(self) -> None:
-        m = np.asarray(self.misalignment, dtype=float)
-        if m.shape != (3, 3):
-            raise ValueError(f"misalignment must be 3x3, got shape {m.shape}")
-        for name in ("bias", "scale_factor", "turn_on_bias_sigma", "gyro_bias"):
+        for name in ("misalignment", "gyro_misalignment"):
+            m = np.asarray(getattr(self, name), dtype=float)
+            if m.shape != (3, 3):
+                raise ValueError(f"{name} must be 3x3, got shape {m.shape}")
+        vectors = ("bias", "scale_factor", "turn_on_bias_sigma", "gyro_bias", "gyro_scale_factor")
+        for name in vectors:
             if len(getattr(self, name)) != 3:
                 raise ValueError(f"{name} must have 3 values (x, y, z)")
 
@@ -76,13 +87,57 @@ class SensorParameters:
         """``diag(1 + scale_factor) @ misalignment`` (3, 3): what maps true to measured force."""
         return np.diag(1.0 + np.asarray(self.scale_factor)) @ np.asarray(self.misalignment)
 
+    def gyro_scale_misalignment_matrix(self) -> np.ndarray:
+        """``diag(1 + gyro_scale_factor) @ gyro_misalignment`` (3, 3): true to measured rate."""
+        return np.diag(1.0 + np.asarray(self.gyro_scale_factor)) @ np.asarray(
+            self.gyro_misalignment
+        )
+
     def to_json_dict(self) -> dict[str, object]:
-        """The parameters as plain JSON-able values."""
-        out = {
-            k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()
-        }
+        """The parameters as plain JSON-able values. Fields added after the committed samples
+        were made (not in :data:`SAMPLE_FIELDS`) are left out while they hold their default, so
+        the samples' truth metadata stays byte for byte what it was."""
+        out = {}
+        for f in dataclasses.fields(self):
+            value = _plain(getattr(self, f.name))
+            if f.name not in SAMPLE_FIELDS and value == _plain(_default(f)):
+                continue
+            out[f.name] = value
         out["scale_misalignment_matrix"] = self.scale_misalignment_matrix().tolist()
+        if "gyro_scale_factor" in out or "gyro_misalignment" in out:
+            out["gyro_scale_misalignment_matrix"] = self.gyro_scale_misalignment_matrix().tolist()
         return out
+
+
+#: The fields :class:`SensorParameters` had when the committed samples were made.
+SAMPLE_FIELDS = frozenset(
+    {
+        "bias", "scale_factor", "misalignment", "noise_density", "bias_random_walk",
+        "turn_on_bias_sigma", "gyro_bias", "gyro_noise_density", "gyro_turn_on_sigma",
+        "mag_noise", "engine_vibration", "road_vibration_per_speed", "vibration_axis_weights",
+    }
+)  # fmt: skip
+
+
+def _default(f: dataclasses.Field) -> object:
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+
+
+def _plain(value: object) -> object:
+    """Tuples and arrays as (nested) lists, for JSON and for comparing with a default."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def misalignment_matrix(angle_rad: float) -> np.ndarray:
+    """A small non-orthogonality of three sensor axes (3, 3), ``angle_rad`` (rad) between each
+    pair: ``I + sin(angle) [[0, 1, -1], [1, 0, 1], [-1, 1, 0]]`` (symmetric, so it is no
+    rotation: each axis leans ``angle`` toward one neighbour and away from the other)."""
+    pattern = np.array([[0.0, 1.0, -1.0], [1.0, 0.0, 1.0], [-1.0, 1.0, 0.0]])
+    return np.eye(3) + np.sin(angle_rad) * pattern
 
 
 def white_noise(rng: np.random.Generator, n: int, density: float, rate_hz: float) -> np.ndarray:
@@ -143,6 +198,17 @@ def accelerometer_output(
     ``K = diag(1 + SF) @ misalignment``; ``bias`` (n, 3) and ``disturbance`` (noise and vibration,
     (n, 3)) in m/s^2."""
     return specific_force @ params.scale_misalignment_matrix().T + bias + disturbance
+
+
+def gyro_output(angular_rate: np.ndarray, params: SensorParameters) -> np.ndarray:
+    """Gyro rate (n, 3), rad/s, before bias and noise: ``K_g @ omega`` per sample with ``K_g =
+    diag(1 + gyro_scale_factor) @ gyro_misalignment``; ``angular_rate`` (n, 3) true, rad/s,
+    sensor frame. With the defaults (no scale error, no misalignment) it is ``angular_rate``
+    itself, unchanged to the bit."""
+    k = params.gyro_scale_misalignment_matrix()
+    if np.array_equal(k, np.eye(3)):
+        return angular_rate
+    return angular_rate @ k.T
 
 
 def earth_magnetic_field(latitude_deg: float, heading_deg: float) -> np.ndarray:

@@ -49,6 +49,24 @@ def acceleration_profile(segments: list[Segment], t_s: np.ndarray) -> np.ndarray
 
     Each bump is ``A sin^2(pi k / n)``, k = 0..n, with ``A`` chosen so that the trapezoid integral
     of the bump over ``t_s`` equals its ``delta_v`` exactly."""
+    shape, gain, _, _, _ = _bump_profile(segments, t_s)
+    return shape * gain
+
+
+def jerk_profile(segments: list[Segment], t_s: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Time derivative (m/s^3) of :func:`acceleration_profile` per sample, (n,): for a bump of
+    ``n`` samples at ``rate_hz``, ``d/dt A sin^2(pi k / n) = A (pi rate / n) sin(2 pi k / n)``,
+    0 at both ends (the acceleration is continuously differentiable)."""
+    _, gain, k, n_of, is_bump = _bump_profile(segments, t_s)
+    return np.where(is_bump, gain * np.pi * rate_hz / n_of * np.sin(2 * np.pi * k / n_of), 0.0)
+
+
+def _bump_profile(
+    segments: list[Segment], t_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample: the unit bump shape, its gain (m/s^2), the index ``k`` within its segment,
+    the segment's ``n`` and whether it is inside a bump (for a segment's last sample: the
+    segment it ends)."""
     ends = np.cumsum([s.n for s in segments])
     starts = ends - np.array([s.n for s in segments])
     n_total = int(ends[-1]) + 1 if len(segments) else 1
@@ -67,7 +85,7 @@ def acceleration_profile(segments: list[Segment], t_s: np.ndarray) -> np.ndarray
     per_segment = np.add.reduceat(interval, starts) if len(interval) else np.zeros(len(segments))
     delta_v = np.array([s.delta_v for s in segments])
     gain = np.where(per_segment > 0, delta_v / np.where(per_segment > 0, per_segment, 1.0), 0.0)
-    return shape * gain[seg_of]
+    return shape, gain[seg_of], k, n_of, is_bump
 
 
 def integrate(acceleration: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
