@@ -14,7 +14,7 @@ from imulog.cli.serve import (
     serve_session,
 )
 from imulog.recorder.outputs import check_output
-from imulog.recorder.simulation import SimulatedSession, truth_path, write_simulation
+from imulog.recorder.simulation import ROAD_CASES, SimulatedSession, truth_path, write_simulation
 from imulog.recorder.simulation import simulate as simulate_sessions
 from imulog.recorder.simulation.options import DEFAULT_DRIVE_STARTED_AT, DEFAULT_STARTED_AT
 from imulog.recorder.simulation.scenarios import SCENARIOS
@@ -35,13 +35,132 @@ def scenario_options(**cli_options: object) -> dict[str, object]:
         "grade_change": "grade_change_deg",
         "tilt": "tilt_deg",
         "roll": "roll_deg",
+        "yaw": "yaw_deg",
         "stops": "stops",
         "stop_time": "stop_s",
         "repetitions": "repetitions",
         "hold": "hold_s",
         "started_at": "started_at",
+        "case": "case",
+        "turns": "turns",
+        "turn_angle": "turn_deg",
+        "turn_lateral_accel": "turn_lateral_accel",
+        "hills": "hills_deg",
+        "grade_step": "grade_step_deg",
+        "grade_step_length": "grade_step_m",
+        "bank": "bank_deg",
+        "crossfall": "crossfall_deg",
+        "body_pitch": "body_pitch_deg_per_mps2",
+        "body_roll": "body_roll_deg_per_mps2",
+        "obd_speed_rate": "obd_rate_hz",
+        "gps_speed_rate": "gps_rate_hz",
+        "odometer_at_stops": "odometer_at_stops",
+        "road_truth": "road_truth",
+        "gyro_scale_factor": "gyro_scale_factor",
+        "gyro_misalignment": "gyro_misalignment_deg",
     }
-    return {names[k]: v for k, v in cli_options.items() if k in names and v is not None}
+    out = {names[k]: v for k, v in cli_options.items() if k in names and v is not None}
+    if cli_options.get("duration_min") is not None:
+        out["duration_s"] = 60.0 * float(cli_options["duration_min"])  # type: ignore[arg-type]
+    return out
+
+
+class _Triple(click.ParamType):
+    """One number for all three axes, or three separated by commas (``0.005`` or
+    ``0.005,-0.002,0``)."""
+
+    name = "X[,Y,Z]"
+
+    def convert(self, value: object, param: click.Parameter | None, ctx: click.Context | None):
+        if isinstance(value, tuple):
+            return value
+        try:
+            parts = tuple(float(v) for v in str(value).split(","))
+        except ValueError:
+            parts = ()
+        if len(parts) not in (1, 3):
+            self.fail(
+                f"expected one number or three separated by commas, got {value!r}", param, ctx
+            )
+        return parts * 3 if len(parts) == 1 else parts
+
+
+def _drive_road_options(func):
+    """The real-road options of ``simulate drive`` (off by default)."""
+    options = [
+        click.option(
+            "--case",
+            type=click.Choice(list(ROAD_CASES)),
+            help="drive: start from a named road case (the options given change it).",
+        ),
+        click.option("--turns", type=click.IntRange(min=0), help="drive: number of turns (0)."),
+        click.option(
+            "--turn-angle",
+            type=click.FloatRange(0.0, 360.0),
+            help="drive: largest turn, deg; each is 1/2 to 1 of it, left or right (90).",
+        ),
+        click.option(
+            "--turn-lateral-accel",
+            type=_POSITIVE,
+            help="drive: peak lateral acceleration in turns at the cruise speed, m/s^2 (2).",
+        ),
+        click.option("--hills", type=float, help="drive: peak grade of smooth hills, +-deg (0)."),
+        click.option(
+            "--grade-step", type=float, help="drive: grade change inside the longest cruise, deg."
+        ),
+        click.option(
+            "--grade-step-length", type=_POSITIVE, help="drive: length of the grade step, m (30)."
+        ),
+        click.option("--bank", type=float, help="drive: road roll into each turn (peak), deg."),
+        click.option(
+            "--crossfall", type=float, help="drive: constant road roll, deg, left side up (0)."
+        ),
+        click.option(
+            "--body-pitch",
+            type=float,
+            help="drive: body pitch, deg per m/s^2 of acceleration, nose up accelerating (0).",
+        ),
+        click.option(
+            "--body-roll",
+            type=float,
+            help="drive: body roll out of the turn, deg per m/s^2 of lateral acceleration (0).",
+        ),
+        click.option(
+            "--duration-min",
+            type=_POSITIVE,
+            help="drive: session length, minutes (the distance is solved for it).",
+        ),
+        click.option(
+            "--gyro-scale-factor",
+            type=_Triple(),
+            help="drive/calibration: gyro scale error per axis, e.g. 0.005 (+0.5 %).",
+        ),
+        click.option(
+            "--gyro-misalignment",
+            type=float,
+            help="drive/calibration: gyro axes' non-orthogonality, deg (0).",
+        ),
+        click.option(
+            "--obd-speed-rate", type=_DURATION, help="drive: OBD-II speed readings, Hz (0: none)."
+        ),
+        click.option(
+            "--gps-speed-rate", type=_DURATION, help="drive: GPS speed readings, Hz (0: none)."
+        ),
+        click.option(
+            "--odometer-at-stops",
+            is_flag=True,
+            default=None,
+            help="drive: an odometer reading at every stop too.",
+        ),
+        click.option(
+            "--road-truth/--no-road-truth",
+            default=None,
+            help="drive: road columns and segments in the truth (default: unless a plain drive).",
+        ),
+    ]
+    for option in reversed(options):
+        func = option(func)
+    return func
 
 
 def check_outputs(scenario: str, output: Path, force: bool) -> None:
@@ -107,14 +226,34 @@ _POSITIVE = click.FloatRange(min=0.0, min_open=True)
 @click.option("--end-static-time", type=_DURATION, help="drive: rest at the end, s (default 20).")
 @click.option("--grade", type=float, help="drive: road grade, deg, climbing positive (default 0).")
 @click.option("--grade-change", type=float, help="drive: grade change over the middle third, deg.")
-@click.option("--tilt", type=float, help="drive: sensor pitched up against the car, deg.")
-@click.option("--roll", type=float, help="drive: sensor rolled against the car, deg.")
+@click.option(
+    "--tilt",
+    "--mount-tilt",
+    "tilt",
+    type=float,
+    help="drive: sensor pitched up against the car, deg.",
+)
+@click.option(
+    "--roll", "--mount-roll", "roll", type=float, help="drive: sensor rolled against the car, deg."
+)
+@click.option(
+    "--yaw",
+    "--mount-yaw",
+    "yaw",
+    type=float,
+    help="drive: sensor turned left against the car, deg.",
+)
 @click.option(
     "--stops", type=click.IntRange(min=0), help="drive: extra stops on the way (default 0)."
 )
 @click.option(
-    "--stop-time", type=_DURATION, help="drive: length of each extra stop, s (default 20)."
+    "--stop-time",
+    "--stop-s",
+    "stop_time",
+    type=_DURATION,
+    help="drive: length of each extra stop, s (default 20).",
 )
+@_drive_road_options
 @click.option(
     "--repetitions",
     type=click.IntRange(min=1),

@@ -24,6 +24,7 @@ from imulog.recorder.simulation import references as refs
 from imulog.recorder.simulation import road as rd
 from imulog.recorder.simulation import sensor_model as sm
 from imulog.recorder.simulation import trajectory as tr
+from imulog.recorder.simulation.cases import ROAD_CASES
 from imulog.recorder.simulation.drive_profile import drive_profile, legs, phase_runs, with_duration
 from imulog.recorder.simulation.options import (
     DEFAULT_STARTED_AT,
@@ -753,14 +754,37 @@ def simulate_paper(
 SCENARIOS = ("calibration", "drive", "paper")
 
 
+#: Options of :func:`simulate` that change the sensor (``SensorParameters`` fields), not the
+#: scenario: the gyro scale factor (one value for every axis or three) and the gyro axes'
+#: non-orthogonality (deg, :func:`~imulog.recorder.simulation.sensor_model.misalignment_matrix`).
+SENSOR_OPTIONS = ("gyro_scale_factor", "gyro_misalignment_deg")
+
+
+def _sensor_changes(given: dict[str, object]) -> dict[str, object]:
+    """Pop :data:`SENSOR_OPTIONS` from ``given`` as ``SensorParameters`` field values."""
+    out: dict[str, object] = {}
+    if "gyro_scale_factor" in given:
+        value = given.pop("gyro_scale_factor")
+        values = tuple(float(v) for v in np.atleast_1d(np.asarray(value, dtype=float)))
+        if len(values) not in (1, 3):
+            raise InputError("gyro_scale_factor", f"needs 1 or 3 values, got {len(values)}")
+        out["gyro_scale_factor"] = values * 3 if len(values) == 1 else values
+    if "gyro_misalignment_deg" in given:
+        angle = np.radians(float(given.pop("gyro_misalignment_deg")))  # type: ignore[arg-type]
+        out["gyro_misalignment"] = sm.misalignment_matrix(float(angle)).tolist()
+    return out
+
+
 def simulate(scenario: str, **options: object) -> list[SimulatedSession]:
     """The sessions of ``scenario`` (``calibration``, ``drive`` or ``paper``) for ``options``:
-    field names of :class:`CalibrationOptions` / :class:`DriveOptions`; for ``paper``: ``seed``,
-    ``rate_hz``, ``static_s``, ``started_at`` and the calibration's ``repetitions``, ``hold_s``,
-    ``rotation_s``. ``None`` values mean the default.
+    field names of :class:`CalibrationOptions` / :class:`DriveOptions`, and
+    :data:`SENSOR_OPTIONS` (calibration and drive); for ``drive`` also ``case``, a name of
+    :data:`~imulog.recorder.simulation.cases.ROAD_CASES` the other options change; for
+    ``paper``: ``seed``, ``rate_hz``, ``static_s``, ``started_at`` and the calibration's
+    ``repetitions``, ``hold_s``, ``rotation_s``. ``None`` values mean the default.
 
     Raises:
-        InputError: an unknown scenario or an option the scenario does not take.
+        InputError: an unknown scenario, case or an option the scenario does not take.
     """
     given = {k: v for k, v in options.items() if v is not None}
     if scenario == "paper":
@@ -775,8 +799,18 @@ def simulate(scenario: str, **options: object) -> list[SimulatedSession]:
     if scenario not in kinds:
         raise InputError("scenario", f"unknown {scenario!r}; choose one of {', '.join(SCENARIOS)}")
     cls, run = kinds[scenario]
+    sensor = _sensor_changes(given)
+    case = given.pop("case", None) if scenario == "drive" else None
     _reject(scenario, set(given) - {f.name for f in dataclasses.fields(cls)})
-    return [run(cls(**given))]  # type: ignore[arg-type]
+    if case is not None:
+        if case not in ROAD_CASES:
+            raise InputError("case", f"unknown {case!r}; choose one of {', '.join(ROAD_CASES)}")
+        opts = dataclasses.replace(ROAD_CASES[str(case)], **given)  # type: ignore[arg-type]
+    else:
+        opts = cls(**given)  # type: ignore[arg-type]
+    if sensor:
+        opts = dataclasses.replace(opts, sensor=dataclasses.replace(opts.sensor, **sensor))
+    return [run(opts)]  # type: ignore[arg-type]
 
 
 def _reject(scenario: str, unknown: set[str]) -> None:

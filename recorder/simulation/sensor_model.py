@@ -133,11 +133,12 @@ def _plain(value: object) -> object:
 
 
 def misalignment_matrix(angle_rad: float) -> np.ndarray:
-    """A small non-orthogonality of three sensor axes (3, 3), ``angle_rad`` (rad) between each
-    pair: ``I + sin(angle) [[0, 1, -1], [1, 0, 1], [-1, 1, 0]]`` (symmetric, so it is no
-    rotation: each axis leans ``angle`` toward one neighbour and away from the other)."""
+    """A small non-orthogonality of three sensor axes (3, 3): ``I + sin(angle) / 2 [[0, 1, -1],
+    [1, 0, 1], [-1, 1, 0]]``. Its rows are the axes the sensor senses along; each pair is
+    ``angle_rad`` (rad) from square, to first order in the angle. Symmetric, so no rotation
+    (which would be a mounting, not a sensor error)."""
     pattern = np.array([[0.0, 1.0, -1.0], [1.0, 0.0, 1.0], [-1.0, 1.0, 0.0]])
-    return np.eye(3) + np.sin(angle_rad) * pattern
+    return np.eye(3) + 0.5 * np.sin(angle_rad) * pattern
 
 
 def white_noise(rng: np.random.Generator, n: int, density: float, rate_hz: float) -> np.ndarray:
