@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -71,7 +73,9 @@ class _Triple(click.ParamType):
 
     name = "X[,Y,Z]"
 
-    def convert(self, value: object, param: click.Parameter | None, ctx: click.Context | None):
+    def convert(
+        self, value: object, param: click.Parameter | None, ctx: click.Context | None
+    ) -> tuple[float, ...]:
         if isinstance(value, tuple):
             return value
         try:
@@ -85,7 +89,7 @@ class _Triple(click.ParamType):
         return parts * 3 if len(parts) == 1 else parts
 
 
-def _drive_road_options(func):
+def _drive_road_options(func: Callable[..., Any]) -> Callable[..., Any]:
     """The real-road options of ``simulate drive`` (off by default)."""
     options = [
         click.option(
