@@ -192,20 +192,63 @@ CORRECTED = TableSpec(
 INTEGRATED = TableSpec(
     name="integrated",
     row="one IMU sample",
-    description="Forward acceleration integrated to velocity and distance (the paper's eq. 6).",
+    description="Forward acceleration integrated to velocity and distance (`paper`: the paper's "
+    "eq. 6; `zupt`: with zero-velocity updates; `ins`: the strapdown smoother).",
     columns=(
         _STAMP,
         _TIME,
-        _c(ACCELERATION, F64, "m/s^2", "Forward (x) acceleration that was integrated (`acc_x`)."),
+        _c(ACCELERATION, F64, "m/s^2", "Forward acceleration that was integrated: `acc_x` for "
+           "`paper` and `zupt`; for `ins` the forward specific force less the estimated "
+           "accelerometer bias and the gravity along the car's pitched forward axis."),
         _c(VELOCITY, F64, "m/s", "Estimated forward velocity. `paper`: cumulative trapezoid from "
            "v = `initial_speed` (summary) at the first sample. `zupt`: zero in static intervals, "
            "with the drift between two of them (or between a known initial speed and the first "
-           "of them) removed, linear in time."),
+           "of them) removed, linear in time. `ins`: the smoothed forward speed of the "
+           "strapdown filter (zero in the stops it accepted)."),
         _c(DISTANCE, F64, "m", "Estimated distance travelled, cumulative trapezoid of `velocity` "
            "from 0 at the first sample."),
-        _c(ZERO_VELOCITY, BOOL, "", "True where the velocity was forced to zero (`zupt` only)."),
+        _c(ZERO_VELOCITY, BOOL, "", "True where the velocity was taken as zero (the stops of "
+           "`zupt`, the accepted stops of `ins`)."),
         _c(VELOCITY_UNCORRECTED, F64, "m/s", "The plain cumulative trapezoid of `acceleration` "
            "from `initial_speed`, before any drift removal (equals `velocity` with `paper`)."),
+        _c(VELOCITY_STD, F64, "m/s", "Standard deviation of `velocity` (`ins`: from the "
+           "smoothed covariance; null for `paper` and `zupt`)."),
+        _c(DISTANCE_STD, F64, "m", "Standard deviation of `distance` since the first sample "
+           "(`ins`: the along-track distance is in the filter's state, this is its smoothed "
+           "standard deviation; null for `paper` and `zupt`)."),
+        _c(ROAD_PITCH, F64, "deg", "Estimated road pitch, nose up positive (`ins` only)."),
+    ),
+)  # fmt: skip
+
+SEGMENTS = TableSpec(
+    name="segments",
+    row="drive between two stops (and the part before the first and after the last stop)",
+    description="Each drive between two stops against every reference over the same span: "
+    "from the last sample of one stop to the first of the next. Reference distances are the "
+    "trapezoid of the reference's speed readings over the span; their standard deviation is "
+    "`duration * resolution / sqrt(12)` (rounding errors that do not average out while the speed "
+    "holds: a bound). Null where the reference has no reading within 3 s of either end.",
+    columns=(
+        _c(SEGMENT, I64, "", "Segment number, 0 first."),
+        _c(START_NS, I64, "ns", "Time of the first sample (ns since the Unix epoch, UTC)."),
+        _c(END_NS, I64, "ns", "Time of the last sample (ns since the Unix epoch, UTC)."),
+        _c(START_S, F64, "s", "Start, seconds since the first IMU sample."),
+        _c(DURATION_S, F64, "s", "Duration."),
+        _c(DISTANCE, F64, "m", "Estimated distance over the segment."),
+        _c(DISTANCE_STD, F64, "m", "Its standard deviation (`ins`: from the smoothed covariance "
+           "of the distance at both ends and between them; null for `paper` and `zupt`)."),
+        *(col for _, prefix in SEGMENT_REFERENCES for col in (
+            _c(f"{prefix}_distance", F64, "m", f"Distance from the {prefix} speed readings."),
+            _c(f"{prefix}_distance_std", F64, "m", f"Its uncertainty from the {prefix} "
+               f"readings' resolution."),
+            _c(f"{prefix}_error", F64, "m", f"`distance - {prefix}_distance`."),
+            _c(f"{prefix}_error_percent", F64, "%", f"`100 * {prefix}_error / "
+               f"{prefix}_distance`."),
+        )),
+        _c(ODOMETER_DELTA, F64, "m", "Odometer delta between the readings at both ends (null "
+           "unless a reading lies within 3 s of each end)."),
+        _c(ODOMETER_RESOLUTION, F64, "m", "Resolution of those odometer readings."),
+        _c(ODOMETER_ERROR, F64, "m", "`distance - odometer_delta`."),
     ),
 )  # fmt: skip
 
@@ -258,7 +301,8 @@ SUMMARY = TableSpec(
            "sensor-to-vehicle rotation, up from the gravity over all static intervals, forward "
            "from the accelerations that best match a speed reference's change of speed, or from "
            "the principal direction of horizontal acceleration when there is no usable "
-           "reference)."),
+           "reference); `ins` (the `ins` method's own estimate of the mounting from the IMU "
+           "alone, smoothed over the drive)."),
         _c(ALIGN_ROLL, F64, "deg", "Roll of the sensor found by the alignment (rotation about x, "
            "right-handed: positive left side up, where y reads +g sin(roll))."),
         _c(ALIGN_PITCH, F64, "deg", "Pitch of the sensor found by the alignment (rotation about "
@@ -266,7 +310,7 @@ SUMMARY = TableSpec(
         _c(ALIGN_YAW, F64, "deg", "Yaw of the sensor in the car found by `--align mount` (ZYX "
            "Euler angle about the vehicle's z, with roll and pitch above: rotation = Rz(yaw) "
            "Ry(pitch) Rx(roll), vehicle from sensor); null unless `align_method` is "
-           "`speed-reference` or `principal-direction`."),
+           "`speed-reference`, `principal-direction` or `ins`."),
         _c(ALIGN_TILT, F64, "deg", "Angle of the sensor's z axis from the vertical (0: flat, "
            "180: upside down); null without alignment."),
         *(_c(BIAS_XYZ[i], F64, "m/s^2", f"Calibration bias applied on the sensor's {a} axis.")
@@ -275,7 +319,7 @@ SUMMARY = TableSpec(
           for i, a in enumerate(AXES)),
         *(_c(IN_RUN_XYZ[i], F64, "m/s^2", f"In-run residual bias removed along vehicle {a}.")
           for i, a in enumerate(AXES)),
-        _c(METHOD, STR, "", "Integration method: `paper` or `zupt`."),
+        _c(METHOD, STR, "", "Integration method: `paper`, `zupt` or `ins`."),
         _c(INITIAL_SPEED, F64, "m/s", "Velocity the integration starts from at the first "
            "sample: 0 when the drive starts at rest or nothing is known, else the speed reference "
            "there (see `initial_speed_source`)."),
@@ -286,6 +330,7 @@ SUMMARY = TableSpec(
         _c(STATIC_COUNT, I64, "", "Number of static intervals found."),
         _c(STATIC_S, F64, "s", "Total time in static intervals."),
         _c(DISTANCE, F64, "m", "Estimated distance at the end of the drive."),
+        _c(DISTANCE_STD, F64, "m", "Its standard deviation (`ins`; null otherwise)."),
         _c(ODOMETER_DELTA, F64, "m", "Last minus first odometer reading; null without two "
            "odometer readings."),
         _c(ODOMETER_RESOLUTION, F64, "m", "Resolution of the odometer readings: the delta is "
@@ -298,6 +343,17 @@ SUMMARY = TableSpec(
              f"without readings.")
           for topic, name in RMSE_COLUMNS),
         _c(MAX_SPEED, F64, "m/s", "Maximum estimated velocity."),
+        *(_c(INS_ACC_BIAS_XYZ[i], F64, "m/s^2", f"`ins`: accelerometer bias estimated on the "
+             f"sensor's {a} axis (after any calibration; mean over the drive).")
+          for i, a in enumerate(AXES)),
+        *(_c(INS_GYRO_BIAS_XYZ[i], F64, "rad/s", f"`ins`: gyro bias estimated on the sensor's "
+             f"{a} axis (mean over the drive).")
+          for i, a in enumerate(AXES)),
+        _c(NOISE_MODEL, STR, "", "`ins`: where its accelerometer and gyro noise levels came "
+           "from (the noise model of a calibration session or file, or the drive itself)."),
+        _c(REFUSED_STOPS, I64, "", "`ins`: stops the detector found that the filter refused "
+           "(the IMU was moving there)."),
+        _c(SEGMENT_COUNT, I64, "", "Rows of the drive's `segments` table."),
         _c(NOTES, STR, "", "What the user should know about this drive (fallbacks, defaults "
            "used), separated by `; `."),
         _c(VERSION, STR, "", "imulog version that produced the outputs."),
@@ -308,12 +364,12 @@ SUMMARY = TableSpec(
 DRIVE_TABLES = (CALIBRATION, CORRECTED, INTEGRATED, COMPARISON)
 #: Every table written per drive, in the order they are written (``comparison`` last: its
 #: presence with matching provenance means the drive is complete).
-DRIVE_OUTPUTS = (CALIBRATION, STATIC_INTERVALS, CORRECTED, INTEGRATED, COMPARISON)
+DRIVE_OUTPUTS = (CALIBRATION, STATIC_INTERVALS, CORRECTED, INTEGRATED, SEGMENTS, COMPARISON)
 #: Every table written per calibration session (``calibration`` last, as above).
 CALIBRATION_OUTPUTS = (REPETITION_TABLE, STATIC_INTERVALS, CALIBRATION)
 #: Every table documented in ``docs/outputs.md``.
-ALL_TABLES = (SUMMARY, CALIBRATION, CORRECTED, INTEGRATED, COMPARISON, REPETITION_TABLE,
-              STATIC_INTERVALS)  # fmt: skip
+ALL_TABLES = (SUMMARY, CALIBRATION, CORRECTED, INTEGRATED, SEGMENTS, COMPARISON,
+              REPETITION_TABLE, STATIC_INTERVALS)  # fmt: skip
 
 
 def markdown(spec: TableSpec) -> str:

@@ -6,23 +6,25 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline.alignment import SPEED_PREFERENCE, estimate_alignment
+from imulog.pipeline.alignment import SPEED_PREFERENCE, estimate_alignment, euler_zyx_deg
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.compare import compare, figures
-from imulog.pipeline.correct import NONE, apply_calibration, correct
+from imulog.pipeline.correct import NONE, Correction, apply_calibration, correct
 from imulog.pipeline.errors import PipelineError
 from imulog.pipeline.estimate import site_gravity
-from imulog.pipeline.integrate import integrate
+from imulog.pipeline.ins import InsResult, run_ins
+from imulog.pipeline.integrate import cumulative, integrate
 from imulog.pipeline.multiposition import MULTI_POSITION
 from imulog.pipeline.noise_model import NoiseModel
-from imulog.pipeline.params import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, ZUPT, Params
+from imulog.pipeline.params import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, INS, ZUPT, Params
+from imulog.pipeline.segments import segment_spans, segments_table
 from imulog.pipeline.static import (
     interval_mask,
     intervals_from_mask,
@@ -40,6 +42,11 @@ from imulog.schemas.version import imulog_version
 
 #: With ``align="level"``, a note suggests ``mount`` when the sensor looks turned by more (deg).
 MOUNT_HINT_YAW_DEG = 5.0
+#: ``ins``: the starting speed from a reference is known to its resolution, and no better than
+#: this (m/s; the reading's latency).
+INITIAL_SPEED_SIGMA_MIN = 0.3
+#: ``align_method`` of the ``ins`` method (it estimates the mounting itself).
+INS_ALIGNMENT = "ins"
 
 
 # ---- one drive, in memory ------------------------------------------------------------------------
@@ -145,7 +152,7 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     if not intervals.num_rows:
         notes.append(
             "no static interval found: no alignment, no in-run bias"
-            + (", no zero-velocity update" if params.method == ZUPT else "")
+            + (", no zero-velocity update" if params.method in (ZUPT, INS) else "")
         )
     elif not starts_at_rest:
         notes.append(
@@ -172,43 +179,25 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         notes.append("multi-position calibration: its full 3x3 model applied")
     if use_matrix and not calibration.has_matrix and calibration.method != cols.IN_RUN:
         notes.append("calibration has no 3x3 matrix: per-axis correction applied")
-    rotation, align_method, yaw, tilt = None, ALIGN_NONE, math.nan, math.nan
-    if params.align == ALIGN_MOUNT:
-        alignment, why = _mount(session, calibration, use_matrix, static, ref_topic)
-        if alignment is not None:
-            rotation, align_method = alignment.rotation, alignment.method
-            yaw, tilt = alignment.yaw_deg, alignment.tilt_deg
-            notes.append(f"mounting alignment ({alignment.method}): roll {alignment.roll_deg:.1f}, "
-                         f"pitch {alignment.pitch_deg:.1f}, yaw {alignment.yaw_deg:.1f}, tilt "
-                         f"{alignment.tilt_deg:.1f} deg")  # fmt: skip
-            notes += alignment.notes
-        elif intervals.num_rows:
-            notes.append(f"no mounting alignment ({why}): levelled only")
-    elif params.align == ALIGN_LEVEL and static.any():
-        # Levelling leaves the heading alone: say so when the sensor looks turned in the car.
-        # The principal direction is enough for that (and cheap); its sign is open, so the
-        # angle is folded into 0-90 deg.
-        alignment, _ = _mount(session, calibration, use_matrix, static, None)
-        turned = None if alignment is None else abs((alignment.yaw_deg + 90.0) % 180.0 - 90.0)
-        if turned is not None and turned > MOUNT_HINT_YAW_DEG:
-            notes.append(f"the car's forward axis looks {turned:.0f} deg off the sensor's x "
-                         f"axis ({alignment.method}): levelling does not turn it; try "
-                         f"--align mount")  # fmt: skip
-    corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
-                   calibration, g, use_matrix=use_matrix, align=params.align != ALIGN_NONE,
-                   rotation=rotation)  # fmt: skip
-    aligned = params.align != ALIGN_NONE and np.isfinite(corr.roll_deg)
-    if aligned and rotation is None:
-        align_method = ALIGN_LEVEL
-        tilt = float(np.degrees(np.arccos(np.clip(corr.rotation[2, 2], -1.0, 1.0))))
-    acc = corr.table[cols.ACC[0]].to_numpy()
-    integ = integrate(imu.stamp_ns, acc, static, params.method,
-                      initial_speed if initial_source not in ("rest", "assumed") else None)  # fmt: skip
+    v0 = initial_speed if initial_source not in ("rest", "assumed") else None
+    if params.method == INS:
+        v0_sigma = max(_resolution(ref), INITIAL_SPEED_SIGMA_MIN) if ref is not None else 0.0
+        step = _ins_step(session, calibration, use_matrix, static, reference, g, params, noise,
+                         starts_at_rest, v0, v0_sigma)  # fmt: skip
+    else:
+        step = _trapezoid_step(session, calibration, use_matrix, static, reference, g, params,
+                               ref_topic, intervals.num_rows > 0, v0)  # fmt: skip
+    notes += step.notes
+    corr, integ = step.correction, step.integrated
+    align_method, yaw, tilt, aligned = step.align_method, step.yaw, step.tilt, step.aligned
     velocity = integ[cols.VELOCITY].to_numpy()
     distance = integ[cols.DISTANCE].to_numpy()
     speeds = {t: session.speed[t] for t in session.speed_topics()}
     odo = {t: d for t, d in session.distance.items() if len(d)}
     comp = compare(imu.stamp_ns, velocity, distance, speeds, odo)
+    spans = step.spans if step.spans is not None else segment_spans(static)
+    segs = segments_table(imu.stamp_ns, distance, spans, step.spans_std, speeds,
+                          odo.get(topics.ODOMETER))  # fmt: skip
     fig = figures(comp, velocity, distance)
     if topics.ODOMETER not in odo or not np.isfinite(fig.odometer_delta):
         notes.append("fewer than two odometer readings: no distance error")
@@ -237,12 +226,16 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         if intervals.num_rows
         else 0.0,
         cols.DISTANCE: fig.distance,
+        cols.DISTANCE_STD: float(integ[cols.DISTANCE_STD][-1].as_py() or math.nan),
         cols.ODOMETER_DELTA: fig.odometer_delta,
         cols.ODOMETER_RESOLUTION: fig.odometer_resolution,
         cols.DISTANCE_OVER_ODOMETER: fig.distance_over_odometer,
         cols.DISTANCE_ERROR: fig.distance_error,
         cols.DISTANCE_ERROR_PERCENT: fig.distance_error_percent,
         cols.MAX_SPEED: fig.max_speed,
+        cols.SEGMENT_COUNT: segs.num_rows,
+        cols.NOISE_MODEL: step.summary.get(cols.NOISE_MODEL, ""),
+        cols.REFUSED_STOPS: step.summary.get(cols.REFUSED_STOPS),
         cols.NOTES: "; ".join(notes),
         cols.VERSION: imulog_version(),
     }
@@ -252,6 +245,8 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         applied_bias = calibration.matrix_bias
         applied_sf = np.diag(calibration.matrix) - 1
     for i in range(3):
+        summary[cols.INS_ACC_BIAS_XYZ[i]] = step.summary.get(cols.INS_ACC_BIAS_XYZ[i], math.nan)
+        summary[cols.INS_GYRO_BIAS_XYZ[i]] = step.summary.get(cols.INS_GYRO_BIAS_XYZ[i], math.nan)
         summary[cols.BIAS_XYZ[i]] = float(applied_bias[i])
         summary[cols.SF_XYZ[i]] = float(applied_sf[i])
         summary[cols.IN_RUN_XYZ[i]] = float(corr.in_run_bias[i])
@@ -262,9 +257,142 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         cols.STATIC_INTERVALS.name: intervals,
         cols.CORRECTED.name: corr.table,
         cols.INTEGRATED.name: integ,
+        cols.SEGMENTS.name: segs,
         cols.COMPARISON.name: comp,
     }
     return DriveOutputs(tables, summary, notes)
+
+
+@dataclass
+class IntegrationStep:
+    """What the correct and integrate steps of one method give: the ``correction``, the
+    ``integrated`` table, the alignment found (``align_method``, ``yaw``, ``tilt`` deg,
+    ``aligned``), the segment spans and their distance standard deviations when the method has
+    its own (``None``: from the static intervals, unknown), summary values and notes."""
+
+    correction: Correction
+    integrated: pa.Table
+    align_method: str
+    yaw: float
+    tilt: float
+    aligned: bool
+    spans: list[tuple[int, int]] | None = None
+    spans_std: list[float] | None = None
+    summary: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def _resolution(readings: Any) -> float:
+    res = np.asarray(readings.resolution, dtype=np.float64)
+    return float(np.nanmax(res)) if res.size and np.isfinite(res).any() else 0.0
+
+
+def _trapezoid_step(session: Session, calibration: Calibration, use_matrix: bool,
+                    static: np.ndarray, reference: np.ndarray, g: float, params: Params,
+                    ref_topic: str | None, has_static: bool,
+                    v0: float | None) -> IntegrationStep:  # fmt: skip
+    """``paper`` and ``zupt``: the alignment ``params.align`` asks for, correction, and the
+    trapezoid integration of the forward axis."""
+    imu = session.imu
+    notes: list[str] = []
+    rotation, align_method, yaw, tilt = None, ALIGN_NONE, math.nan, math.nan
+    if params.align == ALIGN_MOUNT:
+        alignment, why = _mount(session, calibration, use_matrix, static, ref_topic)
+        if alignment is not None:
+            rotation, align_method = alignment.rotation, alignment.method
+            yaw, tilt = alignment.yaw_deg, alignment.tilt_deg
+            notes.append(f"mounting alignment ({alignment.method}): roll {alignment.roll_deg:.1f}, "
+                         f"pitch {alignment.pitch_deg:.1f}, yaw {alignment.yaw_deg:.1f}, tilt "
+                         f"{alignment.tilt_deg:.1f} deg")  # fmt: skip
+            notes += alignment.notes
+        elif has_static:
+            notes.append(f"no mounting alignment ({why}): levelled only")
+    elif params.align == ALIGN_LEVEL and static.any():
+        # Levelling leaves the heading alone: say so when the sensor looks turned in the car.
+        # The principal direction is enough for that (and cheap); its sign is open, so the
+        # angle is folded into 0-90 deg.
+        alignment, _ = _mount(session, calibration, use_matrix, static, None)
+        turned = None if alignment is None else abs((alignment.yaw_deg + 90.0) % 180.0 - 90.0)
+        if turned is not None and turned > MOUNT_HINT_YAW_DEG:
+            notes.append(f"the car's forward axis looks {turned:.0f} deg off the sensor's x "
+                         f"axis ({alignment.method}): levelling does not turn it; try "
+                         f"--align mount or --method ins")  # fmt: skip
+    corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
+                   calibration, g, use_matrix=use_matrix, align=params.align != ALIGN_NONE,
+                   rotation=rotation)  # fmt: skip
+    aligned = params.align != ALIGN_NONE and bool(np.isfinite(corr.roll_deg))
+    if aligned and rotation is None:
+        align_method = ALIGN_LEVEL
+        tilt = float(np.degrees(np.arccos(np.clip(corr.rotation[2, 2], -1.0, 1.0))))
+    acc = corr.table[cols.ACC[0]].to_numpy()
+    integ = integrate(imu.stamp_ns, acc, static, params.method, v0)
+    return IntegrationStep(corr, integ, align_method, yaw, tilt, aligned, notes=notes)
+
+
+def _ins_step(session: Session, calibration: Calibration, use_matrix: bool, static: np.ndarray,
+              reference: np.ndarray, g: float, params: Params, noise: NoiseModel | None,
+              starts_at_rest: bool, v0: float | None, v0_sigma: float) -> IntegrationStep:  # fmt: skip
+    """``ins``: the strapdown smoother on the calibrated IMU (:mod:`imulog.pipeline.ins`),
+    and the correction into the vehicle frame it found."""
+    imu = session.imu
+    f, kind = apply_calibration(imu.specific_force, calibration, use_matrix)
+    try:
+        res = run_ins(imu.stamp_ns, f, imu.angular_rate, static, g, params.ins, noise,
+                      starts_at_rest, v0, v0_sigma, calibrated=kind != NONE)  # fmt: skip
+    except ValueError as err:
+        raise PipelineError(str(session.path or "drive"), f"ins: {err}") from None
+    corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
+                   calibration, g, use_matrix=use_matrix, align=True, rotation=res.mount)  # fmt: skip
+    t = (imu.stamp_ns - imu.stamp_ns[0]) / 1e9
+    integ = cols.INTEGRATED.table({
+        cols.STAMP_NS: imu.stamp_ns, cols.TIME_S: t, cols.ACCELERATION: res.acceleration,
+        cols.VELOCITY: res.velocity, cols.DISTANCE: res.distance,
+        cols.ZERO_VELOCITY: res.zero_velocity,
+        cols.VELOCITY_UNCORRECTED: cumulative(res.acceleration, t) + (v0 or 0.0),
+        cols.VELOCITY_STD: res.velocity_std, cols.DISTANCE_STD: res.distance_std,
+        cols.ROAD_PITCH: np.degrees(res.road_pitch),
+    })  # fmt: skip
+    _, _, yaw = euler_zyx_deg(res.mount)
+    tilt = float(np.degrees(np.arccos(np.clip(res.mount[2, 2], -1.0, 1.0))))
+    summary: dict[str, Any] = {cols.NOISE_MODEL: res.noise.source if res.noise else "",
+                               cols.REFUSED_STOPS: len(res.refused)}  # fmt: skip
+    for i in range(3):
+        summary[cols.INS_ACC_BIAS_XYZ[i]] = float(res.acc_bias[i])
+        summary[cols.INS_GYRO_BIAS_XYZ[i]] = float(res.gyro_bias[i])
+    return IntegrationStep(corr, integ, INS_ALIGNMENT, yaw, tilt, True,
+                           [(s.start, s.end) for s in res.segments],
+                           [s.distance_std for s in res.segments], summary,
+                           _ins_notes(res, imu.stamp_ns))  # fmt: skip
+
+
+def _ins_notes(res: InsResult, stamp_ns: np.ndarray) -> list[str]:
+    """What a user should know about an ``ins`` estimate."""
+    notes = []
+    if res.noise is not None:
+        notes.append(f"ins: noise levels {res.noise.source} (accelerometer "
+                     f"{res.noise.accelerometer:.2g} m/s^2/sqrt(Hz), gyro "
+                     f"{res.noise.gyroscope:.2g} rad/s/sqrt(Hz))")  # fmt: skip
+    if res.alignment is not None:
+        a = res.alignment
+        if a.level_from != "first stop":
+            notes.append("ins: the drive does not start in a stop: levelled from its mean "
+                         "specific force")  # fmt: skip
+        if a.forward_from != "turns":
+            notes.append(f"ins: the drive turns too little to tell forward from its turns "
+                         f"(correlation {a.turn_correlation:.2f}): the sense that makes the "
+                         f"distance between stops positive was taken")  # fmt: skip
+    t0 = int(stamp_ns[0])
+    if res.refused:
+        spans = ", ".join(f"{(stamp_ns[a] - t0) / 1e9:.1f}-{(stamp_ns[b - 1] - t0) / 1e9:.1f} s"
+                          for a, b in res.refused[:3])  # fmt: skip
+        notes.append(f"ins: {len(res.refused)} stop(s) refused, the IMU was moving there "
+                     f"({spans})")  # fmt: skip
+    if not res.stops:
+        notes.append(f"ins: no stop: only the non-holonomic constraint bounds the speed error, "
+                     f"so the estimate cannot be trusted far (distance +-{res.distance_std[-1]:.0f}"
+                     f" m at 1 sigma at the end)")  # fmt: skip
+    return notes
+
 
 
 def _mount(session: Session, calibration: Calibration, use_matrix: bool, static: np.ndarray,

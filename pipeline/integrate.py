@@ -23,7 +23,7 @@ import numpy as np
 import pyarrow as pa
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline.params import METHODS, ZUPT
+from imulog.pipeline.params import PAPER, ZUPT
 
 
 def cumulative(values: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -63,8 +63,8 @@ def integrate(
     ``static`` bool (n,) samples at rest (used by ``zupt`` only); ``method`` ``paper`` or ``zupt``;
     ``initial_velocity`` (m/s): the known velocity at the first sample (``None``: 0, assumed).
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if method not in (PAPER, ZUPT):
+        raise ValueError(f"method must be {PAPER!r} or {ZUPT!r}, got {method!r}")
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     a = np.asarray(acceleration, dtype=np.float64)
     t = (stamp_ns - stamp_ns[0]) / 1e9 if len(stamp_ns) else np.zeros(0)
@@ -77,7 +77,9 @@ def integrate(
     else:
         zero = np.zeros(len(a), dtype=bool)
         v = v_raw
+    unknown = np.full(len(a), np.nan)  # the trapezoid methods give no uncertainty, no road
     return cols.INTEGRATED.table({
         cols.STAMP_NS: stamp_ns, cols.TIME_S: t, cols.ACCELERATION: a, cols.VELOCITY: v,
         cols.DISTANCE: cumulative(v, t), cols.ZERO_VELOCITY: zero, cols.VELOCITY_UNCORRECTED: v_raw,
+        cols.VELOCITY_STD: unknown, cols.DISTANCE_STD: unknown, cols.ROAD_PITCH: unknown,
     })  # fmt: skip

@@ -44,6 +44,20 @@ VELOCITY = "velocity"
 DISTANCE = "distance"
 ZERO_VELOCITY = "zero_velocity"
 VELOCITY_UNCORRECTED = "velocity_uncorrected"
+VELOCITY_STD = "velocity_std"
+DISTANCE_STD = "distance_std"
+ROAD_PITCH = "road_pitch_deg"
+
+# ---- the segments table --------------------------------------------------------------------------
+SEGMENT = "segment"
+START_S = "start_s"
+ODOMETER_ERROR = "odometer_error"
+#: Speed references with their own columns in the segments table: (topic, column prefix).
+SEGMENT_REFERENCES = (
+    ("/vehicle/speedometer", "speedometer"),
+    ("/vehicle/obd_speed", "obd"),
+    ("/gps/speed", "gps"),
+)
 
 TOPIC = "topic"
 QUANTITY = "quantity"
@@ -83,6 +97,11 @@ INITIAL_SPEED_SOURCE = "initial_speed_source"
 BIAS_XYZ = ("bias_x", "bias_y", "bias_z")
 SF_XYZ = ("scale_factor_x", "scale_factor_y", "scale_factor_z")
 IN_RUN_XYZ = ("in_run_bias_x", "in_run_bias_y", "in_run_bias_z")
+INS_ACC_BIAS_XYZ = ("ins_acc_bias_x", "ins_acc_bias_y", "ins_acc_bias_z")
+INS_GYRO_BIAS_XYZ = ("ins_gyro_bias_x", "ins_gyro_bias_y", "ins_gyro_bias_z")
+NOISE_MODEL = "noise_model"
+REFUSED_STOPS = "refused_stops"
+SEGMENT_COUNT = "segments"
 STATIC_COUNT = "static_intervals"
 STATIC_S = "static_s"
 ODOMETER_DELTA = "odometer_delta"

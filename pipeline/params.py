@@ -11,7 +11,8 @@ from typing import Any
 #: Integration methods (:mod:`imulog.pipeline.integrate`).
 PAPER = "paper"
 ZUPT = "zupt"
-METHODS = (PAPER, ZUPT)
+INS = "ins"
+METHODS = (PAPER, ZUPT, INS)
 
 #: ``Params.align`` values: no alignment, levelling only, the full mounting alignment.
 ALIGN_NONE, ALIGN_LEVEL, ALIGN_MOUNT = "none", "level", "mount"
@@ -42,17 +43,66 @@ class StaticParams:
 
 
 @dataclass(frozen=True)
+class InsParams:
+    """Settings of the ``ins`` method (:mod:`imulog.pipeline.ins`). Units: m/s, rad, s.
+
+    ``epoch_s``: filter epoch (the IMU samples inside one are pre-integrated);
+    ``zupt_sigma``: zero-velocity update (m/s); ``nhc_sigma``: no sideways, no vertical velocity
+    in the vehicle frame while moving (m/s each); ``nhc_lever_m``: the sensor's distance from the
+    rear axle the lateral constraint allows for in turns (lateral velocity ``yaw rate * lever``);
+    ``zupt_gate``: a stop whose first zero-velocity innovation has a normalised squared size
+    (NIS, 3 degrees of freedom) above this while the predicted speed exceeds ``zupt_gate_speed``
+    (m/s) is refused as a false stop; ``acc_bias_rw`` (m/s^2/sqrt(s)), ``gyro_bias_rw``
+    (rad/s/sqrt(s)), ``mount_rw`` (rad/sqrt(s)): random walks used when the noise model does not
+    give them; ``acc_bias_sigma0`` (m/s^2; ``acc_bias_sigma0_calibrated`` after a calibration),
+    ``gyro_bias_sigma0`` (rad/s), ``mount_sigma0_deg``, ``tilt_sigma0_deg``: starting standard
+    deviations; ``road_state``: the road pitch in the state, tied to the vehicle's pitch within
+    ``body_pitch_sigma_deg``, following the road where the gyro sees more pitch change than its
+    noise explains (over ``road_window_s`` windows, by more than ``road_threshold`` sigma).
+    """
+
+    epoch_s: float = 0.5
+    zupt_sigma: float = 0.02
+    nhc_sigma: float = 0.1
+    nhc_lever_m: float = 1.5
+    zupt_gate: float = 50.0
+    zupt_gate_speed: float = 1.0
+    acc_bias_rw: float = 1e-4
+    gyro_bias_rw: float = 1e-5
+    mount_rw: float = 1e-5
+    acc_bias_sigma0: float = 0.1
+    acc_bias_sigma0_calibrated: float = 0.02
+    gyro_bias_sigma0: float = 2e-3
+    mount_sigma0_deg: float = 5.0
+    tilt_sigma0_deg: float = 1.0
+    road_state: bool = True
+    body_pitch_sigma_deg: float = 0.1
+    road_window_s: float = 10.0
+    road_threshold: float = 3.0
+
+    def __post_init__(self) -> None:
+        positive = ("epoch_s", "zupt_sigma", "nhc_sigma", "zupt_gate", "acc_bias_rw",
+                    "gyro_bias_rw", "mount_rw", "acc_bias_sigma0", "acc_bias_sigma0_calibrated",
+                    "gyro_bias_sigma0", "mount_sigma0_deg", "tilt_sigma0_deg",
+                    "body_pitch_sigma_deg", "road_window_s", "road_threshold")  # fmt: skip
+        bad = [name for name in positive if not getattr(self, name) > 0]
+        if bad or not self.nhc_lever_m >= 0 or not self.zupt_gate_speed >= 0:
+            raise ValueError(f"invalid ins parameters ({', '.join(bad) or 'lever/gate speed'})")
+
+
+@dataclass(frozen=True)
 class Params:
     """Processing parameters (all of them go into the outputs' provenance).
 
-    ``method``: ``zupt`` or ``paper``; ``align``: ``none``, ``level`` (level the sensor with the
+    ``method``: ``zupt``, ``paper`` or ``ins`` (``ins`` finds the mounting itself: ``align``
+    does not apply to it); ``align``: ``none``, ``level`` (level the sensor with the
     gravity of the first static interval; the default, and the paper's set-up of a sensor fixed
     along the car) or ``mount`` (the full sensor-to-vehicle rotation of
     :mod:`imulog.pipeline.alignment`, for a sensor turned in the car); ``True`` / ``False`` are
     taken as ``level`` / ``none``; ``use_matrix``: apply the full 3x3 calibration instead of
     per-axis bias and SF (a multi-position calibration always uses its matrix);
     ``use_events``: let ``phase`` events restrict where a drive may be static; ``static``: the
-    static-interval detector's settings.
+    static-interval detector's settings; ``ins``: the ``ins`` method's.
     """
 
     method: str = ZUPT
@@ -60,6 +110,7 @@ class Params:
     use_matrix: bool = False
     use_events: bool = True
     static: StaticParams = field(default_factory=StaticParams)
+    ins: InsParams = field(default_factory=InsParams)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:

@@ -1,0 +1,504 @@
+"""Integrate stage, ``ins`` method: an IMU-only strapdown error-state Kalman filter with a
+Rauch-Tung-Striebel smoother over the whole drive, for a car.
+
+Nominal state (closed loop: each correction is put into it and the error state reset): velocity
+``v`` (navigation frame, z up, m/s), attitude ``C = C_s^n``, accelerometer bias ``b_a`` (m/s^2)
+and gyro bias ``b_g`` (rad/s) in the sensor frame, mounting ``M = C_s^v`` (sensor to vehicle: x
+forward, y left, z up), road pitch ``r`` (rad) and along-track distance ``s`` (m).
+
+Error state (16): ``dv`` (3), ``phi`` (3; ``C = (I + [phi x]) C_hat``), ``db_a`` (3), ``db_g``
+(3), mount pitch and yaw ``dmu`` (2; ``M = (I + [(0, dmu) x]) M_hat``, vehicle frame), ``dr``,
+``ds``. Over one epoch of duration ``T`` with velocity increment ``dV = C dv_body``
+(:mod:`imulog.pipeline.strapdown`)::
+
+    dv  <- dv - [dV x] phi - C T db_a + 1/2 T [dV x] C db_g
+    phi <- phi - C T db_g
+    ds  <- ds + T (d forward speed) at the middle of the epoch
+
+and the biases, mount and road pitch are random walks (the road's rate from
+:func:`imulog.pipeline.ins_setup.road_pitch_rate`). White noise of the accelerometer and gyro
+(:class:`~imulog.pipeline.ins_setup.NoiseLevels`) drives velocity, attitude and distance.
+
+Measurements at the end of each epoch, all in one update (Joseph form):
+
+- at a stop: zero velocity (``v = 0``, sigma ``zupt_sigma``) and zero angular rate (the epoch's
+  mean gyro reading equals ``b_g``). A stop whose first zero-velocity innovation is too large
+  (normalised squared innovation over ``zupt_gate`` while the predicted speed is over
+  ``zupt_gate_speed``) is refused as a whole: an IMU-only test against false stops;
+- while moving, the non-holonomic constraint: no sideways and no vertical velocity in the vehicle
+  frame (sigma ``nhc_sigma``; sideways also ``yaw rate * nhc_lever_m``, the sensor is not on the
+  rear axle). In a turn the sideways acceleration is speed times yaw rate: this is what makes the
+  speed, the biases and the mount observable between stops;
+- the vehicle's pitch (elevation of its x axis) equals the road pitch within
+  ``body_pitch_sigma_deg`` (``road_state``).
+
+The smoother runs backwards over the stored filter results: ``A_k = P_k Phi_k^T P_{k+1|k}^-1``,
+``e_k = A_k (e_{k+1} + dx_{k+1})`` with ``dx`` the corrections made at each epoch, and
+``P_k^s = P_k + A_k (P_{k+1}^s - P_{k+1|k}) A_k^T``. The distance is in the state, so its
+standard deviation is the smoothed one; the standard deviation of a segment's distance
+``s_b - s_a`` uses the smoothed cross-covariance ``Cov(x_a, x_b) = A_a ... A_{b-1} P_b^s``.
+
+The per-sample outputs are the epoch values with the sample-rate detail of the forward
+acceleration ``m . (f - b_a) - g sin(pitch)`` put back between them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from imulog.pipeline.ins_setup import (
+    CoarseAlignment,
+    NoiseLevels,
+    coarse_alignment,
+    noise_levels,
+    road_pitch_rate,
+)
+from imulog.pipeline.integrate import cumulative, zero_velocity_drift
+from imulog.pipeline.noise_model import NoiseModel
+from imulog.pipeline.params import InsParams
+from imulog.pipeline.rts import Smoothed, smooth
+from imulog.pipeline.static import runs, sample_rate
+from imulog.pipeline.strapdown import (
+    Increments,
+    cross,
+    epoch_edges,
+    exp_so3,
+    preintegrate,
+    rotate,
+    skew,
+)
+
+# error-state layout
+V, PHI, BA, BG, MU, RD, S = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 14),
+                             14, 15)  # fmt: skip
+N_STATE = 16
+_I3, _I16 = np.eye(3), np.eye(N_STATE)
+#: The constraints' sigmas hold for one update per this interval (s); at other epoch lengths
+#: their variance scales with it, so that the information per second does not depend on the
+#: epoch (their errors are not white: more frequent updates would only count them more often).
+CONSTRAINT_INTERVAL_S = 0.2
+#: Starting speed uncertainty (m/s) of a drive that starts on the move at an unknown speed.
+UNKNOWN_SPEED_SIGMA = 10.0
+#: Starting tilt uncertainty (deg) when levelled from the whole drive's mean specific force.
+DRIVE_MEAN_TILT_SIGMA_DEG = 2.0
+_EZ = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class InsStart:
+    """Where the filter starts: attitude ``C`` (3, 3) sensor to navigation, mounting ``mount``
+    (3, 3) sensor to vehicle, gyro bias (3,) rad/s, forward speed (m/s) and its standard
+    deviation, tilt standard deviation (rad), whether a calibration was applied."""
+
+    attitude: np.ndarray
+    mount: np.ndarray
+    gyro_bias: np.ndarray
+    speed: float = 0.0
+    speed_sigma: float = 0.01
+    tilt_sigma: float = math.radians(1.0)
+    calibrated: bool = False
+
+
+@dataclass
+class Segment:
+    """A drive between two stops (or before the first / after the last): sample indices
+    ``[start, end]`` and the smoothed distance over it with its standard deviation (m)."""
+
+    start: int
+    end: int
+    distance: float
+    distance_std: float
+
+
+@dataclass
+class InsResult:
+    """The smoothed estimate. Per sample (n,): ``velocity`` forward m/s, ``velocity_std`` m/s,
+    ``acceleration`` forward m/s^2 (gravity removed), ``distance`` m (cumulative trapezoid of
+    ``velocity``), ``distance_std`` m, ``road_pitch`` rad, ``zero_velocity`` bool (inside an
+    accepted stop). Estimates: ``mount`` (3, 3), accelerometer and gyro biases (3,) with their
+    standard deviations (time means over the drive), the stops accepted and refused (sample
+    index ranges ``[start, end)``), the ``segments`` between stops, and counts of updates."""
+
+    velocity: np.ndarray
+    velocity_std: np.ndarray
+    acceleration: np.ndarray
+    distance: np.ndarray
+    distance_std: np.ndarray
+    road_pitch: np.ndarray
+    zero_velocity: np.ndarray
+    mount: np.ndarray
+    acc_bias: np.ndarray
+    acc_bias_std: np.ndarray
+    gyro_bias: np.ndarray
+    gyro_bias_std: np.ndarray
+    stops: list[tuple[int, int]]
+    refused: list[tuple[int, int]]
+    segments: list[Segment] = field(default_factory=list)
+    updates: dict[str, int] = field(default_factory=dict)
+    noise: NoiseLevels | None = None
+    alignment: CoarseAlignment | None = None
+
+
+def run_ins(
+    stamp_ns: np.ndarray,
+    specific_force: np.ndarray,
+    angular_rate: np.ndarray,
+    static: np.ndarray,
+    g: float,
+    params: InsParams = InsParams(),  # noqa: B008 - frozen dataclass
+    noise: NoiseModel | None = None,
+    starts_at_rest: bool | None = None,
+    initial_speed: float | None = None,
+    initial_speed_sigma: float = 0.5,
+    calibrated: bool = False,
+) -> InsResult:
+    """The ``ins`` estimate of one drive (see the module docstring).
+
+    ``stamp_ns`` (n,) int64 ns; ``specific_force`` (n, 3) m/s^2 in the sensor frame (calibrated
+    when ``calibrated``) and ``angular_rate`` (n, 3) rad/s, raw; ``static`` (n,) bool: the
+    candidate stops (the detector's, after any reference veto); ``g`` local gravity (m/s^2);
+    ``noise``: the sensor's noise model (``None``: measured from the drive); ``starts_at_rest``:
+    the drive starts in its first stop (``None``: when its first sample is static);
+    ``initial_speed`` (m/s): the forward speed at the first sample of a drive that starts on the
+    move, known within ``initial_speed_sigma`` (``None``: at rest, or nothing is known).
+
+    Raises:
+        ValueError: fewer than two samples, or too little straight driving to find forward.
+    """
+    stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
+    f = np.asarray(specific_force, dtype=np.float64)
+    w = np.asarray(angular_rate, dtype=np.float64)
+    static = np.asarray(static, dtype=bool)
+    n = len(stamp_ns)
+    t = (stamp_ns - stamp_ns[0]) / 1e9
+    rate = sample_rate(stamp_ns)
+    edges = epoch_edges(n, round(params.epoch_s * rate))
+    counted = np.concatenate(([0], np.cumsum(static)))
+    static_epoch = counted[edges[1:] + 1] - counted[edges[:-1]] == np.diff(edges) + 1
+    at_rest = bool(static[0]) if starts_at_rest is None else bool(starts_at_rest)
+    levels = noise_levels(f, w, static, rate, noise, params.acc_bias_rw, params.gyro_bias_rw)
+    coarse = coarse_alignment(stamp_ns, f, w, static, rate, at_rest)
+    inc = preintegrate(t, f, w - coarse.gyro_bias, edges)  # the mean rate too: bias removed
+    moving_start = initial_speed is not None or not at_rest
+    start = InsStart(
+        attitude=coarse.mount.copy(),  # the navigation frame: level, heading the car's at t0
+        mount=coarse.mount,
+        gyro_bias=coarse.gyro_bias,
+        speed=float(initial_speed or 0.0),
+        speed_sigma=(initial_speed_sigma if initial_speed is not None else UNKNOWN_SPEED_SIGMA)
+        if moving_start else params.zupt_sigma,
+        tilt_sigma=math.radians(params.tilt_sigma0_deg if at_rest else DRIVE_MEAN_TILT_SIGMA_DEG),
+        calibrated=calibrated,
+    )  # fmt: skip
+    noise_q = ProcessNoise(levels.accelerometer**2, levels.gyroscope**2, _walks(levels, params))
+    q_road = road_pitch_rate(inc.dtheta @ start.mount[1], inc.duration, ~static_epoch,
+                             levels.gyroscope, params.road_window_s, params.road_threshold)  # fmt: skip
+    rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road)
+    gn = np.array([0.0, 0.0, -g])
+
+    def transition(k: int) -> tuple[np.ndarray, np.ndarray]:
+        C1, v1, dvn = predict(rec.C[k], rec.v[k], rec.ba[k], rec.bg[k] - start.gyro_bias, inc,
+                              k, gn)  # fmt: skip
+        return propagation(rec.C[k], C1, rec.v[k], v1, dvn, inc.dv_by_rate_bias[k], rec.M[k],
+                           float(inc.duration[k]), noise_q, float(q_road[k]))  # fmt: skip
+
+    spans = [(int(a), int(b)) for a, b in zip(*runs(~rec.zupt), strict=True)]
+    smoothed = smooth(lambda k: unpack(rec.P_upper[k]), transition, rec.dx,
+                      forward_speed_jacobians(rec.v, rec.C, rec.M), spans, S)  # fmt: skip
+    result = _per_sample(t, f, edges, g, rec, smoothed, spans)
+    result.noise, result.alignment = levels, coarse
+    return result
+
+
+def _walks(levels: NoiseLevels, p: InsParams) -> np.ndarray:
+    walks = np.zeros(N_STATE)
+    walks[BA] = levels.accelerometer_bias_rw**2
+    walks[BG] = levels.gyroscope_bias_rw**2
+    walks[MU] = p.mount_rw**2
+    return walks
+
+
+def forward_speed_jacobians(v: np.ndarray, C: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Rows (K + 1, 16): the derivative of the forward speed ``(C m) . v`` by the error state
+    at each boundary (``v`` (K+1, 3), ``C``, ``M`` (K+1, 3, 3))."""
+    fwd = np.einsum("kij,kj->ki", C, M[:, 0])
+    vv = np.einsum("kij,kj->ki", M, np.einsum("kji,kj->ki", C, v))
+    h = np.zeros((len(v), N_STATE))
+    h[:, V] = fwd
+    h[:, PHI] = np.cross(fwd, v)  # d/dphi of ((I + [phi x]) C m) . v
+    h[:, 12] = vv[:, 2]
+    h[:, 13] = -vv[:, 1]
+    return h
+
+
+def _batch_exp(rotvecs: np.ndarray) -> np.ndarray:
+    """Rotation matrices (m, 3, 3) of rotation vectors (m, 3)."""
+    eye = np.broadcast_to(np.eye(3), (len(rotvecs), 3, 3))
+    return np.stack([rotate(rotvecs, eye[:, :, j]) for j in range(3)], axis=-1)
+
+
+def _per_sample(t: np.ndarray, f: np.ndarray, edges: np.ndarray, g: float, rec: FilterRecord,
+                sm: Smoothed, spans: list[tuple[int, int]]) -> InsResult:  # fmt: skip
+    """The smoothed epoch values as per-sample outputs (see the module docstring)."""
+    K = len(rec.zupt)
+    err = sm.err
+    vs = rec.v + err[:, V]
+    zeros = np.zeros(K + 1)
+    mount = np.einsum("kij,kjl->kil", _batch_exp(np.column_stack([zeros, err[:, MU]])), rec.M)
+    fwd_n = rotate(err[:, PHI], np.einsum("kij,kj->ki", rec.C, mount[:, 0]))
+    speed = np.einsum("ki,ki->k", fwd_n, vs)
+    pitch = np.arcsin(np.clip(fwd_n[:, 2], -1.0, 1.0))
+    ba, bg = rec.ba + err[:, BA], rec.bg + err[:, BG]
+    n = len(t)
+    epoch_of = np.clip(np.searchsorted(edges, np.arange(n), side="right") - 1, 0, K - 1)
+    te = t[edges]
+    acc = (np.einsum("ij,ij->i", f - ba[epoch_of], mount[epoch_of, 0])
+           - g * np.sin(np.interp(t, te, pitch)))  # fmt: skip
+    raw = cumulative(acc, t)
+    anchors = np.zeros(n, dtype=bool)
+    anchors[edges] = True  # the smoothed speed at each epoch boundary, the detail in between
+    velocity = raw - zero_velocity_drift(t, raw - np.interp(t, te, speed), anchors)
+    zero = np.zeros(n, dtype=bool)
+    stops, refused = [], []
+    for sid, (a, b) in enumerate(zip(*runs(rec.stop_id >= 0), strict=True)):
+        span = (int(edges[a]), int(edges[b]) + 1)
+        (refused if sid in rec.refused else stops).append(span)
+    for a, b in zip(*runs(rec.zupt), strict=True):
+        zero[edges[a] : edges[b] + 1] = True
+    velocity[zero] = 0.0
+    distance = cumulative(velocity, t)
+    segments = []
+    for (a, b), v in zip(spans, sm.span_var, strict=True):
+        ia, ib = int(edges[a]), int(edges[b])
+        segments.append(Segment(ia, ib, float(distance[ib] - distance[ia]), math.sqrt(v)))
+    counts = {"zero_velocity": int(rec.zupt.sum()), "refused_stops": len(rec.refused)}
+    return InsResult(
+        velocity=velocity,
+        velocity_std=np.sqrt(np.maximum(np.interp(t, te, sm.var_h), 0.0)),
+        acceleration=acc,
+        distance=distance,
+        distance_std=np.sqrt(np.maximum(np.interp(t, te, sm.var[:, S]), 0.0)),
+        road_pitch=np.interp(t, te, rec.road + err[:, RD]),
+        zero_velocity=zero,
+        mount=mount[0],
+        acc_bias=ba.mean(axis=0),
+        acc_bias_std=np.sqrt(sm.var[:, BA].mean(axis=0)),
+        gyro_bias=bg.mean(axis=0),
+        gyro_bias_std=np.sqrt(sm.var[:, BG].mean(axis=0)),
+        stops=stops,
+        refused=refused,
+        segments=segments,
+        updates=counts,
+    )
+
+
+def _mount_rotation(dmu: np.ndarray) -> np.ndarray:
+    """``I + [(0, dmu) x]`` as a rotation: the mount correction, vehicle frame (rad)."""
+    return exp_so3(np.array([0.0, dmu[0], dmu[1]]))
+
+
+def _initial_covariance(p: InsParams, start: InsStart) -> np.ndarray:
+    diag = np.zeros(N_STATE)
+    diag[V] = start.speed_sigma**2
+    diag[PHI] = (start.tilt_sigma**2, start.tilt_sigma**2, math.radians(1.0) ** 2)
+    diag[BA] = (p.acc_bias_sigma0_calibrated if start.calibrated else p.acc_bias_sigma0) ** 2
+    diag[BG] = p.gyro_bias_sigma0**2
+    diag[MU] = math.radians(p.mount_sigma0_deg) ** 2
+    diag[RD] = math.radians(p.body_pitch_sigma_deg) ** 2
+    diag[S] = 1e-6
+    return np.diag(diag)
+
+
+def stop_ids(static_epoch: np.ndarray) -> np.ndarray:
+    """Index (K,) of the stop (run of static epochs) each epoch belongs to, -1 when moving."""
+    ids = np.full(len(static_epoch), -1)
+    for k, (a, b) in enumerate(zip(*runs(static_epoch), strict=True)):
+        ids[a:b] = k
+    return ids
+
+
+@dataclass
+class FilterRecord:
+    """What the forward filter leaves for the smoother, per epoch boundary ``k = 0..K``: the
+    nominal state after that boundary's update (``v`` (K+1, 3), ``C`` and ``M`` (K+1, 3, 3),
+    ``ba``, ``bg`` (K+1, 3), ``road``, ``s`` (K+1,)), the covariance after the update
+    (``P_upper`` (K+1, 136), its upper triangle) and the correction made there (``dx`` (K+1,
+    16)); per epoch the road-pitch rate ``q_road`` (K,) and whether a zero-velocity update was
+    made (``zupt`` (K,)), the stop it belongs to (``stop_id`` (K,), -1 moving) and the stops
+    refused (``refused``). The transition of each epoch is computed again from these by
+    :func:`propagation` (cheaper in memory than storing it: 1.6 kB per epoch in all)."""
+
+    v: np.ndarray
+    C: np.ndarray
+    M: np.ndarray
+    ba: np.ndarray
+    bg: np.ndarray
+    road: np.ndarray
+    s: np.ndarray
+    P_upper: np.ndarray
+    dx: np.ndarray
+    q_road: np.ndarray
+    zupt: np.ndarray
+    stop_id: np.ndarray
+    refused: list[int] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ProcessNoise:
+    """White-noise variances of the filter: accelerometer (m/s^2)^2/Hz, gyro (rad/s)^2/Hz, and
+    the random-walk rates of the biases and the mount (per second) as an (16,) diagonal."""
+
+    acc: float
+    gyro: float
+    walks: np.ndarray
+
+
+def predict(C: np.ndarray, v: np.ndarray, ba: np.ndarray, dbg: np.ndarray, inc: Increments,
+            k: int, gn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The nominal attitude and velocity at the end of epoch ``k`` from those at its start, and
+    the epoch's velocity increment in the navigation frame ``dV`` (m/s). ``dbg``: the gyro bias
+    estimate less the one removed before pre-integrating (rad/s)."""
+    T = float(inc.duration[k])
+    dvn = C @ (inc.dv[k] + cross(inc.dv_by_rate_bias[k], dbg) - ba * T)
+    return C @ exp_so3(inc.dtheta[k] - dbg * T), v + dvn + gn * T, dvn
+
+
+def propagation(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
+                dvn: np.ndarray, by_bias: np.ndarray, M: np.ndarray, T: float,
+                noise: ProcessNoise, q_road: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The error-state transition ``Phi`` (16, 16) and process noise ``Q`` (16, 16) of one epoch
+    of ``T`` s from attitude ``C0`` to ``C1`` and velocity ``v0`` to ``v1`` (see the module
+    docstring), ``dvn`` its velocity increment, ``by_bias`` its ``dv_by_rate_bias``, ``M`` the
+    mount."""
+    Cm = 0.5 * (C0 + C1)
+    Sdv = skew(dvn)
+    Phi = _I16.copy()
+    Phi[V, PHI] = -Sdv
+    Phi[V, BA] = C0 * -T
+    Phi[V, BG] = C0 @ skew(by_bias)
+    Phi[PHI, BG] = Cm * -T
+    vm = 0.5 * (v0 + v1)
+    fm = Cm @ M[0]  # forward axis, navigation frame, mid-epoch
+    vv = M @ (vm @ Cm)
+    hu = np.zeros(N_STATE)  # forward speed (C m) . v by the error state
+    hu[V] = fm
+    hu[PHI] = cross(fm, vm)
+    hu[12], hu[13] = vv[2], -vv[1]
+    Phi[S] += T * hu + (0.5 * T) * (hu[:6] @ (Phi[:6] - _I16[:6]))
+    Q = np.diag(noise.walks * T)
+    qa, qg = noise.acc * T, noise.gyro * T
+    Q[V, V] += qa * _I3 + (qg / 3.0) * (Sdv @ Sdv.T)
+    Q[V, PHI] = Sdv * (-0.5 * qg)
+    Q[PHI, V] = Sdv * (0.5 * qg)
+    Q[PHI, PHI] += qg * _I3
+    Q[RD, RD] = q_road * T
+    Q[S, S] = qa * T * T / 3.0
+    Q[V, S] = Q[S, V] = (0.5 * qa * T) * fm
+    return Phi, Q
+
+
+_UPPER = np.triu_indices(N_STATE)
+
+
+def unpack(upper: np.ndarray) -> np.ndarray:
+    """The symmetric matrix (16, 16) of its upper triangle (136,)."""
+    P = np.empty((N_STATE, N_STATE))
+    P[_UPPER] = upper
+    P.T[_UPPER] = upper
+    return P
+
+
+def _scalar_update(P: np.ndarray, dx: np.ndarray, h: np.ndarray, z: float, r: float) -> None:
+    """One scalar measurement ``z = h . x + noise (variance r)`` into ``P`` and the correction
+    ``dx`` accumulated so far (both in place): measurements with a diagonal noise covariance are
+    processed one at a time, which needs no matrix inverse."""
+    ph = P @ h
+    gain = ph / (h @ ph + r)
+    dx += gain * (z - h @ dx)
+    P -= np.outer(gain, ph)
+
+
+def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessNoise,
+            start: InsStart, p: InsParams, q_road: np.ndarray) -> FilterRecord:  # fmt: skip
+    """The forward pass: propagate, update and record every epoch (see the module docstring)."""
+    K = len(inc.duration)
+    gn = np.array([0.0, 0.0, -g])
+    stop_id = stop_ids(static_epoch)
+    refused: set[int] = set()
+    zupt_r, nhc_r = p.zupt_sigma**2, p.nhc_sigma**2
+    body_r = math.radians(p.body_pitch_sigma_deg) ** 2
+    zupt_rows = list(np.eye(N_STATE)[[0, 1, 2, 9, 10, 11]])  # velocity, then gyro bias
+    v = start.attitude @ start.mount[0] * start.speed
+    C, M = start.attitude.copy(), start.mount.copy()
+    ba, bg = np.zeros(3), np.asarray(start.gyro_bias, dtype=np.float64).copy()
+    road, s = math.asin(max(-1.0, min(1.0, float((C @ M[0])[2])))), 0.0
+    P = _initial_covariance(p, start)
+    rec = FilterRecord(np.empty((K + 1, 3)), np.empty((K + 1, 3, 3)), np.empty((K + 1, 3, 3)),
+                       np.empty((K + 1, 3)), np.empty((K + 1, 3)), np.empty(K + 1),
+                       np.empty(K + 1), np.empty((K + 1, len(_UPPER[0]))),
+                       np.zeros((K + 1, N_STATE)), q_road, np.zeros(K, dtype=bool),
+                       stop_id)  # fmt: skip
+
+    def keep(i: int) -> None:
+        rec.v[i], rec.C[i], rec.M[i], rec.ba[i], rec.bg[i] = v, C, M, ba, bg
+        rec.road[i], rec.s[i], rec.P_upper[i] = road, s, P[_UPPER]
+
+    keep(0)
+    for k in range(K):
+        T = float(inc.duration[k])
+        C1, v1, dvn = predict(C, v, ba, bg - start.gyro_bias, inc, k, gn)
+        Phi, Q = propagation(C, C1, v, v1, dvn, inc.dv_by_rate_bias[k], M, T, noise,
+                             float(q_road[k]))  # fmt: skip
+        s += 0.5 * T * (float((C @ M[0]) @ v) + float((C1 @ M[0]) @ v1))
+        P = Phi @ P @ Phi.T + Q
+        C, v = C1, v1
+        dx = np.zeros(N_STATE)
+        sid = stop_id[k]
+        if static_epoch[k] and sid not in refused:
+            if k == 0 or stop_id[k - 1] != sid:  # a stop's first epoch: is it a stop at all?
+                nis = float(v @ np.linalg.solve(P[V, V] + zupt_r * _I3, v))
+                if nis > p.zupt_gate and float(np.linalg.norm(v)) > p.zupt_gate_speed:
+                    refused.add(int(sid))
+            if sid not in refused:
+                rate_bias = inc.mean_rate[k] - (bg - start.gyro_bias)
+                for i in range(3):
+                    _scalar_update(P, dx, zupt_rows[i], -float(v[i]), zupt_r)
+                for i in range(3):
+                    _scalar_update(P, dx, zupt_rows[3 + i], float(rate_bias[i]),
+                                   noise.gyro / T)  # fmt: skip
+                rec.zupt[k] = True
+        scale = CONSTRAINT_INTERVAL_S / T
+        if not rec.zupt[k]:
+            MC = M @ C.T
+            vv = MC @ v
+            H_phi = MC @ skew(v)
+            yaw_rate = float((inc.mean_rate[k] - (bg - start.gyro_bias)) @ M[2])
+            lateral_r = nhc_r + (yaw_rate * p.nhc_lever_m) ** 2
+            for axis, r in ((1, lateral_r), (2, nhc_r)):
+                h = np.zeros(N_STATE)
+                h[V], h[PHI] = MC[axis], H_phi[axis]
+                h[12], h[13] = (0.0, vv[0]) if axis == 1 else (-vv[0], 0.0)  # -[vv x] cols 1, 2
+                _scalar_update(P, dx, h, -float(vv[axis]), r * scale)
+        if p.road_state:
+            xn = C @ M[0]
+            pitch = math.asin(max(-1.0, min(1.0, float(xn[2]))))
+            cp = max(math.cos(pitch), 1e-6)
+            h = np.zeros(N_STATE)
+            h[PHI] = (xn[1] / cp, -xn[0] / cp, 0.0)  # (xn x e_z) / cos(pitch)
+            h[12], h[13] = float((C @ M[2])[2]) / cp, -float((C @ M[1])[2]) / cp
+            h[RD] = -1.0
+            _scalar_update(P, dx, h, road - pitch, body_r * scale)
+        P = 0.5 * (P + P.T)
+        v = v + dx[V]
+        C = exp_so3(dx[PHI]) @ C
+        ba, bg = ba + dx[BA], bg + dx[BG]
+        M = _mount_rotation(dx[MU]) @ M
+        road += float(dx[RD])
+        s += float(dx[S])
+        rec.dx[k + 1] = dx
+        keep(k + 1)
+    rec.refused = sorted(refused)
+    return rec
