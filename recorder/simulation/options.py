@@ -22,6 +22,9 @@ PROFILE, SPEEDOMETER, ODOMETER, LATENCY, TURN_ON = 6, 7, 8, 9, 10
 # Streams of the road features and the extra speed references (issue 12). They start at 21, so
 # that error terms added to the sensor model can take 11-20 without touching these.
 ROAD, OBD_SPEED, GPS_SPEED = 21, 22, 23
+# Streams of the bias drift terms (issue 15): flicker of the accelerometer and gyro bias, gyro
+# bias random walk.
+BIAS_FLICKER, GYRO_FLICKER, GYRO_BIAS_WALK = 11, 12, 13
 
 
 @dataclass(frozen=True)

@@ -124,8 +124,12 @@ def _sense(
     """Sensor outputs (accelerometer, gyro, magnetometer) and the true bias per sample."""
     p, n, rate = opts.sensor, len(t_s), opts.rate_hz
     accel_turn_on, gyro_turn_on = _turn_on(opts)
-    walk = sm.random_walk(st.rng(opts, st.BIAS_WALK), t_s, p.bias_random_walk)
+    walk = sm.random_walk(
+        st.rng(opts, st.BIAS_WALK), t_s, p.bias_random_walk, p.bias_random_walk_step_s
+    )
     bias = np.asarray(p.bias) + accel_turn_on + walk
+    if p.bias_instability > 0:
+        bias = bias + sm.flicker_noise(st.rng(opts, st.BIAS_FLICKER), n, p.bias_instability, rate)
     disturbance = sm.white_noise(st.rng(opts, st.ACCEL_NOISE), n, p.noise_density, rate)
     disturbance += sm.vibration(
         st.rng(opts, st.VIBRATION),
@@ -139,6 +143,10 @@ def _sense(
     gyro_bias = np.asarray(p.gyro_bias) + gyro_turn_on
     gyro = sm.gyro_output(motion.angular_rate, p) + gyro_bias
     gyro += sm.white_noise(st.rng(opts, st.GYRO_NOISE), n, p.gyro_noise_density, rate)
+    if p.gyro_bias_instability > 0 or p.gyro_bias_random_walk > 0:
+        gyro += sm.bias_drift(st.rng(opts, st.GYRO_FLICKER), st.rng(opts, st.GYRO_BIAS_WALK), t_s,
+                              rate, p.gyro_bias_instability, p.gyro_bias_random_walk,
+                              p.bias_random_walk_step_s)  # fmt: skip
     mag = motion.magnetic_field + st.rng(opts, st.MAG_NOISE).standard_normal((n, 3)) * p.mag_noise
     drawn = {
         "turn_on_bias": accel_turn_on.tolist(),
@@ -751,7 +759,7 @@ def simulate_paper(
 
 
 #: Scenario names of :func:`simulate`.
-SCENARIOS = ("calibration", "drive", "paper")
+SCENARIOS = ("calibration", "drive", "paper", "static")
 
 
 #: Options of :func:`simulate` that change the sensor (``SensorParameters`` fields), not the
@@ -796,6 +804,10 @@ def simulate(scenario: str, **options: object) -> list[SimulatedSession]:
         "calibration": (CalibrationOptions, simulate_calibration),
         "drive": (DriveOptions, simulate_drive),
     }
+    if scenario == "static":  # a long rest for `imulog noise`; its module builds on this one
+        from imulog.recorder.simulation.static_session import StaticOptions, simulate_static
+
+        kinds["static"] = (StaticOptions, simulate_static)  # type: ignore[assignment]
     if scenario not in kinds:
         raise InputError("scenario", f"unknown {scenario!r}; choose one of {', '.join(SCENARIOS)}")
     cls, run = kinds[scenario]

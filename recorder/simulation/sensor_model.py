@@ -55,6 +55,14 @@ class SensorParameters:
     m/s of speed), weighted per vehicle axis by ``vibration_axis_weights``. Gyro:
     ``gyro_scale_factor`` per axis (1) and ``gyro_misalignment`` (3x3, applied before the scale
     factors, as the accelerometer's; :func:`misalignment_matrix` builds a small one).
+
+    Bias drift terms of IEEE 952 (Annex C), so that a static session has a known Allan curve
+    (all off by default): ``bias_instability`` (m/s^2) and ``gyro_bias_instability`` (rad/s), the
+    coefficient ``B`` of a flicker (1/f) bias whose Allan deviation is flat at ``0.664 B``
+    (:func:`flicker_noise`); ``gyro_bias_random_walk`` (rad/s/sqrt(s)), the gyro's rate random
+    walk (the accelerometer's is ``bias_random_walk``); ``bias_random_walk_step_s``: both random
+    walks step every so many seconds and hold in between (1 s, as before), or at every sample when
+    it is 0 (then the Allan deviation is exactly ``K sqrt(tau / 3)``).
     """
 
     bias: tuple[float, float, float] = TABLE1_BIAS
@@ -72,6 +80,10 @@ class SensorParameters:
     vibration_axis_weights: tuple[float, float, float] = (0.5, 0.4, 1.0)
     gyro_scale_factor: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gyro_misalignment: list[list[float]] = field(default_factory=_identity)
+    bias_instability: float = 0.0
+    gyro_bias_instability: float = 0.0
+    gyro_bias_random_walk: float = 0.0
+    bias_random_walk_step_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("misalignment", "gyro_misalignment"):
@@ -152,7 +164,11 @@ def random_walk(
     """(n, 3) random walk at times ``t_s`` (s since the start), 0 at the start, that grows by
     ``sigma`` (unit/sqrt(s)) per sqrt(second). It steps once every ``step_s`` seconds and holds
     in between (a bias drifts far slower than the sample rate; the held values keep the truth
-    table small)."""
+    table small); with ``step_s`` 0 it steps at every sample, by ``sigma sqrt(dt)``."""
+    if step_s <= 0:
+        t = np.asarray(t_s, dtype=np.float64)
+        dt = np.diff(t, prepend=t[:1])
+        return np.cumsum(rng.standard_normal((len(t), 3)) * (sigma * np.sqrt(dt))[:, None], axis=0)
     knot = np.floor(np.asarray(t_s) / step_s).astype(np.int64)
     steps = rng.standard_normal((int(knot[-1]) + 1, 3)) * (sigma * np.sqrt(step_s))
     steps[0] = 0.0
@@ -223,3 +239,67 @@ def earth_magnetic_field(latitude_deg: float, heading_deg: float) -> np.ndarray:
     psi = np.radians(heading_deg)
     north = np.array([np.cos(psi), np.sin(psi), 0.0])
     return total * (np.cos(inclination) * north + np.sin(inclination) * np.array([0.0, 0.0, -1.0]))
+
+
+def flicker_noise(
+    rng: np.random.Generator, n: int, coefficient: float, rate_hz: float
+) -> np.ndarray:
+    """(n, 3) flicker (1/f) noise, the bias instability of IEEE 952 Annex C: two-sided PSD
+    ``S(f) = B^2 / (2 pi f)`` (``B`` = ``coefficient``, unit) at every Fourier frequency
+    ``k rate_hz / n`` (k >= 1) of the record, made by shaping white noise in the frequency domain
+    (gain ``B sqrt(rate_hz / (2 pi f))``, none at 0 Hz). Its Allan deviation is flat at
+    ``sqrt(2 ln 2 / pi) B = 0.664 B`` from a few samples to about a tenth of the record
+    (:func:`flicker_allan_variance` gives it exactly); the record is one period of the process."""
+    if n < 2 or coefficient == 0:
+        return np.zeros((n, 3))
+    spectrum = np.fft.rfft(rng.standard_normal((n, 3)), axis=0)
+    spectrum *= _flicker_gain(n, coefficient, rate_hz)[:, None]
+    return np.fft.irfft(spectrum, n=n, axis=0)
+
+
+def _flicker_gain(n: int, coefficient: float, rate_hz: float) -> np.ndarray:
+    f = np.fft.rfftfreq(n, 1.0 / rate_hz)
+    gain = np.zeros_like(f)
+    gain[1:] = coefficient * np.sqrt(rate_hz / (2.0 * np.pi * f[1:]))
+    return gain
+
+
+def flicker_allan_variance(
+    tau: np.ndarray, n: int, coefficient: float, rate_hz: float
+) -> np.ndarray:
+    """The expected Allan variance (unit^2) at ``tau`` (s, multiples of ``1 / rate_hz``) of
+    :func:`flicker_noise` of ``n`` samples: ``sum_k P_k 2 sin^4(pi f_k tau) / (m^2 sin^2(pi f_k /
+    rate_hz))`` with ``m = tau rate_hz`` and ``P_k`` the variance of Fourier bin ``k`` (``2 g_k^2
+    / n``, the Nyquist bin half that), the response of the difference of two ``m``-sample means."""
+    gain2 = _flicker_gain(n, coefficient, rate_hz) ** 2
+    power = 2.0 * gain2 / n
+    if n % 2 == 0:
+        power[-1] /= 2.0
+    f = np.fft.rfftfreq(n, 1.0 / rate_hz)[1:]
+    power = power[1:]
+    out = []
+    for t in np.atleast_1d(np.asarray(tau, dtype=np.float64)):
+        m = t * rate_hz
+        x = np.pi * f / rate_hz
+        out.append(float(np.sum(power * 2.0 * np.sin(m * x) ** 4 / (m**2 * np.sin(x) ** 2))))
+    return np.array(out)
+
+
+def bias_drift(
+    flicker_rng: np.random.Generator,
+    walk_rng: np.random.Generator,
+    t_s: np.ndarray,
+    rate_hz: float,
+    instability: float,
+    walk: float,
+    step_s: float = 1.0,
+) -> np.ndarray:
+    """(n, 3) bias drift: :func:`flicker_noise` of coefficient ``instability`` plus
+    :func:`random_walk` of ``walk`` (unit/sqrt(s)); zeros, drawing nothing, when both are 0."""
+    n = len(t_s)
+    out = np.zeros((n, 3))
+    if instability > 0:
+        out += flicker_noise(flicker_rng, n, instability, rate_hz)
+    if walk > 0:
+        out += random_walk(walk_rng, t_s, walk, step_s)
+    return out
