@@ -255,19 +255,58 @@ class SessionMetadata:
 
 @dataclass
 class ReadLoss:
-    """What a truncated file lost: everything from ``offset`` on (``lost_bytes`` bytes), which is
-    the incomplete record after the last complete chunk. ``complete_chunks`` were read."""
+    """What reading a truncated or damaged file could not use, dropped or repaired.
+
+    ``regions``: every byte range not used, ``(offset, bytes, reason)`` in file order (the
+    incomplete record after the last complete chunk of a truncated file, a chunk that fails its
+    CRC, bytes skipped to the next record); ``offset``/``lost_bytes``/``reason`` sum them up (the
+    first region's offset and reason, the bytes of all). ``complete_chunks`` were read.
+    ``dropped``: messages left out, by why (duplicates, messages that do not decode, ...);
+    ``missing``: topic -> messages the file's summary lists that could not be read; ``notes``:
+    repairs that lost nothing (a damaged message index: the chunk's own records were read)."""
 
     offset: int
     lost_bytes: int
     complete_chunks: int
     reason: str
+    regions: list[tuple[int, int, str]] = field(default_factory=list)
+    dropped: dict[str, int] = field(default_factory=dict)
+    missing: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def truncated(self) -> bool:
+        """Only the end of the file is missing (a recording cut short), nothing else."""
+        regions = self.regions or [(self.offset, self.lost_bytes, self.reason)]
+        return len(regions) == 1 and not (self.dropped or self.notes)
 
     def describe(self) -> str:
-        return (
-            f"truncated: read {self.complete_chunks} complete chunks; lost {self.lost_bytes} "
-            f"bytes from offset {self.offset} ({self.reason})"
-        )
+        """One line: what was lost, dropped and repaired."""
+        if self.truncated:
+            text = (f"truncated: read {self.complete_chunks} complete chunks; lost "
+                    f"{self.lost_bytes} bytes from offset {self.offset} ({self.reason})")  # fmt: skip
+        else:
+            text = f"damaged: read {self.complete_chunks} complete chunks"
+            places = [r for r in self.regions if r[1]]
+            if places:
+                shown = "; ".join(f"{n} at offset {o}: {why}" for o, n, why in places[:3])
+                more = f"; {len(places) - 3} more" if len(places) > 3 else ""
+                text += (f"; lost {self.lost_bytes} bytes in {len(places)} "
+                         f"place{'s' if len(places) > 1 else ''} ({shown}{more})")  # fmt: skip
+            ends = [why for _, n, why in self.regions if not n]
+            if ends:
+                text += f"; {ends[0]}"
+            if self.dropped:
+                text += "; dropped " + ", ".join(f"{n} {why}" for why, n in self.dropped.items())
+            if self.notes:
+                text += "; " + ", ".join(self.notes)
+        if self.missing:
+            text += (
+                "; the summary lists "
+                + ", ".join(f"{n} more {topic} messages" for topic, n in self.missing.items())
+                + " than could be read"
+            )
+        return text
 
 
 @dataclass
