@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import click
 
-from imulog.schemas.errors import ImulogError
+from imulog.schemas.errors import ImulogError, InputError, one_line
 
 #: Exit code for a user error (bad file, bad port, bad option value).
 EXIT_USER_ERROR = 2
@@ -18,8 +20,9 @@ EXIT_PARTIAL = 1
 
 
 def fail(message: str, code: int = EXIT_USER_ERROR) -> None:
-    """Print ``imulog: error: message`` on stderr and exit with ``code``."""
-    click.echo(f"imulog: error: {message}", err=True)
+    """Print ``imulog: error: message`` on stderr (as one line: control characters, a newline
+    in a file name say, are escaped) and exit with ``code``."""
+    click.echo(f"imulog: error: {one_line(message)}", err=True)
     sys.exit(code)
 
 
@@ -36,3 +39,70 @@ def reports_errors(func: Callable[..., Any]) -> Callable[..., Any]:
             fail("interrupted", 130)
 
     return wrapper
+
+
+def check_output_folder(folder: Path, output: Path) -> None:
+    """``imulog process FOLDER -o OUTPUT``: OUTPUT may be inside FOLDER (its files are not taken
+    as input), but not FOLDER itself nor a folder that holds it (the summary and every drive's
+    outputs would be written among the sessions, and the sessions skipped as outputs).
+
+    Raises:
+        InputError: OUTPUT is FOLDER or holds it.
+    """
+    inside = folder.resolve() if folder.is_dir() else folder.resolve().parent
+    out = output.resolve()
+    if out == inside or out in inside.parents:
+        what = "the input folder" if out == inside else f"a folder that holds {folder}"
+        raise InputError(f"-o {output}", f"is {what}: give a separate output folder "
+                                         f"(e.g. -o results)")  # fmt: skip
+
+
+def exit_with_parent(parent_pid: int, period_s: float = 0.25) -> None:
+    """End this (worker) process as soon as ``parent_pid`` is gone: the kernel kills it when its
+    own parent dies (Linux ``PR_SET_PDEATHSIG``, through ctypes), and a daemon thread checks
+    ``parent_pid`` every ``period_s`` seconds (a worker of a fork server has the fork server, not
+    the command, as its parent)."""
+    import ctypes
+    import os
+    import signal
+    import threading
+    import time
+
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    first_ppid = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(period_s)
+            if os.getppid() != first_ppid or not _alive(parent_pid):
+                os._exit(EXIT_KILLED)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+#: Exit code of a worker that ends because its command is gone.
+EXIT_KILLED = 137
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, killed and not yet reaped, does not)."""
+    import os
+
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            state = f.read().rsplit(b")", 1)[-1].split()[0]
+        return state not in (b"Z", b"X")
+    except FileNotFoundError:
+        return False
+    except OSError:
+        pass
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

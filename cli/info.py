@@ -11,40 +11,44 @@ import click
 
 from imulog.cli.common import EXIT_USER_ERROR
 from imulog.schemas import read_session
-from imulog.schemas.errors import ImulogError
+from imulog.schemas.errors import ImulogError, one_line
 from imulog.schemas.summary import describe
 
 _MAX_EVENTS_SHOWN = 12
 
 
 def _print_text(d: dict[str, Any]) -> None:
-    click.echo(f"{d['file']}")
-    click.echo(f"  kind      {d['kind']}")
-    click.echo(f"  start     {d['start']}")
-    click.echo(f"  duration  {d['duration_s']:.1f} s")
+    """The description as text; whatever the file holds (metadata, event texts, topic names) is
+    printed with its control characters escaped, so a file cannot drive the terminal."""
+
+    def echo(text: str) -> None:
+        click.echo(one_line(text))
+
+    echo(f"{d['file']}")
+    echo(f"  kind      {d['kind']}")
+    echo(f"  start     {d['start']}")
+    echo(f"  duration  {d['duration_s']:.1f} s")
     if d["loss"]:
-        click.echo(f"  WARNING   {d['loss']}")
-    click.echo("  topics")
+        echo(f"  WARNING   {d['loss']}")
+    echo("  topics")
     for topic, row in d["topics"].items():
         rate = f"{row['rate_hz']:.2f} Hz" if row["rate_hz"] else "-"
         size = f"  ({row['bytes']} bytes)" if "bytes" in row else ""
-        click.echo(f"    {topic:<22} {row['count']:>9}  {rate}{size}")
+        echo(f"    {topic:<22} {row['count']:>9}  {rate}{size}")
     gaps = d["imu_gaps"]
-    click.echo(f"  imu gaps  {len(gaps)}" + (":" if gaps else ""))
+    echo(f"  imu gaps  {len(gaps)}" + (":" if gaps else ""))
     for g in gaps[:_MAX_EVENTS_SHOWN]:
-        click.echo(
-            f"    at {g['at_s']:.3f} s: {g['length_s']:.3f} s ({g['missing']} frames missing)"
-        )
+        echo(f"    at {g['at_s']:.3f} s: {g['length_s']:.3f} s ({g['missing']} frames missing)")
     events = d["events"]
-    click.echo(f"  events    {len(events)}" + (":" if events else ""))
+    echo(f"  events    {len(events)}" + (":" if events else ""))
     for e in events[:_MAX_EVENTS_SHOWN]:
-        click.echo(f"    {e['at_s']:>9.3f} s  {e['kind']:<9} {e['label']:<10} {e['text']}")
+        echo(f"    {e['at_s']:>9.3f} s  {e['kind']:<9} {e['label']:<10} {e['text']}")
     if len(events) > _MAX_EVENTS_SHOWN:
-        click.echo(f"    ... {len(events) - _MAX_EVENTS_SHOWN} more (--json shows all)")
-    click.echo("  metadata")
+        echo(f"    ... {len(events) - _MAX_EVENTS_SHOWN} more (--json shows all)")
+    echo("  metadata")
     for key, value in d["metadata"].items():
         if value:
-            click.echo(f"    {key:<15} {value}")
+            echo(f"    {key:<15} {value}")
 
 
 @click.command()
@@ -58,7 +62,7 @@ def info(files: tuple[Path, ...], as_json: bool) -> None:
         try:
             d = describe(read_session(path, raw_bytes=True))
         except ImulogError as err:
-            click.echo(f"imulog: error: {err}", err=True)
+            click.echo(f"imulog: error: {one_line(str(err))}", err=True)
             failed += 1
             continue
         if as_json:

@@ -12,11 +12,12 @@ from pathlib import Path
 
 import click
 
-from imulog.cli.common import EXIT_PARTIAL, reports_errors
+from imulog.cli.common import EXIT_PARTIAL, check_output_folder, reports_errors
 from imulog.pipeline import last_run
 from imulog.pipeline import names as cols  # the column names alone: no pyarrow
 from imulog.pipeline.params import ALIGN_CHOICES, ALIGN_LEVEL, METHODS, ZUPT, Params
 from imulog.pipeline.report import CALIBRATION_KIND, FAILED, SKIPPED, FileResult, RunReport
+from imulog.schemas.errors import one_line
 
 #: What a worker process needs; the fork server imports it once and forks the workers from it.
 WORKER_MODULE = "imulog.pipeline.runner"
@@ -152,6 +153,7 @@ def process(folder: Path, output: Path, calibration_file: Path | None, method: s
     OUTPUT/<calibration session>/{calibration_repetitions,static_intervals,calibration}.parquet and
     OUTPUT/summary.parquet (columns: docs/outputs.md), and prints the summary.
     """
+    check_output_folder(folder, output)
     params = Params(method=method, align=align, use_matrix=use_matrix)
     key = last_run.run_key(folder, params, calibration_file)
     # nothing changed since the last run: its record answers, before numpy or pyarrow is loaded
@@ -168,14 +170,19 @@ def worker_pool(jobs: int) -> cf.ProcessPoolExecutor:
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload([WORKER_MODULE])
     multiprocessing.forkserver.ensure_running()
-    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_start_worker)
+    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_start_worker,
+                                  initargs=(os.getpid(),))  # fmt: skip
 
 
-def _start_worker() -> None:
-    """Each worker process reads sessions without the unpacking thread."""
+def _start_worker(parent_pid: int) -> None:
+    """Each worker process reads sessions without the unpacking thread, and ends when the
+    ``imulog process`` that started it is gone (even killed with SIGKILL: nothing can then tell
+    the pool to stop)."""
+    from imulog.cli.common import exit_with_parent
     from imulog.schemas.reader import unpack_on_thread
 
     unpack_on_thread(False)
+    exit_with_parent(parent_pid)
 
 
 def _run(folder: Path, output: Path, params: Params, calibration_file: Path | None, jobs: int,
@@ -198,20 +205,20 @@ def _report(report: RunReport, output: Path, folder: Path) -> None:
     drives = report.drives
     if drives:
         for line in summary_lines(report, folder if folder.is_dir() else folder.parent):
-            click.echo(line)
+            click.echo(one_line(line))
     for res in report.results:
         if res.status != FAILED:
             for note in dict.fromkeys(res.notes):
-                click.echo(f"note: {res.drive_id}: {note}")
+                click.echo(one_line(f"note: {res.drive_id}: {note}"))
     for note in report.notes:
-        click.echo(f"note: {note}")
+        click.echo(one_line(f"note: {note}"))
     done = sum(r.status != FAILED and r.status != SKIPPED for r in drives)
     skipped = sum(r.status == SKIPPED for r in drives)
     cals = sum(r.kind == CALIBRATION_KIND and r.status != FAILED for r in report.results)
     click.echo(f"{len(drives)} drive(s) in {report.summary_path} ({done} processed, {skipped} up "
                f"to date), {cals} calibration session(s), {len(report.failed)} failed")  # fmt: skip
     for res in report.failed:
-        click.echo(f"imulog: error: {res.reason}", err=True)
+        click.echo(f"imulog: error: {one_line(res.reason)}", err=True)
     if not report.results:
         click.echo(
             f"no *.mcap sessions found below the input folder; {output} has an empty summary"

@@ -27,6 +27,13 @@ from imulog.pipeline.errors import CalibrationError
 SIX_POSITION = "six-position"  # and cols.IN_RUN
 #: JSON ``format`` marker.
 JSON_FORMAT = "imulog.calibration/1"
+#: What a loaded calibration may hold (see :meth:`Calibration.check`): |bias| m/s^2 (about 1 g:
+#: more is a mounting or axis error, not a bias), |scale factor|, the condition number of the
+#: full matrix, and gravity (m/s^2; Earth's surface spans 9.76-9.84).
+MAX_BIAS = 10.0
+MAX_SCALE_FACTOR = 0.5
+MAX_MATRIX_CONDITION = 10.0
+GRAVITY_RANGE = (9.7, 9.9)
 
 
 def _vec(value: object, default: float = math.nan) -> np.ndarray:
@@ -220,15 +227,63 @@ class Calibration:
         else:
             raise CalibrationError(path, "calibration files end in .json or .parquet")
 
+    def check(self, where: str | Path) -> None:
+        """Refuse values no accelerometer calibration has: a bias that is not a finite number
+        within +-:data:`MAX_BIAS` m/s^2, a scale factor that is not finite within
+        +-:data:`MAX_SCALE_FACTOR` (``a = (a_raw - bias) / (1 + SF)`` needs ``1 + SF`` well away
+        from 0), a full matrix that is not finite and well conditioned, a gravity off Earth's.
+
+        Raises:
+            CalibrationError: names ``where``, the value and what it must be.
+        """
+        for name, values, limit, unit in (("bias", self.bias, MAX_BIAS, " m/s^2"),
+                                          ("scale_factor", self.scale_factor, MAX_SCALE_FACTOR, "")):  # fmt: skip
+            for axis, v in zip(cols.AXES, values.tolist(), strict=True):
+                if not (math.isfinite(v) and abs(v) <= limit):
+                    raise CalibrationError(where, f"{name} {axis} = {v!r}: must be a finite "
+                                                  f"number within +-{limit:g}{unit}")  # fmt: skip
+        for name, values in (("bias_deviation", self.bias_deviation),
+                             ("scale_factor_deviation", self.scale_factor_deviation)):  # fmt: skip
+            if (values < 0).any() or np.isinf(values).any():
+                raise CalibrationError(where, f"{name} must be >= 0 and finite (or unknown)")
+        known = np.isfinite(self.matrix).any() or np.isfinite(self.matrix_bias).any()
+        if known and self.has_matrix:
+            cond = float(np.linalg.cond(self.matrix))
+            if not (math.isfinite(cond) and cond <= MAX_MATRIX_CONDITION) or \
+                    (np.abs(self.matrix_bias) > MAX_BIAS).any():  # fmt: skip
+                raise CalibrationError(where, f"matrix is not a usable calibration matrix "
+                                              f"(condition number {cond:.3g}, bias "
+                                              f"{self.matrix_bias.tolist()})")  # fmt: skip
+        if (
+            not math.isnan(self.gravity)
+            and not GRAVITY_RANGE[0] <= self.gravity <= GRAVITY_RANGE[1]
+        ):
+            raise CalibrationError(where, f"gravity {self.gravity!r} m/s^2 is not Earth's "
+                                          f"({GRAVITY_RANGE[0]} .. {GRAVITY_RANGE[1]})")  # fmt: skip
+
     @classmethod
     def load_file(cls, path: str | Path) -> Calibration:
-        """Read a calibration file written by :meth:`save` (or a drive's ``calibration.parquet``)."""
+        """Read a calibration file written by :meth:`save` (or a drive's ``calibration.parquet``)
+        and :meth:`check` it.
+
+        Raises:
+            CalibrationError: the file cannot be read, is not a calibration, or holds values no
+                calibration has (one line naming the file and the value).
+        """
         path = Path(path)
+        cal = cls._read_file(path)
+        cal.check(path)
+        return cal
+
+    @classmethod
+    def _read_file(cls, path: Path) -> Calibration:
         try:
             if path.suffix == ".json":
                 return cls.from_json(path.read_text(), str(path))
             if path.suffix == ".parquet":
                 return cls.from_table(pq.read_table(path), str(path))
+        except UnicodeDecodeError as err:
+            raise CalibrationError(path, "not a calibration JSON (not UTF-8 text)") from err
         except OSError as err:
             raise CalibrationError(path, f"cannot read ({err.strerror or err})") from err
         except pa.ArrowInvalid as err:

@@ -381,6 +381,9 @@ def process_folder(
     elif calibration is not None and calibration.source:
         given = {Path(calibration.source).resolve()}
     pio.ensure_folder(out)
+    pio.remove_stale_temporaries(out)  # a run killed while writing the summary left one
+    for _path, drive_id in found:
+        pio.remove_stale_temporaries(out / drive_id)
     results: list[FileResult] = []
     report_notes: list[str] = []
 

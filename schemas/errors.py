@@ -4,6 +4,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
+_ESCAPES = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
+def one_line(text: str) -> str:
+    """``text`` with every character that is not printable (control characters such as a newline
+    in a file name or a terminal escape sequence, line separators, bidi overrides) written as its
+    Python escape, so that it prints as one line and cannot drive the terminal."""
+    if text.isprintable():
+        return text
+    return "".join(
+        c if c.isprintable() else _ESCAPES.get(c) or (
+            f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}"
+        )
+        for c in text
+    )  # fmt: skip
+
 
 class ImulogError(Exception):
     """Root of every error imulog raises on purpose. ``str(err)`` is one line for the user."""
@@ -15,7 +31,7 @@ class SessionFileError(ImulogError):
     def __init__(self, path: str | Path, reason: str) -> None:
         self.path = str(path)
         self.reason = reason
-        super().__init__(f"{self.path}: {reason}")
+        super().__init__(one_line(f"{self.path}: {reason}"))
 
     def __reduce__(self) -> tuple:  # picklable, so it crosses process pools
         return type(self), (self.path, self.reason)
@@ -27,7 +43,7 @@ class DeviceError(ImulogError):
     def __init__(self, port: str, reason: str) -> None:
         self.port = port
         self.reason = reason
-        super().__init__(f"{port}: {reason}")
+        super().__init__(one_line(f"{port}: {reason}"))
 
     def __reduce__(self) -> tuple:
         return type(self), (self.port, self.reason)
@@ -39,7 +55,7 @@ class InputError(ImulogError):
     def __init__(self, where: str, reason: str) -> None:
         self.where = where
         self.reason = reason
-        super().__init__(f"{where}: {reason}")
+        super().__init__(one_line(f"{where}: {reason}"))
 
     def __reduce__(self) -> tuple:
         return type(self), (self.where, self.reason)
