@@ -12,7 +12,7 @@ import click
 #: module's own name (``import_`` for ``imulog import``, as ``import`` is a keyword).
 COMMAND_MODULES = (
     "info", "simulate", "process", "calibrate", "record", "recover", "reparse", "view",
-    "import_",
+    "import_", "noise",
 )  # fmt: skip
 
 

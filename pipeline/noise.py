@@ -78,7 +78,7 @@ MIN_ACF_BLOCKS = 30
 #: Fewest averages for the B1 ratio; below it the noise type of the previous ``tau`` is kept.
 MIN_B1_BLOCKS = 4
 #: How far (in log-log slope) a segment may be from -1/2 and still count as white noise.
-SLOPE_TOLERANCE = 0.15
+SLOPE_TOLERANCE = 0.2
 #: Fewest equivalent degrees of freedom of a point that can be the minimum (bias instability):
 #: at 10 its sigma is known to about +-22 % (1 sd); the last octaves of a record, with 2-6,
 #: scatter by a factor of two and would make the minimum a matter of luck.
@@ -385,10 +385,12 @@ def _fixed_slope(tau: np.ndarray, variance: np.ndarray, edf: np.ndarray, slope: 
 
 
 def _white_run(slopes: np.ndarray, edf: np.ndarray) -> tuple[int, int] | None:
-    """Point indices ``[i, j]`` (inclusive) of the run of segments with slope within
-    ``SLOPE_TOLERANCE`` of -1/2 whose points have the most EDF; ``None`` if no segment is."""
+    """Point indices ``[i, j]`` (inclusive) of the longest run of segments with slope within
+    ``SLOPE_TOLERANCE`` of -1/2 (the most octaves; of equal ones, the one whose points have the
+    most EDF); ``None`` if no segment is. The longest, not the first: vibration or a sensor's
+    filter can make a lone -1/2 segment among the shortest tau."""
     good = np.abs(slopes + 0.5) <= SLOPE_TOLERANCE
-    best, best_w = None, -1.0
+    best, best_w = None, (-1, -1.0)
     i = 0
     while i < len(good):
         if not good[i]:
@@ -397,7 +399,7 @@ def _white_run(slopes: np.ndarray, edf: np.ndarray) -> tuple[int, int] | None:
         j = i
         while j + 1 < len(good) and good[j + 1]:
             j += 1
-        weight = float(edf[i : j + 2].sum())
+        weight = (j - i + 1, float(edf[i : j + 2].sum()))
         if weight > best_w:
             best, best_w = (i, j + 1), weight
         i = j + 1
@@ -457,7 +459,9 @@ def fit_terms(curve: AllanCurve, unit: str = "") -> AxisTerms:
         i, j = run
         n_white = _fixed_slope(tau[i : j + 1], sigma[i : j + 1] ** 2, edf[i : j + 1], -0.5,
                                WHITE_TAU_S)  # fmt: skip
-        white = Term(n_white, WHITE_TAU_S, float(tau[i]), float(tau[j]), j - i + 1)
+        white = Term(n_white, WHITE_TAU_S, float(tau[i]), float(tau[j]), j - i + 1,
+                     note="" if j - i > 1 else f"white noise from one octave only ({tau[i]:.3g}-"
+                     f"{tau[j]:.3g} s): the curve has no clear slope -1/2 region")  # fmt: skip
 
     # bias instability: the flat minimum / 0.664, once the curve has left the white-noise line
     eligible = np.flatnonzero(edf >= MIN_EDF_MINIMUM)
@@ -469,22 +473,26 @@ def fit_terms(curve: AllanCurve, unit: str = "") -> AxisTerms:
     else:
         departed = k < len(sigma) - 1 and rises
     floor = _flat_floor(slopes)
+    # the minimum is established when the curve rises significantly after it, or is flat on
+    # both sides of it (over two octaves somewhere, or on the segments around it)
+    flat_here = 0 < k < len(sigma) - 1 and slopes[k - 1] > -0.25 and slopes[k] > -0.25
+    established = rises or floor or flat_here
+    bound = float(sigma[k] / FLICKER_FACTOR)
+    at_most = (f"bias instability not known, at most {bound:.3g} {unit} (sigma {sigma[k]:.3g} "
+               f"/ 0.664 at {tau[k]:.3g} s); a longer record would show the floor")  # fmt: skip
     if not departed:
-        bias = Term(bound=float(sigma[k] / FLICKER_FACTOR), tau=float(tau[k]),
+        bias = Term(bound=bound, tau=float(tau[k]),
                     note=f"the Allan deviation is still on the white-noise line ({record}, "
-                         f"{longest}): bias instability not known, at most "
-                         f"{sigma[k] / FLICKER_FACTOR:.3g} {unit} (sigma {sigma[k]:.3g} / 0.664 "
-                         f"at {tau[k]:.3g} s); a longer record would show the floor")  # fmt: skip
+                         f"{longest}): {at_most}")  # fmt: skip
+    elif not established:
+        bias = Term(bound=bound, tau=float(tau[k]),
+                    note=f"the Allan deviation leaves the white-noise line but still falls at "
+                         f"the longest well-measured tau ({record}, {longest}): {at_most}")  # fmt: skip
     else:
-        note = "" if floor else ("no flat floor seen over two octaves (slopes within 0.1 of "
-                                 "0): where the minimum is only white noise meeting a random "
-                                 "walk, B read there overstates any flicker floor")  # fmt: skip
-        if len(eligible) and k == eligible[-1] and k < len(sigma) - 1 and not rises:
-            note = (f"the minimum is at the longest well-measured tau ({tau[k]:.3g} s, "
-                    f"{MIN_EDF_MINIMUM:g}+ degrees of freedom): the floor may lie lower; "
-                    f"{note}").rstrip("; ")  # fmt: skip
-        bias = Term(float(sigma[k] / FLICKER_FACTOR), float(tau[k]), float(tau[k]),
-                    float(tau[k]), 1, note=note)  # fmt: skip
+        note = "" if floor or not math.isfinite(n_white) else (
+            "no flat floor seen over two octaves (slopes within 0.1 of 0): where the minimum is "
+            "only white noise meeting a random walk, B read there overstates any flicker floor")  # fmt: skip
+        bias = Term(bound, float(tau[k]), float(tau[k]), float(tau[k]), 1, note=note)
 
     # rate random walk: slope +1/2, with the white-noise line taken out (and a flicker floor,
     # where there is one, fitted beside it)
