@@ -19,6 +19,7 @@ from imulog.recorder.emulator import (
     SERVE_PROTOCOLS,
     Faults,
     build_emulator,
+    check_link,
     parse_speedup,
     serve,
     truth_speed_track,
@@ -121,7 +122,10 @@ def check_serve_options(**options: Any) -> float:
 
     Raises:
         InputError: ``--speedup`` is not a positive factor or ``max``.
+        DeviceError: ``--link`` names something other than an emulator's old symlink.
     """
+    if options.get("link") is not None:
+        check_link(Path(options["link"]))  # before anything is simulated
     try:
         return parse_speedup(str(options["speedup"]))
     except ValueError as err:

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import reports_errors
-from imulog.viewers.spawn import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, Target
+from imulog.viewers.spawn import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, LOOPBACK, Target
 from imulog.viewers.view import view as view_path
 
 #: A TCP port number.
@@ -49,6 +49,13 @@ PORT = click.IntRange(1, 65535)
     help="Port of the web viewer (--serve-web).",
 )
 @click.option(
+    "--bind",
+    metavar="ADDRESS",
+    default=None,
+    help="With --serve-web: the address to listen on (default 127.0.0.1, this machine only; "
+    "0.0.0.0 shares the drive with anyone who can reach this machine).",
+)
+@click.option(
     "--calibration",
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="For a drive session (.mcap): the calibration to apply (calibration session, or a "
@@ -56,7 +63,7 @@ PORT = click.IntRange(1, 65535)
 )
 @reports_errors
 def view(path: Path, save: Path | None, force: bool, connect: str | None, serve_web: bool,
-         port: int, web_port: int, calibration: Path | None) -> None:  # fmt: skip
+         port: int, web_port: int, bind: str | None, calibration: Path | None) -> None:  # fmt: skip
     """Show PATH in the rerun viewer: a processed drive (OUT/<drive>), a results folder (OUT),
     or a drive session (.mcap, processed in memory with the default method). For a
     calibration session, use `imulog calibrate`.
@@ -73,12 +80,18 @@ def view(path: Path, save: Path | None, force: bool, connect: str | None, serve_
                                "(processed results already carry theirs)")  # fmt: skip
     if force and save is None:
         raise click.UsageError("--force applies to --save only")
+    if bind is not None and not serve_web:
+        raise click.UsageError("--bind applies to --serve-web only")
     if save is not None:
         target = Target.save(save, overwrite=force)
     elif connect is not None:
         target = Target.connect(connect)
     elif serve_web:
-        target = Target.serve_web(web_port=web_port, grpc_port=port)
+        target = Target.serve_web(web_port=web_port, grpc_port=port, bind=bind or LOOPBACK)
+        if target.shared:
+            click.echo(f"imulog: warning: --bind {bind}: the web viewer (port {web_port}) and the "
+                       f"drive's data (port {port}) are open to anyone who can reach this "
+                       f"machine", err=True)  # fmt: skip
     else:
         target = Target(grpc_port=port)
     message = view_path(path, target, calibration=calibration, announce=click.echo)

@@ -27,6 +27,7 @@ one line naming the file, the line and (for a CSV) the column.
 
 from __future__ import annotations
 
+import contextvars
 import math
 import re
 import tomllib
@@ -84,7 +85,17 @@ _STREAM_KEYS = {"file", "columns", "unit", "scale", "offset", "time_column", "ti
                 "utc_offset_s", "delimiter", "header", "drop_empty"}  # fmt: skip
 _IMU_KEYS = {"axes", "rotation", "match_tolerance_s", "accel", "gyro"}
 _REF_KEYS = (_STREAM_KEYS - {"columns"}) | {"column", "topic", "resolution", "source", "where"}
-_TOP_KEYS = {"format", "session", "time", "imu", "mag", "speed", "distance"}
+_TOP_KEYS = {"format", "session", "time", "imu", "mag", "speed", "distance",
+             "allow_outside_data_folder"}  # fmt: skip
+#: Bounds of the numbers a mapping gives (beyond them a number cannot be meant): a UTC offset in
+#: s (int64 ns stamps reach +-9.2e9 s), the accelerometer/gyro match tolerance in s, a scale or
+#: offset, a height in m.
+MAX_UTC_OFFSET_S = 9.0e9
+MAX_MATCH_TOLERANCE_S = 60.0
+MAX_SCALE = 1e12
+MAX_HEIGHT_M = (-500.0, 10_000.0)
+#: int64 ns: a stamp must stay within this (a time column near int64 max cannot be one).
+_MAX_NS = 2**63 - 1
 
 
 # ---- the mapping ---------------------------------------------------------------------------------
@@ -194,7 +205,22 @@ class _Text:
 
 
 def _is_num(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
+    """A finite TOML number (not a bool, not inf or nan)."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _number(text: _Text, table: str, doc: dict, key: str, low: float, high: float,
+            what: str, index: int = 0) -> float:  # fmt: skip
+    """``doc[key]``, a finite number within ``[low, high]``.
+
+    Raises:
+        InputError: anything else (names the file, line and key).
+    """
+    value = doc[key]
+    if not _is_num(value) or not low <= value <= high:
+        raise text.error(table, key, f"expected {what} (a finite number within {low:g} .. "
+                                     f"{high:g}), got {value!r}", index)  # fmt: skip
+    return float(value)
 
 
 def _check_keys(text: _Text, table: str, doc: dict, allowed: set[str], index: int = 0) -> None:
@@ -219,12 +245,23 @@ def _per_column(text: _Text, table: str, doc: dict, key: str, k: int, default: f
                 index: int = 0) -> np.ndarray:  # fmt: skip
     value = doc.get(key, default)
     if _is_num(value):
-        return np.full(k, float(value))
-    if isinstance(value, list) and len(value) == k and all(_is_num(v) for v in value):
-        return np.array(value, dtype=np.float64)
-    raise text.error(
-        table, key, f"expected a number or a list of {k} numbers, got {value!r}", index
-    )
+        out = np.full(k, float(value))
+    elif isinstance(value, list) and len(value) == k and all(_is_num(v) for v in value):
+        out = np.array(value, dtype=np.float64)
+    else:
+        raise text.error(table, key, f"expected a finite number or a list of {k} finite numbers, "
+                                     f"got {_short(value)}", index)  # fmt: skip
+    if (np.abs(out) > MAX_SCALE).any() or (key == "scale" and (out == 0).any()):
+        raise text.error(table, key, f"expected numbers within +-{MAX_SCALE:g}"
+                                     + (", not 0" if key == "scale" else "") + f", got {_short(value)}",
+                         index)  # fmt: skip
+    return out
+
+
+def _short(value: object) -> str:
+    """``repr(value)``, cut to 60 characters (a mapping's value in a message)."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _offset_ns(value: object) -> int:
@@ -243,20 +280,33 @@ def _time_spec(text: _Text, table: str, doc: dict, default: TimeSpec | None,
                                              f"{', '.join(TIME_UNITS)})", index)  # fmt: skip
     ns = TIME_UNITS[unit] if unit else (default.ns_per_unit if default else TIME_UNITS["s"])
     if "utc_offset_s" in doc:
-        if not _is_num(doc["utc_offset_s"]):
-            raise text.error(table, "utc_offset_s", "expected a number of seconds", index)
-        return TimeSpec(column, ns, _offset_ns(doc["utc_offset_s"]), True)
+        offset = _number(text, table, doc, "utc_offset_s", -MAX_UTC_OFFSET_S, MAX_UTC_OFFSET_S,
+                         "a number of seconds", index)  # fmt: skip
+        return TimeSpec(column, ns, _offset_ns(offset), True)
     if default is not None:
         return TimeSpec(column, ns, default.utc_offset_ns, default.utc_known)
     return TimeSpec(column, ns, 0, False)
 
 
-def _file(text: _Text, table: str, doc: dict, base: Path, index: int = 0) -> Path:
+def _file(text: _Text, table: str, doc: dict, base: Path, index: int = 0,
+          outside: bool = False) -> Path:  # fmt: skip
+    """The CSV path of a stream: inside the data folder ``base`` (symlinks resolved), unless
+    the mapping sets ``allow_outside_data_folder = true``."""
     name = doc.get("file")
-    if not isinstance(name, str) or not name:
+    if not isinstance(name, str) or not name or "\x00" in name:
         raise text.error(table, "file" if "file" in doc else None,
                          "missing or empty key 'file' (a CSV path)", index)  # fmt: skip
-    return base / name
+    path = base / name
+    if not outside:
+        try:
+            inside = path.resolve().is_relative_to(base.resolve())
+        except (OSError, RuntimeError):
+            inside = False
+        if not inside:
+            raise text.error(table, "file", f"{_short(name)} is outside the data folder "
+                                            f"{base} (set allow_outside_data_folder = true at "
+                                            f"the top of the mapping to allow it)", index)  # fmt: skip
+    return path
 
 
 def _columns(text: _Text, table: str, doc: dict, k: int, header: bool,
@@ -293,11 +343,21 @@ def _stream(text: _Text, table: str, doc: object, k: int, units: dict[str, float
         raise text.error(table, "time_column", "give a column name (or a 1-based number with "
                                                "header = false)", index)  # fmt: skip
     where: list[tuple[str | int, str]] = []
-    for col, value in (doc.get("where") or {}).items():
+    given = doc.get("where", {})
+    if not isinstance(given, dict):
+        raise text.error(table, "where", f'expected a table like {{ column = "value" }}, got '
+                                         f"{_short(given)}", index)  # fmt: skip
+    for col, value in given.items():
+        if not isinstance(value, str | int | float) or isinstance(value, bool):
+            raise text.error(table, "where", f"the value of {col!r} must be text or a number",
+                             index)  # fmt: skip
+        if not header and not col.isdigit():
+            raise text.error(table, "where", f"{col!r}: give a 1-based column number (the file "
+                                             f"has no header)", index)  # fmt: skip
         where.append((col if header else int(col), str(value)))
     return Stream(
         label=table,
-        file=_file(text, table, doc, base, index),
+        file=_file(text, table, doc, base, index, _OUTSIDE.get()),
         columns=_columns(text, table, doc, k, header, index),
         factor=_unit(text, table, doc, units, index),
         scale=_per_column(text, table, doc, "scale", k, 1.0, index),
@@ -384,9 +444,9 @@ def _reference(text: _Text, table: str, doc: object, index: int, base: Path, tim
                          f"got {topic!r}", index)  # fmt: skip
     stream = _stream(text, table, doc, 1, units, base, time, _REF_KEYS, index)
     resolution = doc.get("resolution", 0.0)
-    if not _is_num(resolution) or resolution < 0:
+    if not _is_num(resolution) or not 0 <= resolution <= MAX_SCALE:
         raise text.error(
-            table, "resolution", "expected a number >= 0 (in the column's unit)", index
+            table, "resolution", "expected a finite number >= 0 (in the column's unit)", index
         )
     source = doc.get("source", topic)
     return Reference(full, stream, float(resolution) * stream.scale[0] * stream.factor, str(source))
@@ -409,6 +469,8 @@ def load_mapping(path: str | Path, data_dir: str | Path | None = None) -> Mappin
         raise InputError(str(path), f"mapping is not UTF-8 text ({err.reason})") from err
     try:
         doc = tomllib.loads(raw)
+    except RecursionError as err:
+        raise InputError(str(path), "not a mapping: values nested too deeply") from err
     except tomllib.TOMLDecodeError as err:
         m = re.search(r"\(at line (\d+), column (\d+)\)", str(err))
         where = f"{path}:{m.group(1)}" if m else str(path)
@@ -418,6 +480,22 @@ def load_mapping(path: str | Path, data_dir: str | Path | None = None) -> Mappin
     text = _Text(path, raw)
     base = Path(data_dir) if data_dir is not None else path.parent
     _check_keys(text, "", doc, _TOP_KEYS)
+    outside = doc.get("allow_outside_data_folder", False)
+    if not isinstance(outside, bool):
+        raise text.error("", "allow_outside_data_folder", "expected true or false")
+    token = _OUTSIDE.set(outside)
+    try:
+        return _load(path, doc, text, base)
+    finally:
+        _OUTSIDE.reset(token)
+
+
+#: The mapping being read allows CSV files outside its data folder.
+_OUTSIDE: contextvars.ContextVar[bool] = contextvars.ContextVar("outside", default=False)
+
+
+def _load(path: Path, doc: dict, text: _Text, base: Path) -> Mapping:
+    """The checked mapping of a parsed TOML document (see :func:`load_mapping`)."""
     if "format" in doc and doc["format"] != MAPPING_FORMAT:
         raise text.error("", "format", f"expected {MAPPING_FORMAT!r}, got {doc['format']!r}")
 
@@ -428,11 +506,13 @@ def load_mapping(path: str | Path, data_dir: str | Path | None = None) -> Mappin
     kind = session.get("kind", "drive")
     if kind not in _KINDS:
         raise text.error("session", "kind", f"expected one of {', '.join(_KINDS)}, got {kind!r}")
-    for key in ("latitude_deg", "height_m"):
-        if key in session and not _is_num(session[key]):
-            raise text.error("session", key, f"expected a number, got {session[key]!r}")
-    if "latitude_deg" in session and not -90 <= session["latitude_deg"] <= 90:
-        raise text.error("session", "latitude_deg", "must be within -90 .. 90 degrees")
+    if "latitude_deg" in session:
+        _number(text, "session", session, "latitude_deg", -90, 90, "degrees")
+    if "height_m" in session:
+        _number(text, "session", session, "height_m", *MAX_HEIGHT_M, "metres")
+    for key in _SESSION_KEYS - {"latitude_deg", "height_m", "started_at"}:
+        if key in session and not isinstance(session[key], str):
+            raise text.error("session", key, f"expected text, got {_short(session[key])}")
 
     tdoc = doc.get("time", {})
     if not isinstance(tdoc, dict):
@@ -442,8 +522,9 @@ def load_mapping(path: str | Path, data_dir: str | Path | None = None) -> Mappin
     if "unit" in tdoc and tdoc["unit"] not in TIME_UNITS:
         raise text.error("time", "unit", f"unknown unit {tdoc['unit']!r} (one of: "
                                          f"{', '.join(TIME_UNITS)})")  # fmt: skip
-    if "utc_offset_s" in tdoc and not _is_num(tdoc["utc_offset_s"]):
-        raise text.error("time", "utc_offset_s", "expected a number of seconds")
+    if "utc_offset_s" in tdoc:
+        _number(text, "time", tdoc, "utc_offset_s", -MAX_UTC_OFFSET_S, MAX_UTC_OFFSET_S,
+                "a number of seconds")  # fmt: skip
     if "column" in tdoc and not isinstance(tdoc["column"], str | int):
         raise text.error("time", "column", "expected a column name (or a 1-based number)")
     if tdoc:
@@ -462,11 +543,10 @@ def load_mapping(path: str | Path, data_dir: str | Path | None = None) -> Mappin
     accel = _stream(text, "imu.accel", imu["accel"], 3, ACCEL_UNITS, base, time, _STREAM_KEYS)
     gyro = _stream(text, "imu.gyro", imu["gyro"], 3, GYRO_UNITS, base, time, _STREAM_KEYS)
     rotation = _rotation(text, "imu", imu)
-    tol = imu.get("match_tolerance_s", 0.0)
-    if not _is_num(tol) or tol < 0:
-        raise text.error(
-            "imu", "match_tolerance_s", f"expected a number of seconds >= 0, got {tol!r}"
-        )
+    tol = 0.0
+    if "match_tolerance_s" in imu:
+        tol = _number(text, "imu", imu, "match_tolerance_s", 0.0, MAX_MATCH_TOLERANCE_S,
+                      "a number of seconds >= 0")  # fmt: skip
 
     mapping = Mapping(path, dict(session), accel, gyro, rotation, _offset_ns(tol))
     if "mag" in doc:
@@ -531,15 +611,17 @@ def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | 
     parse = pcsv.ParseOptions(delimiter=stream.delimiter, invalid_row_handler=on_invalid)
     try:
         header = pcsv.open_csv(path, read_options=read, parse_options=parse).schema.names
-    except (pa.ArrowInvalid, OSError) as err:
-        raise InputError(f"{path}:1", f"cannot read CSV header ({err})") from err
+    except pa.ArrowInvalid as err:  # its text quotes the file: not shown
+        raise InputError(f"{path}:1", "cannot read a CSV header (not a CSV file, or another "
+                                      "delimiter?)") from err  # fmt: skip
+    except OSError as err:
+        raise InputError(f"{path}:1", f"cannot read CSV ({err.strerror or 'read error'})") from err
     invalid.clear()
 
     key = _key
     for col in [stream.time.column, *numeric, *text_cols]:
         if key(col) not in header:
-            have = ", ".join(header[:12]) + (" ..." if len(header) > 12 else "")
-            what = f"no column {col!r} (columns: {have})" if stream.header else \
+            what = f"no column {col!r} among its {len(header)} columns" if stream.header else \
                 f"no column {col}: the file has {len(header)} columns"  # fmt: skip
             raise InputError(f"{path}:1", f"{what} (named in [{stream.label}])")
     types = {key(c): pa.float64() for c in numeric}
@@ -558,9 +640,9 @@ def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | 
         # a value that is not a number: find its row with every column read as text
         names = {key(c): c for c in [stream.time.column, *numeric, *text_cols]}
         _diagnose(stream, [k for k in wanted if types[k] != pa.string()], names)
-        raise InputError(str(path), f"cannot parse CSV ({err})") from err
+        raise InputError(str(path), "cannot parse CSV (a malformed row)") from err
     except OSError as err:
-        raise InputError(str(path), f"cannot read CSV ({err.strerror or err})") from err
+        raise InputError(str(path), f"cannot read CSV ({err.strerror or 'read error'})") from err
     if invalid:
         raw = invalid[0].text
         with open(path, "rb") as fh:
@@ -568,7 +650,7 @@ def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | 
         line = next((i + 1 for i, s in enumerate(lines) if s == raw), None)
         where = f"{path}:{line}" if line else str(path)
         raise InputError(where, f"expected {invalid[0].expected_columns} fields, got "
-                                f"{invalid[0].actual_columns}: {raw[:60]!r}")  # fmt: skip
+                                f"{invalid[0].actual_columns}")  # fmt: skip
     return table, wanted
 
 
@@ -589,8 +671,10 @@ def _diagnose(stream: Stream, wanted: list[str], names: dict[str, str | int]) ->
         if len(bad):
             row = int(bad[0])
             line = _data_lines(stream.file, stream.header)[row]
+            value = str(col[row].as_py())
+            shown = f"{value!r} is" if len(value) <= 16 and value.isprintable() else "the value is"
             raise InputError(f"{stream.file}:{line}", f"{_name(stream, names.get(k, k))}: "
-                                                      f"{col[row].as_py()!r} is not a number")  # fmt: skip
+                                                      f"{shown} not a number")  # fmt: skip
 
 
 def _fail_at(stream: Stream, row: int, col: str | int, reason: str) -> InputError:
@@ -659,13 +743,26 @@ def read_stream(stream: Stream) -> _Read:
     if not finite.all():
         r, j = np.argwhere(~finite)[0]
         raise _fail_at(stream, int(rows[r]), names[j], "not a finite number")
+    # a time that is no int64 ns stamp (near int64 max, say) is refused before it wraps
+    ns = t.astype(np.float64) * stream.time.ns_per_unit + stream.time.utc_offset_ns
+    out = np.flatnonzero(~(np.abs(ns) < 0.99 * _MAX_NS))
+    if len(out):
+        raise _fail_at(stream, int(rows[out[0]]), stream.time.column,
+                       "time out of range (beyond what int64 nanoseconds hold, with "
+                       "utc_offset_s)")  # fmt: skip
     stamp = to_stamp_ns(t, stream.time.ns_per_unit, stream.time.utc_offset_ns)
     back = np.flatnonzero(np.diff(stamp) <= 0)
     if len(back):
         r = int(back[0]) + 1
         raise _fail_at(stream, int(rows[r]), stream.time.column,
                        f"time does not increase ({t[r]!r} after {t[r - 1]!r})")  # fmt: skip
-    values = (raw - stream.offset) * stream.scale * stream.factor
+    with np.errstate(over="ignore", invalid="ignore"):
+        values = (raw - stream.offset) * stream.scale * stream.factor
+    bad = ~np.isfinite(values)
+    if bad.any():
+        r, j = np.argwhere(bad)[0]
+        raise _fail_at(stream, int(rows[r]), stream.columns[j], "not a finite number after "
+                                                              "offset, scale and unit")  # fmt: skip
     return _Read(stamp, values, rows)
 
 
@@ -737,6 +834,9 @@ def _merge_imu(mapping: Mapping, notes: list[str]) -> ImuFrames:
             notes.append(f"gyro stamps differ from the accelerometer's by up to {shift / 1e3:.1f} "
                          f"us; the accelerometer's stamps are kept")  # fmt: skip
     R = mapping.rotation
+    if len(ia) < 2:
+        raise InputError(str(mapping.path), f"[imu] only {len(ia)} IMU sample(s): a session "
+                                            f"needs at least 2")  # fmt: skip
     return ImuFrames(acc.stamp_ns[ia], acc.values[ia] @ R.T, gyr.values[ig] @ R.T)
 
 

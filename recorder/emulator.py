@@ -42,6 +42,7 @@ from typing import Protocol
 import numpy as np
 
 from imulog.schemas import topics
+from imulog.schemas.errors import DeviceError
 from imulog.schemas.session import Session
 
 #: Protocols :func:`imu_frames` encodes.
@@ -204,6 +205,35 @@ def apply_faults(frames: Sequence[tuple[int, bytes]], faults: Faults) -> Frames:
 
 
 # --- threads: frames -> a pty or a TCP port -------------------------------------------------------
+#: Where pseudo-terminal slaves live: a symlink pointing there is an emulator's own ``--link``.
+PTY_DIRS = ("/dev/pts/", "/dev/ttyp", "/dev/ttys")
+
+
+def check_link(link: Path) -> None:
+    """``link`` may be made the emulator's symlink: it does not exist, or it is a symlink to a
+    pseudo-terminal (left by an emulator before; a file, a folder or any other symlink is kept).
+
+    Raises:
+        DeviceError: ``link`` is something else.
+    """
+    if not os.path.lexists(link):
+        if not link.parent.is_dir():
+            raise DeviceError(str(link), "its folder does not exist")
+        return
+    if link.is_symlink() and os.readlink(link).startswith(PTY_DIRS):
+        return
+    what = "a folder" if link.is_dir() else "a symlink to something else" if link.is_symlink() \
+        else "a file"  # fmt: skip
+    raise DeviceError(str(link), f"exists and is {what}, not an emulator's symlink to a "
+                                 f"pseudo-terminal: it is left as it is (choose another --link)")  # fmt: skip
+
+
+def _own_link(link: Path, target: str) -> bool:
+    """Whether ``link`` is still the symlink this emulator made (to ``target``)."""
+    try:
+        return link.is_symlink() and os.readlink(link) == target
+    except OSError:
+        return False
 
 
 class Responder(Protocol):
@@ -322,6 +352,12 @@ class Emulator(threading.Thread):
         os.set_blocking(master, False)
         self._master = master
         if self.link is not None:
+            try:
+                check_link(self.link)
+            except BaseException:
+                os.close(master)
+                self._master = None
+                raise
             tmp = self.link.with_name(self.link.name + ".new")
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
@@ -332,7 +368,7 @@ class Emulator(threading.Thread):
         if self._master is not None:
             os.close(self._master)
             self._master = None
-            if self.link is not None:
+            if self.link is not None and _own_link(self.link, self.slave_path):
                 with contextlib.suppress(FileNotFoundError):
                     self.link.unlink()
         if self._conn is not None:

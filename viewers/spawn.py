@@ -12,9 +12,12 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import signal
 import socket
+import subprocess
 import sys
 import threading
+import time
 import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -34,6 +37,22 @@ RRD_SUFFIX = ".rrd"
 DEFAULT_URL = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
 #: How long to wait for a viewer to answer on its port (s).
 CONNECT_TIMEOUT_S = 2.0
+#: Where ``--serve-web`` listens unless told otherwise: this machine only.
+LOOPBACK = "127.0.0.1"
+#: How long the web viewer's server may take to start listening (s).
+SERVE_TIMEOUT_S = 20.0
+
+
+def is_loopback(address: str) -> bool:
+    """Whether ``address`` (an IP or ``localhost``) is reachable from this machine only."""
+    import ipaddress
+
+    if address == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(address.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -49,6 +68,7 @@ class Target:
     grpc_port: int = DEFAULT_GRPC_PORT
     web_port: int = DEFAULT_WEB_PORT
     overwrite: bool = False
+    bind: str = LOOPBACK
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -66,9 +86,17 @@ class Target:
 
     @classmethod
     def serve_web(
-        cls, web_port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT
-    ) -> Target:
-        return cls(SERVE_WEB, grpc_port=grpc_port, web_port=web_port)
+        cls, web_port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT,
+        bind: str = LOOPBACK,
+    ) -> Target:  # fmt: skip
+        """rerun's web viewer and its data server, listening on ``bind`` only (default this
+        machine only: 127.0.0.1)."""
+        return cls(SERVE_WEB, grpc_port=grpc_port, web_port=web_port, bind=bind)
+
+    @property
+    def shared(self) -> bool:
+        """Whether a served web viewer can be reached from other machines."""
+        return not is_loopback(self.bind)
 
 
 def display_available(
@@ -137,9 +165,53 @@ def _host_port(url: str) -> tuple[str, int]:
     return parts.hostname, parts.port or default
 
 
-def web_viewer_url(web_port: int, grpc_url: str) -> str:
+def web_viewer_url(web_port: int, grpc_url: str, host: str = "localhost") -> str:
     """The address to open in a browser: the web viewer, told where the data is."""
-    return f"http://localhost:{web_port}/?url={quote(grpc_url, safe=':/')}"
+    return f"http://{host}:{web_port}/?url={quote(grpc_url, safe=':/')}"
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """In a child process: be killed when the process that started it dies (Linux)."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+
+
+def serve_web_process(bind: str, web_port: int, grpc_port: int) -> subprocess.Popen:
+    """Start ``rerun --serve-web`` listening on ``bind`` (web viewer on ``web_port``, data on
+    ``grpc_port``) and wait until both ports answer.
+
+    Raises:
+        ViewerError: it did not start (a port in use, a bad address).
+    """
+    local = LOOPBACK if bind in ("0.0.0.0", "::", "[::]") else bind.strip("[]")
+    for port in (grpc_port, web_port):
+        if _listening(local, port, timeout_s=0.5):
+            raise ViewerError("web viewer", f"cannot serve: port {port} is in use")
+    cmd = [sys.executable, "-m", "rerun", "--serve-web", "--bind", bind.strip("[]"),
+           "--port", str(grpc_port), "--web-viewer-port", str(web_port)]  # fmt: skip
+    linux = sys.platform.startswith("linux")
+    server = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE,
+                              preexec_fn=_die_with_parent if linux else None)  # fmt: skip  # noqa: PLW1509
+    deadline = time.monotonic() + SERVE_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if server.poll() is not None:
+            text = (server.stderr.read() if server.stderr else b"").decode("utf-8", "replace")
+            last = next((ln for ln in reversed(text.strip().splitlines()) if ln.strip()), "")
+            raise ViewerError("web viewer", f"cannot serve on {bind} ({_plain(last) or 'exited'})")
+        if _listening(local, grpc_port, 0.2) and _listening(local, web_port, 0.2):
+            return server
+        time.sleep(0.1)
+    server.kill()
+    server.wait()
+    raise ViewerError("web viewer", f"cannot serve on {bind}: no answer in {SERVE_TIMEOUT_S:g} s")
+
+
+def _plain(text: str) -> str:
+    """A log line of rerun's without its colour codes."""
+    return re.sub(r"\x1b\[[0-9;]*m", "", text).strip()[-200:]
 
 
 class Output:
@@ -161,6 +233,7 @@ class Output:
         self.blueprint = blueprint
         self.message = ""
         self._tmp: Path | None = None
+        self._server: subprocess.Popen | None = None
         if target.kind == SAVE:
             assert target.path is not None
             # made here first, so that a folder we may not write to is said in our words (and
@@ -211,24 +284,47 @@ class Output:
         self.message = f"sent to the rerun viewer on port {port}"
 
     def _serve_web(self) -> None:
+        """The web viewer and its data server, in a ``rerun --serve-web --bind ADDRESS`` child
+        process (the SDK's own servers listen on every interface, and cannot be told not to);
+        the recording is sent to it."""
+        t = self.target
+        self._server = serve_web_process(t.bind, t.web_port, t.grpc_port)
+        local = LOOPBACK if t.bind in ("0.0.0.0", "::", "[::]") else t.bind.strip("[]")
+        grpc_url = f"rerun+http://{local}:{t.grpc_port}/proxy"
         try:
-            grpc_url = self.rec.serve_grpc(grpc_port=self.target.grpc_port,
-                                           default_blueprint=self.blueprint)  # fmt: skip
-            rr.serve_web_viewer(web_port=self.target.web_port, open_browser=False,
-                                connect_to=grpc_url)  # fmt: skip
+            self.rec.connect_grpc(grpc_url, default_blueprint=self.blueprint)
+            self.rec.send_blueprint(self.blueprint, make_active=True, make_default=True)
         except (RuntimeError, OSError) as err:
+            self._stop_server()
             raise ViewerError("web viewer", f"cannot serve ({err})") from err
-        self.message = (f"serving rerun's web viewer: open {web_viewer_url(self.target.web_port, grpc_url)} "
-                        f"in a browser (Ctrl-C stops)")  # fmt: skip
+        shown = "localhost" if is_loopback(t.bind) else (
+            socket.gethostname() if t.bind in ("0.0.0.0", "::", "[::]") else t.bind
+        )  # fmt: skip
+        url = web_viewer_url(t.web_port, grpc_url.replace(f"//{local}:", f"//{shown}:")
+                             if not is_loopback(t.bind) else grpc_url, host=shown)  # fmt: skip
+        self.message = f"serving rerun's web viewer: open {url} in a browser (Ctrl-C stops)"
+
+    def _stop_server(self) -> None:
+        server, self._server = self._server, None
+        if server is not None and server.poll() is None:
+            server.terminate()
+            try:
+                server.wait(5)
+            except subprocess.TimeoutExpired:
+                server.kill()
+                server.wait()
 
     def close(self, *, serve: Callable[[], None] | None = None) -> None:
         """Flush everything; for ``save``, complete the file and move it into place; for
         ``serve-web``, keep serving until ``serve()`` returns (by default: until Ctrl-C)."""
         self.rec.flush()
         if self.target.kind == SERVE_WEB:
-            (serve or wait_for_interrupt)()
-            with contextlib.suppress(KeyboardInterrupt):  # rerun re-raises the Ctrl-C that ended it
-                self.rec.disconnect()
+            try:
+                (serve or wait_for_interrupt)()
+                with contextlib.suppress(KeyboardInterrupt):  # rerun re-raises the Ctrl-C
+                    self.rec.disconnect()
+            finally:
+                self._stop_server()
             return
         self.rec.disconnect()
         if self._tmp is not None:
@@ -244,6 +340,7 @@ class Output:
     def abort(self) -> None:
         """Drop a recording that failed half way: no ``.rrd`` is left behind."""
         self.rec.disconnect()
+        self._stop_server()
         if self._tmp is not None:
             with contextlib.suppress(OSError):
                 self._tmp.unlink()
