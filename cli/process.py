@@ -112,6 +112,13 @@ def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
     "the latest calibration session in FOLDER recorded before it.",
 )
 @click.option(
+    "--noise",
+    "noise_file",
+    type=click.Path(path_type=Path),
+    help="Noise model for every drive (the JSON 'imulog noise -o' wrote), for --method ins. "
+    "Default: the one measured on the static holds of each drive's calibration session.",
+)
+@click.option(
     "--method",
     type=click.Choice(METHODS),
     default=ZUPT,
@@ -145,8 +152,9 @@ def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
 )
 @click.option("--force", is_flag=True, help="Redo drives whose outputs are up to date.")
 @reports_errors
-def process(folder: Path, output: Path, calibration_file: Path | None, method: str, align: str,
-            use_matrix: bool, jobs: int | None, force: bool) -> None:  # fmt: skip
+def process(folder: Path, output: Path, calibration_file: Path | None, noise_file: Path | None,
+            method: str, align: str, use_matrix: bool, jobs: int | None,
+            force: bool) -> None:  # fmt: skip
     """Process every session (*.mcap) below FOLDER into Parquet under OUTPUT.
 
     Writes OUTPUT/<drive>/{calibration,static_intervals,corrected,integrated,comparison}.parquet,
@@ -157,9 +165,11 @@ def process(folder: Path, output: Path, calibration_file: Path | None, method: s
     params = Params(method=method, align=align, use_matrix=use_matrix)
     key = last_run.run_key(folder, params, calibration_file)
     # nothing changed since the last run: its record answers, before numpy or pyarrow is loaded
-    report = None if force else last_run.unchanged_run(folder, output, key)
+    # (the record does not know a --noise file: with one, the run always looks)
+    report = None if force or noise_file else last_run.unchanged_run(folder, output, key)
     if report is None:
-        report = _run(folder, output, params, calibration_file, jobs or os.cpu_count() or 1, force)
+        report = _run(folder, output, params, calibration_file, jobs or os.cpu_count() or 1, force,
+                      noise_file)  # fmt: skip
     _report(report, output, folder)
 
 
@@ -186,7 +196,7 @@ def _start_worker(parent_pid: int) -> None:
 
 
 def _run(folder: Path, output: Path, params: Params, calibration_file: Path | None, jobs: int,
-         force: bool) -> RunReport:  # fmt: skip
+         force: bool, noise_file: Path | None = None) -> RunReport:  # fmt: skip
     """The run itself, with ``jobs`` worker processes (none for one job)."""
     executor = worker_pool(jobs) if jobs > 1 else None
     from imulog.pipeline.runner import process_folder
@@ -194,7 +204,8 @@ def _run(folder: Path, output: Path, params: Params, calibration_file: Path | No
     progress = _Progress()
     try:
         return process_folder(folder, output, params, calibration=calibration_file,
-                              executor=executor, force=force, progress=progress)  # fmt: skip
+                              executor=executor, force=force, progress=progress,
+                              noise=noise_file)  # fmt: skip
     finally:
         progress.close()
         if executor is not None:

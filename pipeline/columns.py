@@ -386,3 +386,36 @@ def markdown(spec: TableSpec) -> str:
         unit = c.unit.replace("|", "\\|") if c.unit else "-"
         lines.append(f"| `{c.name}` | {c.type} | {unit} | {c.description} |")
     return "\n".join(lines) + "\n"
+
+
+# ---- the Allan deviation (imulog.pipeline.noise) ---------------------------------------------------
+ALLAN = TableSpec(
+    name="allan",
+    row="one averaging time of one sensor axis",
+    description="The overlapping Allan deviation of each raw accelerometer and gyro axis, at "
+    "octave-spaced averaging times, with its confidence interval: for each calibration session "
+    "(`OUT/<calibration_id>/`, over its static holds, pooled) and from `imulog noise` "
+    "(`OUT/<session>/`, over the static record it names). The key-value metadata "
+    "`imulog.noise` holds the fitted noise terms and the noise model, the JSON also written "
+    "beside it as `noise.json` ([noise.md](noise.md)).",
+    columns=(
+        _c(TAU, F64, "s", "Averaging time tau = m / rate, m = 1, 2, 4, ..."),
+        _c(AXIS, STR, "", "`acc_x`, `acc_y`, `acc_z` (raw specific force) or `gyro_x`, "
+           "`gyro_y`, `gyro_z` (raw angular rate), sensor axes."),
+        _c(UNIT, STR, "", "Unit of `sigma`, `sigma_lo` and `sigma_hi`: `m/s^2` or `rad/s`."),
+        _c(SIGMA, F64, "m/s^2 or rad/s", "Overlapping Allan deviation at `tau` "
+           "(allantools.oadev; several records pooled by their terms)."),
+        _c(SIGMA_LO, F64, "m/s^2 or rad/s", "Lower end of the confidence interval (chi-square "
+           "with `edf` degrees of freedom; the level is in the metadata, 95 % by default)."),
+        _c(SIGMA_HI, F64, "m/s^2 or rad/s", "Upper end of the confidence interval."),
+        _c(TERMS, I64, "", "Number of second differences averaged (N + 1 - 2m per record of N "
+           "samples, summed over the records)."),
+        _c(EDF, F64, "", "Equivalent degrees of freedom (Greenhall & Riley 2004)."),
+        _c(NOISE_ALPHA, I64, "", "Power-law noise type used for the EDF: exponent of the rate "
+           "PSD, 0 white, -1 flicker, -2 random walk (+1, +2: phase noise)."),
+    ),
+)  # fmt: skip
+#: A calibration session's outputs gain its Allan deviation (written before ``calibration``,
+#: which stays last), and the documented tables gain it too.
+CALIBRATION_OUTPUTS = (REPETITION_TABLE, STATIC_INTERVALS, ALLAN, CALIBRATION)
+ALL_TABLES = (*ALL_TABLES, ALLAN)

@@ -115,3 +115,13 @@ VERSION = "imulog_version"
 
 #: Value of the summary's ``calibration`` column for a drive without calibration (in-run bias only).
 IN_RUN = "in-run"
+
+# ---- the Allan deviation (allan.parquet: imulog noise, and each calibration session) ------------
+TAU = "tau"
+UNIT = "unit"
+SIGMA = "sigma"
+SIGMA_LO = "sigma_lo"
+SIGMA_HI = "sigma_hi"
+TERMS = "n"
+EDF = "edf"
+NOISE_ALPHA = "noise_alpha"

@@ -61,10 +61,8 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import allantools
 import numpy as np
 import pyarrow as pa
-from allantools import ci as allan_ci
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline.errors import PipelineError
@@ -103,45 +101,13 @@ DEG_PER_RAD = 180.0 / math.pi
 SECONDS_PER_HOUR = 3600.0
 STANDARD_GRAVITY = 9.80665  # m/s^2, for micro-g only
 
-# ---- the allan.parquet table ---------------------------------------------------------------------
-TAU = "tau"
-SENSOR_AXIS = "axis"
-UNIT = "unit"
-SIGMA = "sigma"
-SIGMA_LO = "sigma_lo"
-SIGMA_HI = "sigma_hi"
-TERMS = "n"
-EDF = "edf"
-NOISE_ALPHA = "noise_alpha"
+# ---- the allan.parquet table (its columns are defined with the others, in columns.py) ------------
+ALLAN = cols.ALLAN
+TAU, SENSOR_AXIS, UNIT = cols.TAU, cols.AXIS, cols.UNIT
+SIGMA, SIGMA_LO, SIGMA_HI = cols.SIGMA, cols.SIGMA_LO, cols.SIGMA_HI
+TERMS, EDF, NOISE_ALPHA = cols.TERMS, cols.EDF, cols.NOISE_ALPHA
 #: Key of the allan.parquet metadata holding the noise document (:func:`noise_document`), JSON.
 KEY_NOISE = "imulog.noise"
-
-_c = cols.Column
-ALLAN = cols.TableSpec(
-    name="allan",
-    row="one averaging time of one sensor axis",
-    description="`imulog noise` (and `imulog process`, for each calibration session): the "
-    "overlapping Allan deviation of each raw accelerometer and gyro axis over the static record "
-    "it names, at octave-spaced averaging times, with its confidence interval. The key-value "
-    "metadata `imulog.noise` holds the fitted noise terms and the noise model (the JSON that "
-    "`imulog noise -o` writes).",
-    columns=(
-        _c(TAU, pa.float64(), "s", "Averaging time tau = m / rate, m = 1, 2, 4, ..."),
-        _c(SENSOR_AXIS, pa.string(), "", "`acc_x`, `acc_y`, `acc_z` (raw specific force) or "
-           "`gyro_x`, `gyro_y`, `gyro_z` (raw angular rate), sensor axes."),
-        _c(UNIT, pa.string(), "", "Unit of `sigma`, `sigma_lo`, `sigma_hi`: `m/s^2` or `rad/s`."),
-        _c(SIGMA, pa.float64(), "m/s^2 or rad/s", "Overlapping Allan deviation at `tau` "
-           "(allantools.oadev; records pooled by their terms)."),
-        _c(SIGMA_LO, pa.float64(), "m/s^2 or rad/s", "Lower end of the confidence interval "
-           "(chi-square with `edf` degrees of freedom; level in the metadata, 95 % by default)."),
-        _c(SIGMA_HI, pa.float64(), "m/s^2 or rad/s", "Upper end of the confidence interval."),
-        _c(TERMS, pa.int64(), "", "Number of second differences averaged (N + 1 - 2m per "
-           "record, summed over the records)."),
-        _c(EDF, pa.float64(), "", "Equivalent degrees of freedom (Greenhall & Riley 2004)."),
-        _c(NOISE_ALPHA, pa.int64(), "", "Power-law noise type used for the EDF: exponent of the "
-           "rate PSD, 0 white, -1 flicker, -2 random walk (+1, +2: phase noise)."),
-    ),
-)  # fmt: skip
 
 
 # ---- the Allan deviation -------------------------------------------------------------------------
@@ -230,6 +196,8 @@ def b1_noise_id(y: np.ndarray, m: int) -> int:
     the ``m``-sample averages ``ybar`` (k of them): ``B1 = s^2(ybar) / sigma_A^2(ybar)`` against
     its expectation ``B1(k, mu)`` (``allantools.ci.b1_theory``) for ``mu = -1, 0, 1`` (``alpha =
     -mu - 1``), split at the geometric means (``allantools.ci.b1_boundary``)."""
+    from allantools import ci as allan_ci
+
     x = _block_means(np.asarray(y, dtype=np.float64), int(m))
     k = len(x)
     avar = 0.5 * float(np.mean(np.diff(x) ** 2))
@@ -247,6 +215,8 @@ def b1_noise_id(y: np.ndarray, m: int) -> int:
 def _edf(alpha: int, m: int, n_phase: int) -> float:
     """Greenhall's EDF of the overlapping Allan variance (``allantools.edf_greenhall``; its
     simple formula (NIST SP 1065 table 5) in the one case Greenhall's code leaves out)."""
+    import allantools
+
     try:
         return float(allantools.edf_greenhall(alpha=alpha, d=2, m=int(m), N=int(n_phase),
                                               overlapping=True, modified=False))  # fmt: skip
@@ -281,6 +251,8 @@ def allan_deviation(records: np.ndarray | Sequence[np.ndarray], rate_hz: float,
     Raises:
         ValueError: no record with at least 3 samples, a non-finite sample, or a bad rate.
     """
+    import allantools  # on first use: it loads scipy.stats (0.7 s)
+
     if isinstance(records, np.ndarray) and records.ndim == 1:
         records = [records]
     recs = [np.asarray(r, dtype=np.float64) for r in records]

@@ -271,3 +271,22 @@ def noise_files(path: str | Path, out_dir: str | Path, *, start_s: float | None 
             pio.KEY_PARAMETERS: parameters, pio.KEY_VERSION: imulog_version()}  # fmt: skip
     written = write_noise(run, Path(out_dir) / path.stem, prov)
     return run, nz.allan_table(run.result), run.document(), list(written)
+
+
+def calibration_allan(session: Session, holds: pa.Table | None,
+                      where: str = "") -> tuple[pa.Table, str]:  # fmt: skip
+    """What ``imulog process`` writes for a calibration session: its ``allan`` table over the
+    pooled holds (:func:`noise_from_holds`; the document in its metadata) and the document as
+    JSON text. Holds that give no curve give an empty table and a document that says why (the
+    calibration itself does not fail for it)."""
+    where = where or str(session.path or "calibration session")
+    try:
+        run = noise_from_holds(session, holds, where)  # type: ignore[arg-type]
+    except (PipelineError, ValueError) as err:
+        doc = {**NoiseModel(source=where).to_dict(),
+               "notes": [f"no noise model: {getattr(err, 'reason', err)}"]}  # fmt: skip
+        text = nz.document_json(doc)
+        empty = nz.ALLAN.table({c: [] for c in nz.ALLAN.names}, {nz.KEY_NOISE: text})
+        return empty, text
+    text = nz.document_json(run.document())
+    return nz.allan_table(run.result, {nz.KEY_NOISE: text}), text

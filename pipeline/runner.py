@@ -36,6 +36,7 @@ from imulog.pipeline.discover import discover, file_stat
 from imulog.pipeline.drive import process_drive, summary_table
 from imulog.pipeline.errors import CalibrationError, JobError, OutputError
 from imulog.pipeline.estimate import calibrate_session
+from imulog.pipeline.noise_model import NoiseModel
 from imulog.pipeline.params import Params
 from imulog.pipeline.report import (
     CALIBRATION_KIND,
@@ -199,17 +200,40 @@ def calibration_job(info: FileInfo, out_dir: str, params: Params,
         else cols.STATIC_INTERVALS.table({n: [] for n in cols.STATIC_INTERVALS.names}),
         cols.CALIBRATION.name: cal.to_table(),
     }
+    from imulog.pipeline import noise_session as ns  # numpy and allantools: on first use
+
+    tables[cols.ALLAN.name], noise_json = ns.calibration_allan(session, cal.holds, info.path)
     prov = _provenance(info, parameters, {pio.KEY_NOTES: json.dumps(cal.notes)})
     pio.remove_stale_temporaries(folder)
+    pio.atomic_write_bytes(folder / ns.NOISE_FILE, noise_json.encode())
     for spec in cols.CALIBRATION_OUTPUTS:
         pio.write_table(folder / spec.file_name, tables[spec.name], prov)
     return cal, False
 
 
-def drive_parameters(params: Params, calibration: Calibration | None) -> str:
+def _calibration_noise(calibration: Calibration) -> tuple[NoiseModel | None, list[str]]:
+    """The noise model of a calibration given to the run: measured on its holds when it was
+    estimated from a calibration session (.mcap); none (and no note) from a calibration file."""
+    source = Path(calibration.source) if calibration.source else None
+    if source is None or source.suffix != ".mcap" or calibration.holds is None:
+        return None, []
+    from imulog.pipeline import noise_session as ns
+
+    try:
+        return ns.noise_from_holds(read_session(source), calibration.holds, str(source)).model, []
+    except ImulogError as err:
+        return None, [f"no noise model from the calibration session ({err})"]
+
+
+def drive_parameters(params: Params, calibration: Calibration | None,
+                     noise: NoiseModel | None = None) -> str:  # fmt: skip
+    """The provenance parameters of a drive; the noise model (when there is one) among them, so
+    that another noise model processes the drive again."""
     cal = {"source": calibration.source, "sha256": calibration.source_sha256,
            "method": calibration.method} if calibration is not None else None  # fmt: skip
-    return pio.parameters_json({"stage": "drive", **params.to_dict(), "calibration": cal})
+    extra = {"noise": noise.to_dict()} if noise is not None else {}
+    return pio.parameters_json({"stage": "drive", **params.to_dict(), "calibration": cal,
+                                **extra})  # fmt: skip
 
 
 def drive_job(
@@ -218,19 +242,22 @@ def drive_job(
     params: Params,
     calibration: Calibration | None,
     notes: list[str] | None = None,
+    noise: NoiseModel | None = None,
 ) -> FileResult:
     """Process one drive file and write its outputs (``cols.DRIVE_OUTPUTS``, each atomically,
     ``comparison`` last).
-    ``notes``: what the run knows about the drive (e.g. why it has no calibration).
+    ``notes``: what the run knows about the drive (e.g. why it has no calibration); ``noise``:
+    the sensor's noise model (from its calibration session, or ``--noise``), for ``ins``.
 
     Raises:
         ImulogError: the file cannot be read or processed, or an output cannot be written.
     """
     folder = Path(out_dir) / info.drive_id
     session = read_session(info.path)
-    out = process_drive(session, calibration, params, info.drive_id, info.sha256, notes)
+    out = process_drive(session, calibration, params, info.drive_id, info.sha256, notes,
+                        noise=noise)  # fmt: skip
     out.summary[cols.SOURCE_FILE] = info.path
-    parameters = drive_parameters(params, calibration)
+    parameters = drive_parameters(params, calibration, noise)
     prov = _provenance(info, parameters)
     pio.remove_stale_temporaries(folder)
     for spec in cols.DRIVE_OUTPUTS:
@@ -350,23 +377,32 @@ def process_folder(
     executor: cf.Executor | None = None,
     force: bool = False,
     progress: Progress | None = None,
+    noise: NoiseModel | str | Path | None = None,
 ) -> RunReport:
     """Process every session below ``input_path`` into ``out_dir`` (see the module docstring).
 
     ``calibration``: use this one for every drive instead of pairing with calibration sessions
     (a :class:`Calibration`, or a file for :func:`load_calibration`).
+    ``noise``: the noise model for every drive (a :class:`NoiseModel`, or a JSON file written by
+    ``imulog noise -o``); by default each drive gets the one measured on the static holds of its
+    calibration session (``OUT/<calibration_id>/allan.parquet``, :func:`calibration_job`), or
+    none.
     ``executor``: where the jobs run (``None``: in this process, one after another). A bad file is
     a failed :class:`FileResult`; the others carry on. ``OUT/summary.parquet`` gets one row per
     drive that is done or up to date.
 
     Raises:
         PipelineError: ``input_path`` does not exist; CalibrationError: the calibration given is
-        unusable; OutputError: the summary cannot be written.
+        unusable; NoiseModelError: the noise model file given is unusable; OutputError: the
+        summary cannot be written.
     """
     out = Path(out_dir)
     found = discover(input_path, out)
     key = None if isinstance(calibration, Calibration) else \
         last_run.run_key(input_path, params, calibration)  # fmt: skip
+    if noise is not None:  # the record of the run does not know the noise model: leave none
+        key = None
+        noise = noise if isinstance(noise, NoiseModel) else NoiseModel.load(noise)
     stats = last_run.session_stats(found)  # before anything is read: a later change shows
     given_notes: list[str] = []
     given: set[Path] = set()  # the calibration given, and the session it was estimated from
@@ -380,6 +416,10 @@ def process_folder(
             calibration.source = str(path)
     elif calibration is not None and calibration.source:
         given = {Path(calibration.source).resolve()}
+    given_noise = noise
+    if noise is None and calibration is not None:
+        given_noise, more = _calibration_noise(calibration)
+        given_notes += more
     pio.ensure_folder(out)
     pio.remove_stale_temporaries(out)  # a run killed while writing the summary left one
     for _path, drive_id in found:
@@ -428,6 +468,11 @@ def process_folder(
                                  SKIPPED if cached else DONE, notes=cal.notes)  # fmt: skip
             results.append(res)
             tick("calibrate", k, len(jobs), res)
+    noises: dict[str, NoiseModel | None] = {}  # calibration id -> its noise model, if any
+    if calibration is None and noise is None:
+        from imulog.pipeline.noise_session import load_noise_model
+
+        noises = {i.drive_id: load_noise_model(out / i.drive_id) for i, _ in calibrations}
     elif unused := [i for i in cal_infos if Path(i.path).resolve() not in given]:
         report_notes.append(f"--calibration given: {len(unused)} other calibration session(s) in "
                             f"the folder not used")  # fmt: skip
@@ -438,8 +483,10 @@ def process_folder(
     for info in drive_infos:
         cal, pair_notes = (calibration, given_notes) if calibration is not None else \
             pair_calibration(info, calibrations)  # fmt: skip
+        model = given_noise if given_noise is not None or calibration is not None else \
+            next((noises.get(i.drive_id) for i, c in calibrations if c is cal), None)  # fmt: skip
         meta = None if force else _up_to_date(out / info.drive_id, cols.DRIVE_OUTPUTS, info,
-                                              drive_parameters(params, cal))  # fmt: skip
+                                              drive_parameters(params, cal, model))  # fmt: skip
         if meta is not None and pio.KEY_SUMMARY in meta:
             res = FileResult(info.path, info.drive_id, DRIVE, SKIPPED,
                              summary=json.loads(meta[pio.KEY_SUMMARY]),
@@ -448,7 +495,7 @@ def process_folder(
             done_count += 1
             tick("process", done_count, len(drive_infos), res)
         else:
-            jobs.append((info, (info, str(out), params, cal, pair_notes)))
+            jobs.append((info, (info, str(out), params, cal, pair_notes, model)))
     for info, res, err in _run(executor, drive_job, jobs):
         if err is not None:
             res = FileResult(info.path, info.drive_id, DRIVE, FAILED, _reason(err, info.path))
