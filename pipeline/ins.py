@@ -52,8 +52,10 @@ import numpy as np
 from imulog.pipeline.ins_setup import (
     CoarseAlignment,
     NoiseLevels,
+    body_pitch_gain,
     coarse_alignment,
     noise_levels,
+    nose_up_angle,
     road_pitch_rate,
 )
 from imulog.pipeline.integrate import cumulative, zero_velocity_drift
@@ -72,10 +74,15 @@ from imulog.pipeline.strapdown import (
 )
 
 # error-state layout
-V, PHI, BA, BG, MU, RD, S = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 14),
-                             14, 15)  # fmt: skip
-N_STATE = 16
-_I3, _I16 = np.eye(3), np.eye(N_STATE)
+V, PHI, BA, BG, MU, RD, S, GS = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12),
+                                 slice(12, 14), 14, 15, 16)  # fmt: skip
+N_STATE = 17
+_I3, _I17 = np.eye(3), np.eye(N_STATE)
+_DIAG = np.arange(N_STATE)
+#: The largest body pitch per m/s^2 of acceleration believed (deg; cars: about 0.3-1).
+BODY_PITCH_LIMIT_DEG = 2.0
+#: Random walk of the gyro's scale factor (1/sqrt(s)): constant over a drive, but not exactly.
+GYRO_SCALE_RW = 1e-6
 #: The constraints' sigmas hold for one update per this interval (s); at other epoch lengths
 #: their variance scales with it, so that the information per second does not depend on the
 #: epoch (their errors are not white: more frequent updates would only count them more often).
@@ -140,6 +147,7 @@ class InsResult:
     updates: dict[str, int] = field(default_factory=dict)
     noise: NoiseLevels | None = None
     alignment: CoarseAlignment | None = None
+    body_pitch_gain: float = math.nan
 
 
 def run_ins(
@@ -181,7 +189,7 @@ def run_ins(
     at_rest = bool(static[0]) if starts_at_rest is None else bool(starts_at_rest)
     levels = noise_levels(f, w, static, rate, noise, params.acc_bias_rw, params.gyro_bias_rw)
     coarse = coarse_alignment(stamp_ns, f, w, static, rate, at_rest)
-    inc = preintegrate(t, f, w - coarse.gyro_bias, edges)  # the mean rate too: bias removed
+    inc = preintegrate(t, f, w, edges, coarse.gyro_bias)  # the mean rate too: bias removed
     moving_start = initial_speed is not None or not at_rest
     start = InsStart(
         attitude=coarse.mount.copy(),  # the navigation frame: level, heading the car's at t0
@@ -194,22 +202,29 @@ def run_ins(
         calibrated=calibrated,
     )  # fmt: skip
     noise_q = ProcessNoise(levels.accelerometer**2, levels.gyroscope**2, _walks(levels, params))
-    q_road = road_pitch_rate(inc.dtheta @ start.mount[1], inc.duration, ~static_epoch,
-                             levels.gyroscope, params.road_window_s, params.road_threshold)  # fmt: skip
-    rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road)
-    gn = np.array([0.0, 0.0, -g])
+    moving = ~static_epoch
+    angle = nose_up_angle(inc.dtheta @ start.mount[1], inc.duration, moving)
+    force = (inc.dv @ start.mount[0]) / inc.duration
+    body_gain = body_pitch_gain(angle, force, moving, inc.duration, params.road_window_s,
+                                math.radians(BODY_PITCH_LIMIT_DEG))  # fmt: skip
+    road_angle = angle - body_gain * (force - g * angle)  # what the body's pitch does not explain
+    q_road = road_pitch_rate(road_angle, inc.duration, moving, levels.gyroscope,
+                             params.road_window_s, params.road_threshold,
+                             params.road_rate_floor)  # fmt: skip
+    rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road, body_gain)
 
-    def transition(k: int) -> tuple[np.ndarray, np.ndarray]:
-        C1, v1, dvn = predict(rec.C[k], rec.v[k], rec.ba[k], rec.bg[k] - start.gyro_bias, inc,
-                              k, gn)  # fmt: skip
-        return propagation(rec.C[k], C1, rec.v[k], v1, dvn, inc.dv_by_rate_bias[k], rec.M[k],
-                           float(inc.duration[k]), noise_q, float(q_road[k]))  # fmt: skip
+    def transitions(lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
+        e = slice(lo, hi)
+        yaw = np.einsum("kj,kj->k", inc.dtheta[e], rec.M[e, 2])
+        return propagation(rec.C[e], rec.C_pred[e], rec.v[e], rec.v_pred[e], rec.dvn[e],
+                           inc.dv_by_rate_bias[e], yaw, rec.M[e], inc.duration[e], noise_q,
+                           q_road[e])  # fmt: skip
 
     spans = [(int(a), int(b)) for a, b in zip(*runs(~rec.zupt), strict=True)]
-    smoothed = smooth(lambda k: unpack(rec.P_upper[k]), transition, rec.dx,
+    smoothed = smooth(lambda k: unpack(rec.P_upper[k]), transitions, rec.dx,
                       forward_speed_jacobians(rec.v, rec.C, rec.M), spans, S)  # fmt: skip
     result = _per_sample(t, f, edges, g, rec, smoothed, spans)
-    result.noise, result.alignment = levels, coarse
+    result.noise, result.alignment, result.body_pitch_gain = levels, coarse, body_gain
     return result
 
 
@@ -218,17 +233,32 @@ def _walks(levels: NoiseLevels, p: InsParams) -> np.ndarray:
     walks[BA] = levels.accelerometer_bias_rw**2
     walks[BG] = levels.gyroscope_bias_rw**2
     walks[MU] = p.mount_rw**2
+    walks[GS] = GYRO_SCALE_RW**2
     return walks
 
 
+def _apply(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A_k @ x_k`` for each row: ``A`` (n, 3, 3), ``x`` (n, 3) -> (n, 3)."""
+    return (A @ x[:, :, None])[:, :, 0]
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a_k x b_k`` for rows (n, 3) (``np.cross`` costs several times more on small arrays)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def forward_speed_jacobians(v: np.ndarray, C: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """Rows (K + 1, 16): the derivative of the forward speed ``(C m) . v`` by the error state
-    at each boundary (``v`` (K+1, 3), ``C``, ``M`` (K+1, 3, 3))."""
-    fwd = np.einsum("kij,kj->ki", C, M[:, 0])
-    vv = np.einsum("kij,kj->ki", M, np.einsum("kji,kj->ki", C, v))
+    """Rows (n, 17): the derivative of the forward speed ``(C m) . v`` by the error state for
+    each row of ``v`` (n, 3), ``C``, ``M`` (n, 3, 3)."""
+    fwd = _apply(C, M[:, 0])
+    vv = _apply(M, _apply(C.transpose(0, 2, 1), v))
     h = np.zeros((len(v), N_STATE))
     h[:, V] = fwd
-    h[:, PHI] = np.cross(fwd, v)  # d/dphi of ((I + [phi x]) C m) . v
+    h[:, PHI] = _cross_rows(fwd, v)  # d/dphi of ((I + [phi x]) C m) . v
     h[:, 12] = vv[:, 2]
     h[:, 13] = -vv[:, 1]
     return h
@@ -255,8 +285,10 @@ def _per_sample(t: np.ndarray, f: np.ndarray, edges: np.ndarray, g: float, rec: 
     n = len(t)
     epoch_of = np.clip(np.searchsorted(edges, np.arange(n), side="right") - 1, 0, K - 1)
     te = t[edges]
-    acc = (np.einsum("ij,ij->i", f - ba[epoch_of], mount[epoch_of, 0])
-           - g * np.sin(np.interp(t, te, pitch)))  # fmt: skip
+    fwd = mount[:, 0]  # the forward axis in sensor axes per epoch
+    acc = -g * np.sin(np.interp(t, te, pitch)) - np.einsum("kj,kj->k", ba, fwd)[epoch_of]
+    for j in range(3):  # one axis at a time: no (n, 3) temporaries
+        acc += f[:, j] * fwd[epoch_of, j]
     raw = cumulative(acc, t)
     anchors = np.zeros(n, dtype=bool)
     anchors[edges] = True  # the smoothed speed at each epoch boundary, the detail in between
@@ -309,6 +341,7 @@ def _initial_covariance(p: InsParams, start: InsStart) -> np.ndarray:
     diag[MU] = math.radians(p.mount_sigma0_deg) ** 2
     diag[RD] = math.radians(p.body_pitch_sigma_deg) ** 2
     diag[S] = 1e-6
+    diag[GS] = p.gyro_scale_sigma0**2
     return np.diag(diag)
 
 
@@ -324,12 +357,14 @@ def stop_ids(static_epoch: np.ndarray) -> np.ndarray:
 class FilterRecord:
     """What the forward filter leaves for the smoother, per epoch boundary ``k = 0..K``: the
     nominal state after that boundary's update (``v`` (K+1, 3), ``C`` and ``M`` (K+1, 3, 3),
-    ``ba``, ``bg`` (K+1, 3), ``road``, ``s`` (K+1,)), the covariance after the update
+    ``ba``, ``bg`` (K+1, 3), ``road``, ``s``, the gyro's scale factor about the vertical ``ks``
+    (K+1,)), the predicted attitude and velocity at the end of each epoch and its velocity
+    increment (``C_pred`` (K, 3, 3), ``v_pred``, ``dvn`` (K, 3)), the covariance after the update
     (``P_upper`` (K+1, 136), its upper triangle) and the correction made there (``dx`` (K+1,
     16)); per epoch the road-pitch rate ``q_road`` (K,) and whether a zero-velocity update was
     made (``zupt`` (K,)), the stop it belongs to (``stop_id`` (K,), -1 moving) and the stops
     refused (``refused``). The transition of each epoch is computed again from these by
-    :func:`propagation` (cheaper in memory than storing it: 1.6 kB per epoch in all)."""
+    :func:`propagation` (cheaper in memory than storing it: 1.5 kB per epoch in all)."""
 
     v: np.ndarray
     C: np.ndarray
@@ -340,6 +375,10 @@ class FilterRecord:
     s: np.ndarray
     P_upper: np.ndarray
     dx: np.ndarray
+    ks: np.ndarray
+    C_pred: np.ndarray
+    v_pred: np.ndarray
+    dvn: np.ndarray
     q_road: np.ndarray
     zupt: np.ndarray
     stop_id: np.ndarray
@@ -356,38 +395,47 @@ class ProcessNoise:
     walks: np.ndarray
 
 
-def predict(C: np.ndarray, v: np.ndarray, ba: np.ndarray, dbg: np.ndarray, inc: Increments,
-            k: int, gn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def predict(C: np.ndarray, v: np.ndarray, ba: np.ndarray, dbg: np.ndarray, scale: float,
+            up: np.ndarray, inc: Increments, k: int,
+            gn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """The nominal attitude and velocity at the end of epoch ``k`` from those at its start, and
     the epoch's velocity increment in the navigation frame ``dV`` (m/s). ``dbg``: the gyro bias
-    estimate less the one removed before pre-integrating (rad/s)."""
+    estimate less the one removed before pre-integrating (rad/s); ``scale``: the gyro's scale
+    factor about the car's vertical ``up`` (sensor axes): the rate about it reads ``1 + scale``
+    times the true one."""
     T = float(inc.duration[k])
-    dvn = C @ (inc.dv[k] + cross(inc.dv_by_rate_bias[k], dbg) - ba * T)
-    return C @ exp_so3(inc.dtheta[k] - dbg * T), v + dvn + gn * T, dvn
+    dth = inc.dtheta[k]
+    rate_error = dbg + (scale * float(dth @ up) / T) * up
+    dvn = C @ (inc.dv[k] + cross(inc.dv_by_rate_bias[k], rate_error) - ba * T)
+    return C @ exp_so3(dth - rate_error * T), v + dvn + gn * T, dvn
 
 
-def propagation(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
-                dvn: np.ndarray, by_bias: np.ndarray, M: np.ndarray, T: float,
-                noise: ProcessNoise, q_road: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """The error-state transition ``Phi`` (16, 16) and process noise ``Q`` (16, 16) of one epoch
-    of ``T`` s from attitude ``C0`` to ``C1`` and velocity ``v0`` to ``v1`` (see the module
-    docstring), ``dvn`` its velocity increment, ``by_bias`` its ``dv_by_rate_bias``, ``M`` the
-    mount."""
+def _skews(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (n, 3, 3) of the rows of ``v`` (n, 3)."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
+
+
+def propagation_one(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
+                    dvn: np.ndarray, by_bias: np.ndarray, yaw: float, M: np.ndarray, T: float,
+                    noise: ProcessNoise, q_road: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`propagation` of one epoch (the same formulas for single arrays: the forward
+    filter's path, three times faster than the batch one for a single epoch; the tests hold the
+    two equal)."""
     Cm = 0.5 * (C0 + C1)
     Sdv = skew(dvn)
-    Phi = _I16.copy()
+    Phi = _I17.copy()
     Phi[V, PHI] = -Sdv
     Phi[V, BA] = C0 * -T
-    Phi[V, BG] = C0 @ skew(by_bias)
-    Phi[PHI, BG] = Cm * -T
-    vm = 0.5 * (v0 + v1)
-    fm = Cm @ M[0]  # forward axis, navigation frame, mid-epoch
-    vv = M @ (vm @ Cm)
-    hu = np.zeros(N_STATE)  # forward speed (C m) . v by the error state
-    hu[V] = fm
-    hu[PHI] = cross(fm, vm)
-    hu[12], hu[13] = vv[2], -vv[1]
-    Phi[S] += T * hu + (0.5 * T) * (hu[:6] @ (Phi[:6] - _I16[:6]))
+    Phi[V, BG] = vb = C0 @ skew(by_bias)
+    Phi[PHI, BG] = pb = Cm * -T
+    per_yaw = M[2] * (yaw / T)
+    Phi[V, GS] = vb @ per_yaw
+    Phi[PHI, GS] = pb @ per_yaw
+    h0, h1 = _speed_row(C0, v0, M), _speed_row(C1, v1, M)
+    Phi[S] += (0.5 * T) * (h0 + h1 @ Phi)
     Q = np.diag(noise.walks * T)
     qa, qg = noise.acc * T, noise.gyro * T
     Q[V, V] += qa * _I3 + (qg / 3.0) * (Sdv @ Sdv.T)
@@ -396,7 +444,56 @@ def propagation(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
     Q[PHI, PHI] += qg * _I3
     Q[RD, RD] = q_road * T
     Q[S, S] = qa * T * T / 3.0
-    Q[V, S] = Q[S, V] = (0.5 * qa * T) * fm
+    Q[V, S] = Q[S, V] = (0.5 * qa * T) * (Cm @ M[0])
+    return Phi, Q
+
+
+def _speed_row(C: np.ndarray, v: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """:func:`forward_speed_jacobians` of one state."""
+    fwd, vv = C @ M[0], M @ (v @ C)
+    h = np.zeros(N_STATE)
+    h[V], h[PHI] = fwd, cross(fwd, v)
+    h[12], h[13] = vv[2], -vv[1]
+    return h
+
+
+def propagation(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
+                dvn: np.ndarray, by_bias: np.ndarray, yaw: np.ndarray, M: np.ndarray,
+                T: np.ndarray, noise: ProcessNoise,
+                q_road: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The error-state transitions ``Phi`` (n, 17, 17) and process noises ``Q`` (n, 17, 17) of
+    ``n`` epochs (see the module docstring), each of ``T`` (n,) s from attitude ``C0`` to ``C1``
+    (n, 3, 3) and velocity ``v0`` to ``v1`` (n, 3): ``dvn`` (n, 3) their velocity increments,
+    ``by_bias`` (n, 3) their ``dv_by_rate_bias``, ``yaw`` (n,) their rotation about the car's
+    vertical (rad), ``M`` (n, 3, 3) the mount, ``q_road`` (n,) the road's random-walk rate. The
+    forward filter calls it for one epoch, the smoother for many at once."""
+    n = len(T)
+    Tc = T[:, None, None]
+    Cm = 0.5 * (C0 + C1)
+    Sdv = _skews(dvn)
+    Phi = np.zeros((n, N_STATE, N_STATE))
+    Phi[:, _DIAG, _DIAG] = 1.0
+    Phi[:, V, PHI] = -Sdv
+    Phi[:, V, BA] = C0 * -Tc
+    Phi[:, V, BG] = C0 @ _skews(by_bias)
+    Phi[:, PHI, BG] = Cm * -Tc
+    per_yaw = M[:, 2] * (yaw / T)[:, None]  # a scale error acts as this rate bias
+    Phi[:, V, GS] = _apply(Phi[:, V, BG], per_yaw)
+    Phi[:, PHI, GS] = _apply(Phi[:, PHI, BG], per_yaw)
+    # the distance: s1 = s0 + T/2 (u(C0, v0) + u(C1, v1)), u the forward speed
+    h0, h1 = forward_speed_jacobians(v0, C0, M), forward_speed_jacobians(v1, C1, M)
+    Phi[:, S] += (0.5 * T)[:, None] * (h0 + (h1[:, None, :] @ Phi)[:, 0])
+    Q = np.zeros((n, N_STATE, N_STATE))
+    Q[:, _DIAG, _DIAG] = noise.walks * T[:, None]
+    qa, qg = (noise.acc * T)[:, None, None], (noise.gyro * T)[:, None, None]
+    Q[:, V, V] += qa * _I3 + (qg / 3.0) * (Sdv @ Sdv.transpose(0, 2, 1))
+    Q[:, V, PHI] = Sdv * (-0.5 * qg)
+    Q[:, PHI, V] = Sdv * (0.5 * qg)
+    Q[:, PHI, PHI] += qg * _I3
+    Q[:, RD, RD] = q_road * T
+    fm = _apply(Cm, M[:, 0])  # forward axis, navigation frame, mid-epoch
+    Q[:, S, S] = noise.acc * T**3 / 3.0
+    Q[:, V, S] = Q[:, S, V] = (0.5 * noise.acc * T**2)[:, None] * fm
     return Phi, Q
 
 
@@ -421,84 +518,132 @@ def _scalar_update(P: np.ndarray, dx: np.ndarray, h: np.ndarray, z: float, r: fl
     P -= np.outer(gain, ph)
 
 
+def _false_stop(P: np.ndarray, v: np.ndarray, C: np.ndarray, M: np.ndarray, rec: FilterRecord,
+                k: int, p: InsParams) -> bool:  # fmt: skip
+    """Whether the stop that begins at epoch ``k`` is a false one: its zero-velocity
+    innovation is too large for the filter's covariance (NIS over ``zupt_gate``, 3 degrees of
+    freedom) at a speed over ``zupt_gate_speed``, and the IMU saw no braking to it (the forward
+    speed fell by less than ``brake_share`` of the highest of the last ``brake_window_s``). The
+    braking test keeps a real stop that the filter reaches with a drifted speed: a car cruising
+    where the detector saw rest did not slow down first."""
+    nis = float(v @ np.linalg.solve(P[V, V] + p.zupt_sigma**2 * _I3, v))
+    if nis <= p.zupt_gate or float(np.linalg.norm(v)) <= p.zupt_gate_speed:
+        return False
+    first = max(0, k + 1 - max(int(round(p.brake_window_s / p.epoch_s)), 1))
+    recent = np.einsum("kij,kj,ki->k", rec.C[first : k + 1], rec.M[first : k + 1, 0],
+                       rec.v[first : k + 1])  # fmt: skip
+    speed = float((C @ M[0]) @ v)
+    highest = float(recent.max()) if len(recent) else speed
+    return highest - speed < p.brake_share * max(abs(highest), abs(speed))
+
+
+def _non_holonomic(P: np.ndarray, dx: np.ndarray, axes: np.ndarray, v: np.ndarray,
+                   body: float, lateral_r: float, vertical_r: float) -> None:  # fmt: skip
+    """The non-holonomic constraint into ``P`` and ``dx``: the velocity ``v`` along the car's
+    left and up (``axes`` columns 1 and 2, navigation frame) is zero, except ``-u body`` upwards
+    when the body pitches by ``body`` (rad) against the road tangent at forward speed ``u``;
+    noise variances ``lateral_r`` and ``vertical_r`` (m/s)^2."""
+    vv = v @ axes  # the velocity in the vehicle frame
+    vx_v = skew(v)
+    for axis, expected, r in ((1, 0.0, lateral_r), (2, -float(vv[0]) * body, vertical_r)):
+        h = np.zeros(N_STATE)
+        h[V], h[PHI] = axes[:, axis], axes[:, axis] @ vx_v
+        if axis == 1:
+            h[13] = vv[0]  # -[vv x]: mount yaw turns forward speed into sideways
+        else:
+            h[12] = -vv[0]  # mount pitch turns it into vertical
+        _scalar_update(P, dx, h, expected - float(vv[axis]), r)
+
+
+def _road_pitch(P: np.ndarray, dx: np.ndarray, axes: np.ndarray, expected: float,
+                r: float) -> None:  # fmt: skip
+    """The car's pitch (elevation of its forward axis, ``axes`` column 0) equals ``expected``
+    (the road pitch state plus the body pitch, rad) within variance ``r`` (rad^2)."""
+    xn = axes[:, 0]
+    pitch = math.asin(max(-1.0, min(1.0, float(xn[2]))))
+    cp = max(math.cos(pitch), 1e-6)
+    h = np.zeros(N_STATE)
+    h[PHI] = (xn[1] / cp, -xn[0] / cp, 0.0)  # (xn x e_z) / cos(pitch)
+    h[12], h[13] = float(axes[2, 2]) / cp, -float(axes[2, 1]) / cp
+    h[RD] = -1.0
+    _scalar_update(P, dx, h, expected - pitch, r)
+
+
 def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessNoise,
-            start: InsStart, p: InsParams, q_road: np.ndarray) -> FilterRecord:  # fmt: skip
-    """The forward pass: propagate, update and record every epoch (see the module docstring)."""
+            start: InsStart, p: InsParams, q_road: np.ndarray,
+            body_gain: float) -> FilterRecord:  # fmt: skip
+    """The forward pass: propagate, update and record every epoch (see the module docstring).
+    ``body_gain``: the body's pitch per m/s^2 of acceleration (rad s^2/m)."""
     K = len(inc.duration)
     gn = np.array([0.0, 0.0, -g])
     stop_id = stop_ids(static_epoch)
     refused: set[int] = set()
     zupt_r, nhc_r = p.zupt_sigma**2, p.nhc_sigma**2
-    body_r = math.radians(p.body_pitch_sigma_deg) ** 2
+    body_r0 = math.radians(p.body_pitch_sigma_deg) ** 2
+    body_pitch_allowance = math.radians(p.body_pitch_per_accel_deg)
     zupt_rows = list(np.eye(N_STATE)[[0, 1, 2, 9, 10, 11]])  # velocity, then gyro bias
     v = start.attitude @ start.mount[0] * start.speed
     C, M = start.attitude.copy(), start.mount.copy()
     ba, bg = np.zeros(3), np.asarray(start.gyro_bias, dtype=np.float64).copy()
+    ks = 0.0
     road, s = math.asin(max(-1.0, min(1.0, float((C @ M[0])[2])))), 0.0
     P = _initial_covariance(p, start)
     rec = FilterRecord(np.empty((K + 1, 3)), np.empty((K + 1, 3, 3)), np.empty((K + 1, 3, 3)),
                        np.empty((K + 1, 3)), np.empty((K + 1, 3)), np.empty(K + 1),
                        np.empty(K + 1), np.empty((K + 1, len(_UPPER[0]))),
-                       np.zeros((K + 1, N_STATE)), q_road, np.zeros(K, dtype=bool),
+                       np.zeros((K + 1, N_STATE)), np.empty(K + 1), np.empty((K, 3, 3)),
+                       np.empty((K, 3)), np.empty((K, 3)), q_road, np.zeros(K, dtype=bool),
                        stop_id)  # fmt: skip
 
-    def keep(i: int) -> None:
-        rec.v[i], rec.C[i], rec.M[i], rec.ba[i], rec.bg[i] = v, C, M, ba, bg
-        rec.road[i], rec.s[i], rec.P_upper[i] = road, s, P[_UPPER]
-
-    keep(0)
+    bg0 = np.asarray(start.gyro_bias, dtype=np.float64)
+    dtheta, by_bias, mean_rate, duration = (inc.dtheta, inc.dv_by_rate_bias, inc.mean_rate,
+                                            inc.duration)  # fmt: skip
+    rec.v[0], rec.C[0], rec.M[0], rec.ba[0], rec.bg[0], rec.ks[0] = v, C, M, ba, bg, ks
+    rec.road[0], rec.s[0], rec.P_upper[0] = road, s, P[_UPPER]
     for k in range(K):
-        T = float(inc.duration[k])
-        C1, v1, dvn = predict(C, v, ba, bg - start.gyro_bias, inc, k, gn)
-        Phi, Q = propagation(C, C1, v, v1, dvn, inc.dv_by_rate_bias[k], M, T, noise,
-                             float(q_road[k]))  # fmt: skip
-        s += 0.5 * T * (float((C @ M[0]) @ v) + float((C1 @ M[0]) @ v1))
+        T = float(duration[k])
+        fwd0 = C @ M[0]
+        C1, v1, dvn = predict(C, v, ba, bg - bg0, ks, M[2], inc, k, gn)
+        Phi, Q = propagation_one(C, C1, v, v1, dvn, by_bias[k], float(dtheta[k] @ M[2]), M, T,
+                                 noise, float(q_road[k]))  # fmt: skip
         P = Phi @ P @ Phi.T + Q
+        rec.C_pred[k], rec.v_pred[k], rec.dvn[k] = C1, v1, dvn
+        axes = C1 @ M.T  # the car's forward, left and up (columns), navigation frame
+        s += 0.5 * T * (float(fwd0 @ v) + float(axes[:, 0] @ v1))
+        accel = float(axes[:, 0] @ (v1 - v)) / T  # along the car, gravity out (m/s^2)
         C, v = C1, v1
         dx = np.zeros(N_STATE)
         sid = stop_id[k]
+        rate = mean_rate[k] - (bg - bg0)  # the epoch's mean angular rate, bias removed
         if static_epoch[k] and sid not in refused:
-            if k == 0 or stop_id[k - 1] != sid:  # a stop's first epoch: is it a stop at all?
-                nis = float(v @ np.linalg.solve(P[V, V] + zupt_r * _I3, v))
-                if nis > p.zupt_gate and float(np.linalg.norm(v)) > p.zupt_gate_speed:
-                    refused.add(int(sid))
+            if (k == 0 or stop_id[k - 1] != sid) and _false_stop(P, v, C, M, rec, k, p):
+                refused.add(int(sid))
             if sid not in refused:
-                rate_bias = inc.mean_rate[k] - (bg - start.gyro_bias)
                 for i in range(3):
                     _scalar_update(P, dx, zupt_rows[i], -float(v[i]), zupt_r)
                 for i in range(3):
-                    _scalar_update(P, dx, zupt_rows[3 + i], float(rate_bias[i]),
-                                   noise.gyro / T)  # fmt: skip
+                    _scalar_update(P, dx, zupt_rows[3 + i], float(rate[i]), noise.gyro / T)
                 rec.zupt[k] = True
         scale = CONSTRAINT_INTERVAL_S / T
+        body = body_gain * accel  # squat and dive: the body's pitch against the road (rad)
+        body_r = body_r0 + (body_pitch_allowance * accel) ** 2
         if not rec.zupt[k]:
-            MC = M @ C.T
-            vv = MC @ v
-            H_phi = MC @ skew(v)
-            yaw_rate = float((inc.mean_rate[k] - (bg - start.gyro_bias)) @ M[2])
+            yaw_rate = float(rate @ M[2]) / (1.0 + ks)
             lateral_r = nhc_r + (yaw_rate * p.nhc_lever_m) ** 2
-            for axis, r in ((1, lateral_r), (2, nhc_r)):
-                h = np.zeros(N_STATE)
-                h[V], h[PHI] = MC[axis], H_phi[axis]
-                h[12], h[13] = (0.0, vv[0]) if axis == 1 else (-vv[0], 0.0)  # -[vv x] cols 1, 2
-                _scalar_update(P, dx, h, -float(vv[axis]), r * scale)
+            _non_holonomic(P, dx, axes, v, body, scale * lateral_r,
+                           scale * (nhc_r + float(axes[:, 0] @ v) ** 2 * (body_r - body_r0)))  # fmt: skip
         if p.road_state:
-            xn = C @ M[0]
-            pitch = math.asin(max(-1.0, min(1.0, float(xn[2]))))
-            cp = max(math.cos(pitch), 1e-6)
-            h = np.zeros(N_STATE)
-            h[PHI] = (xn[1] / cp, -xn[0] / cp, 0.0)  # (xn x e_z) / cos(pitch)
-            h[12], h[13] = float((C @ M[2])[2]) / cp, -float((C @ M[1])[2]) / cp
-            h[RD] = -1.0
-            _scalar_update(P, dx, h, road - pitch, body_r * scale)
+            _road_pitch(P, dx, axes, road + body, body_r * scale)
         P = 0.5 * (P + P.T)
         v = v + dx[V]
         C = exp_so3(dx[PHI]) @ C
-        ba, bg = ba + dx[BA], bg + dx[BG]
+        ba, bg, ks = ba + dx[BA], bg + dx[BG], ks + float(dx[GS])
         M = _mount_rotation(dx[MU]) @ M
         road += float(dx[RD])
         s += float(dx[S])
-        rec.dx[k + 1] = dx
-        keep(k + 1)
+        i = k + 1
+        rec.dx[i] = dx
+        rec.v[i], rec.C[i], rec.M[i], rec.ba[i], rec.bg[i], rec.ks[i] = v, C, M, ba, bg, ks
+        rec.road[i], rec.s[i], rec.P_upper[i] = road, s, P[_UPPER]
     rec.refused = sorted(refused)
     return rec

@@ -13,10 +13,15 @@ attitude and mounting, and where the road's pitch may change.
   car moving forwards accelerates towards the inside, so the yaw rate and the sideways specific
   force correlate positively (``a_left = v * yaw_rate``); when the drive turns too little to
   tell, the sense that makes the distance between stops positive.
+- **Body pitch** (:func:`body_pitch_gain`): a car's body pitches nose up when it accelerates and
+  down when it brakes (squat and dive), by about 0.5 deg per m/s^2; the gain is the least-squares
+  fit of the gyro's pitch to the longitudinal specific force over what changes faster than the
+  road.
 - **Road pitch rate** (:func:`road_pitch_rate`): the random-walk rate (rad^2/s) of the road-pitch
-  state per epoch: high where the gyro-integrated pitch of the vehicle changes over a window by
-  more than ``threshold`` times what the gyro's white noise explains, a floor elsewhere, spread
-  over the window. The road is held flat where the gyro cannot tell that it is not.
+  state per epoch: high where the gyro-integrated pitch of the vehicle, less its body pitch,
+  changes over a window by more than ``threshold`` times what the gyro's white noise explains, a
+  floor elsewhere, spread over the window. The road is held flat where the gyro cannot tell that
+  it is not.
 """
 
 from __future__ import annotations
@@ -34,8 +39,6 @@ from imulog.pipeline.alignment import (
 from imulog.pipeline.noise_model import NoiseModel
 from imulog.pipeline.static import moving_mean, runs
 
-#: Road-pitch random-walk rate where the gyro sees no change (rad^2/s).
-ROAD_RATE_FLOOR = 1e-10
 #: The turn-correlation that decides the forward sense (below it, the distance decides).
 TURN_CORRELATION_MIN = 0.2
 
@@ -171,37 +174,76 @@ def coarse_alignment(
     return CoarseAlignment(up, bias, mount, level_from, forward_from, corr)
 
 
+def nose_up_angle(pitch_increment: np.ndarray, duration: np.ndarray,
+                  moving: np.ndarray) -> np.ndarray:  # fmt: skip
+    """The car's nose-up angle (K,) rad at the end of each epoch from the gyro alone: the
+    rotation about the vehicle's left axis (``pitch_increment`` (K,) rad per epoch; nose up is a
+    negative rotation about left) summed over each drive between stops (``moving`` (K,) bool),
+    from 0, with the drive's mean rate (residual bias) removed; 0 at stops."""
+    angle = np.zeros(len(duration))
+    for a, b in zip(*runs(moving), strict=True):
+        rate = -pitch_increment[a:b] / duration[a:b]
+        angle[a:b] = np.cumsum((rate - rate.mean()) * duration[a:b])
+    return angle
+
+
+def _high_pass(values: np.ndarray, moving: np.ndarray, window: int) -> np.ndarray:
+    """``values`` (K,) less their centred moving mean over ``window`` epochs, per drive between
+    stops; 0 at stops."""
+    out = np.zeros(len(values))
+    for a, b in zip(*runs(moving), strict=True):
+        out[a:b] = values[a:b] - moving_mean(values[a:b], window)
+    return out
+
+
+def body_pitch_gain(angle: np.ndarray, forward_force: np.ndarray, moving: np.ndarray,
+                    duration: np.ndarray, window_s: float, limit: float) -> float:  # fmt: skip
+    """The car's body pitch per unit of longitudinal acceleration (rad per m/s^2; squat and
+    dive, nose up when accelerating), by least squares of the gyro's ``angle`` (K,) rad
+    (:func:`nose_up_angle`) on the ``forward_force`` (K,) m/s^2 (specific force along the car),
+    both less their moving mean over ``window_s`` (what changes faster than the road), in
+    ``[0, limit]``. The specific force carries ``g`` times the body pitch too, hence the
+    ``1 / (1 - g k)`` (Earth's ``g`` taken as 9.8: a 1 % effect on a 10 % correction)."""
+    epoch_s = float(np.median(duration)) if len(duration) else 1.0
+    window = max(int(round(window_s / epoch_s)), 3)
+    theta, force = _high_pass(angle, moving, window), _high_pass(forward_force, moving, window)
+    denom = float(force @ force)
+    k = float(theta @ force) / denom if denom > 0 else 0.0
+    k = k / (1.0 - 9.8 * k) if 0 < 9.8 * k < 0.5 else k
+    return min(max(k, 0.0), limit)
+
+
 def road_pitch_rate(
-    pitch_increment: np.ndarray,
+    angle: np.ndarray,
     duration: np.ndarray,
     moving: np.ndarray,
     gyro_density: float,
     window_s: float,
     threshold: float,
+    floor: float,
 ) -> np.ndarray:
     """The road-pitch random-walk rate (K,) rad^2/s per epoch (see the module docstring).
 
-    ``pitch_increment`` (K,) rad: the gyro's rotation about the vehicle's left axis in each epoch;
-    ``duration`` (K,) s; ``moving`` (K,) bool; ``gyro_density`` rad/s/sqrt(Hz); the pitch change
-    over centred windows of ``window_s`` s counts when its square exceeds ``threshold^2`` times
-    the gyro's angle variance over the window. Each drive's mean rate (residual bias) is removed.
+    ``angle`` (K,) rad: the gyro's nose-up angle of the car less its body pitch
+    (:func:`nose_up_angle`); ``duration`` (K,) s; ``moving`` (K,) bool; ``gyro_density``
+    rad/s/sqrt(Hz); the change over centred windows of ``window_s`` s counts when its square
+    exceeds ``threshold^2`` times the gyro's angle variance over the window, else the rate is
+    ``floor``.
     """
     K = len(duration)
-    q = np.full(K, ROAD_RATE_FLOOR)
+    q = np.full(K, floor)
     epoch_s = float(np.median(duration)) if K else 1.0
     half = max(int(round(0.5 * window_s / epoch_s)), 1)
+    elapsed = np.concatenate(([0.0], np.cumsum(duration)))
     for a, b in zip(*runs(moving), strict=True):
         if b - a < 2:
             continue
-        rate = pitch_increment[a:b] / duration[a:b]
-        angle = np.concatenate(([0.0], np.cumsum((rate - rate.mean()) * duration[a:b])))
         i = np.arange(b - a)
-        lo, hi = np.clip(i - half, 0, b - a), np.clip(i + half + 1, 0, b - a)
-        span = np.maximum(np.cumsum(np.concatenate(([0.0], duration[a:b])))[hi]
-                          - np.cumsum(np.concatenate(([0.0], duration[a:b])))[lo], 1e-3)  # fmt: skip
-        change2 = (angle[hi] - angle[lo]) ** 2
+        lo, hi = np.clip(i - half, 0, b - a - 1), np.clip(i + half, 0, b - a - 1)
+        span = np.maximum(elapsed[a + hi + 1] - elapsed[a + lo + 1], 1e-3)
+        change2 = (angle[a:b][hi] - angle[a:b][lo]) ** 2
         local = np.where(change2 > threshold**2 * gyro_density**2 * span, change2 / span,
-                         ROAD_RATE_FLOOR)  # fmt: skip
+                         floor)  # fmt: skip
         padded = np.pad(local, half, mode="edge")
         q[a:b] = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).max(axis=1)
     return q

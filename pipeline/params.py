@@ -52,13 +52,18 @@ class InsParams:
     rear axle the lateral constraint allows for in turns (lateral velocity ``yaw rate * lever``);
     ``zupt_gate``: a stop whose first zero-velocity innovation has a normalised squared size
     (NIS, 3 degrees of freedom) above this while the predicted speed exceeds ``zupt_gate_speed``
-    (m/s) is refused as a false stop; ``acc_bias_rw`` (m/s^2/sqrt(s)), ``gyro_bias_rw``
+    (m/s) is refused as a false stop, unless the speed fell by ``brake_share`` of its highest over
+    the ``brake_window_s`` before it (the car braked: a real stop reached with a drifted speed); ``acc_bias_rw`` (m/s^2/sqrt(s)), ``gyro_bias_rw``
     (rad/s/sqrt(s)), ``mount_rw`` (rad/sqrt(s)): random walks used when the noise model does not
     give them; ``acc_bias_sigma0`` (m/s^2; ``acc_bias_sigma0_calibrated`` after a calibration),
-    ``gyro_bias_sigma0`` (rad/s), ``mount_sigma0_deg``, ``tilt_sigma0_deg``: starting standard
+    ``gyro_bias_sigma0`` (rad/s), ``gyro_scale_sigma0`` (the gyro's scale factor about the car's
+    vertical: what turns the speed in a turn), ``mount_sigma0_deg``, ``tilt_sigma0_deg``: starting standard
     deviations; ``road_state``: the road pitch in the state, tied to the vehicle's pitch within
-    ``body_pitch_sigma_deg``, following the road where the gyro sees more pitch change than its
-    noise explains (over ``road_window_s`` windows, by more than ``road_threshold`` sigma).
+    ``body_pitch_sigma_deg`` around the body pitch of acceleration and braking (squat and dive,
+    fitted to the drive; the vertical constraint expects it too) with ``body_pitch_per_accel_deg``
+    per m/s^2 of acceleration more for the fit's error, following the road where the gyro sees more pitch change than its
+    noise explains (over ``road_window_s`` windows, by more than ``road_threshold`` sigma), and
+    changing by no more than the random walk ``road_rate_floor`` (rad^2/s) elsewhere.
     """
 
     epoch_s: float = 0.5
@@ -67,24 +72,30 @@ class InsParams:
     nhc_lever_m: float = 1.5
     zupt_gate: float = 50.0
     zupt_gate_speed: float = 1.0
+    brake_window_s: float = 20.0
+    brake_share: float = 0.5
     acc_bias_rw: float = 1e-4
     gyro_bias_rw: float = 1e-5
     mount_rw: float = 1e-5
     acc_bias_sigma0: float = 0.1
     acc_bias_sigma0_calibrated: float = 0.02
     gyro_bias_sigma0: float = 2e-3
+    gyro_scale_sigma0: float = 0.01
     mount_sigma0_deg: float = 5.0
     tilt_sigma0_deg: float = 1.0
     road_state: bool = True
     body_pitch_sigma_deg: float = 0.1
+    body_pitch_per_accel_deg: float = 0.2
     road_window_s: float = 10.0
     road_threshold: float = 3.0
+    road_rate_floor: float = 1e-10
 
     def __post_init__(self) -> None:
         positive = ("epoch_s", "zupt_sigma", "nhc_sigma", "zupt_gate", "acc_bias_rw",
                     "gyro_bias_rw", "mount_rw", "acc_bias_sigma0", "acc_bias_sigma0_calibrated",
-                    "gyro_bias_sigma0", "mount_sigma0_deg", "tilt_sigma0_deg",
-                    "body_pitch_sigma_deg", "road_window_s", "road_threshold")  # fmt: skip
+                    "gyro_bias_sigma0", "gyro_scale_sigma0", "mount_sigma0_deg", "tilt_sigma0_deg",
+                    "body_pitch_sigma_deg", "road_window_s", "road_threshold",
+                    "road_rate_floor")  # fmt: skip
         bad = [name for name in positive if not getattr(self, name) > 0]
         if bad or not self.nhc_lever_m >= 0 or not self.zupt_gate_speed >= 0:
             raise ValueError(f"invalid ins parameters ({', '.join(bad) or 'lever/gate speed'})")

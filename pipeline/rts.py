@@ -22,6 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Epochs whose transitions are computed at once.
+BLOCK = 512
+
 
 @dataclass
 class Smoothed:
@@ -38,7 +41,7 @@ class Smoothed:
 
 def smooth(
     P: Callable[[int], np.ndarray],
-    transition: Callable[[int], tuple[np.ndarray, np.ndarray]],
+    transitions: Callable[[int, int], tuple[np.ndarray, np.ndarray]],
     dx: np.ndarray,
     h: np.ndarray,
     spans: list[tuple[int, int]],
@@ -46,8 +49,9 @@ def smooth(
 ) -> Smoothed:
     """Run the smoother backwards over ``K`` epochs.
 
-    ``P(k)`` the filtered covariance (m, m) at boundary ``k`` (0..K); ``transition(k)`` the
-    ``(Phi_k, Q_k)`` of epoch ``k`` (0..K-1); ``dx`` (K+1, m) the corrections made at each
+    ``P(k)`` the filtered covariance (m, m) at boundary ``k`` (0..K); ``transitions(lo, hi)``
+    the ``(Phi_k, Q_k)`` of epochs ``lo <= k < hi`` as (hi - lo, m, m) arrays (asked for a block
+    at a time, so that they can be computed at once); ``dx`` (K+1, m) the corrections made at each
     boundary; ``h`` (K+1, m) a functional per boundary whose smoothed variance is wanted;
     ``spans``: disjoint boundary pairs ``(a, b)``, ``a < b``, for ``Var(x_b - x_a)`` of state
     index ``state``.
@@ -78,9 +82,14 @@ def smooth(
             end_var[ends[k]] = Ps[state, state]
 
     record(K, Ps)
+    block_Phi = block_Q = None
+    lo = K
     for k in range(K - 1, -1, -1):
+        if k < lo:
+            lo = max(k + 1 - BLOCK, 0)
+            block_Phi, block_Q = transitions(lo, k + 1)
         Pk = P(k)
-        Phi, Q = transition(k)
+        Phi, Q = block_Phi[k - lo], block_Q[k - lo]
         predicted = Phi @ Pk @ Phi.T + Q
         A = Pk @ Phi.T @ np.linalg.inv(predicted)
         e = A @ (e + dx[k + 1])

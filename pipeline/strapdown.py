@@ -94,29 +94,49 @@ class Increments:
     dv_by_rate_bias: np.ndarray
 
 
+#: Epochs pre-integrated at once (bounds the memory of the per-sample temporaries).
+BLOCK_EPOCHS = 2048
+
+
 def preintegrate(
-    t_s: np.ndarray, specific_force: np.ndarray, angular_rate: np.ndarray, edges: np.ndarray
+    t_s: np.ndarray,
+    specific_force: np.ndarray,
+    angular_rate: np.ndarray,
+    edges: np.ndarray,
+    rate_bias: np.ndarray | None = None,
 ) -> Increments:
     """The :class:`Increments` of the epochs ``edges`` (from :func:`epoch_edges`) of samples at
     ``t_s`` (n,) s: ``specific_force`` (n, 3) m/s^2 and ``angular_rate`` (n, 3) rad/s, sensor
-    frame (see the module docstring for the formulas)."""
-    t = np.asarray(t_s, dtype=np.float64)
-    f = np.asarray(specific_force, dtype=np.float64)
-    w = np.asarray(angular_rate, dtype=np.float64)
+    frame, less ``rate_bias`` (3,) rad/s (see the module docstring for the formulas). Done
+    :data:`BLOCK_EPOCHS` at a time."""
+    bias = np.zeros(3) if rate_bias is None else np.asarray(rate_bias, dtype=np.float64)
+    parts = [_preintegrate_block(t_s, specific_force, angular_rate, edges[j : j + BLOCK_EPOCHS + 1],
+                                 bias)
+             for j in range(0, len(edges) - 1, BLOCK_EPOCHS)]  # fmt: skip
+    return Increments(*(np.concatenate(field) for field in zip(*(
+        (p.dtheta, p.dv, p.duration, p.mean_rate, p.dv_by_rate_bias) for p in parts),
+        strict=True)))  # fmt: skip
+
+
+def _preintegrate_block(t_s: np.ndarray, specific_force: np.ndarray, angular_rate: np.ndarray,
+                        edges: np.ndarray, bias: np.ndarray) -> Increments:  # fmt: skip
     lo, hi = int(edges[0]), int(edges[-1])
-    dt = np.diff(t[lo : hi + 1])
-    wd = 0.5 * (w[lo:hi] + w[lo + 1 : hi + 1]) * dt[:, None]  # rotation of each interval
-    fd = 0.5 * (f[lo:hi] + f[lo + 1 : hi + 1]) * dt[:, None]  # velocity increment of each
+    t = np.asarray(t_s[lo : hi + 1], dtype=np.float64)
+    f = np.asarray(specific_force[lo : hi + 1], dtype=np.float64)
+    w = np.asarray(angular_rate[lo : hi + 1], dtype=np.float64) - bias
+    dt = np.diff(t)
+    wd = 0.5 * (w[:-1] + w[1:]) * dt[:, None]  # rotation of each interval
+    fd = 0.5 * (f[:-1] + f[1:]) * dt[:, None]  # velocity increment of each
     starts = edges[:-1] - lo
     epoch_of = np.repeat(np.arange(len(starts)), np.diff(edges))
     cum = np.cumsum(wd, axis=0)
-    before = cum - wd  # rotation accumulated up to each interval, from the start of the session
+    before = cum - wd  # rotation accumulated up to each interval, from the block's start
     before -= np.concatenate([np.zeros((1, 3)), cum[starts[1:] - 1]])[epoch_of]
     coning = 0.5 * np.cross(before, wd)
     dtheta = np.add.reduceat(wd + coning, starts, axis=0)
     dv = np.add.reduceat(rotate(before + 0.5 * wd, fd), starts, axis=0)
     duration = np.add.reduceat(dt, starts)
-    mean_rate = np.add.reduceat(w[lo:hi], starts, axis=0) / np.diff(edges)[:, None]
+    mean_rate = np.add.reduceat(w[:-1], starts, axis=0) / np.diff(edges)[:, None]
     elapsed = np.cumsum(dt) - dt - np.concatenate(([0.0], np.cumsum(dt)[starts[1:] - 1]))[epoch_of]
     by_bias = np.add.reduceat((elapsed + 0.5 * dt)[:, None] * fd, starts, axis=0)
     return Increments(dtheta, dv, duration, mean_rate, by_bias)
