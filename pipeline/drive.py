@@ -394,7 +394,6 @@ def _ins_notes(res: InsResult, stamp_ns: np.ndarray) -> list[str]:
     return notes
 
 
-
 def _mount(session: Session, calibration: Calibration, use_matrix: bool, static: np.ndarray,
            topic: str | None) -> tuple[Any, str]:  # fmt: skip
     """The mounting alignment of a drive from its calibrated specific force and its static
