@@ -620,19 +620,38 @@ def _matches(got: tuple, want: tuple) -> bool:
     return all(g is None or g == w for g, w in zip(got, want, strict=True))
 
 
-def score(clean: list[tuple], got: list[tuple], window: int = 400) -> tuple[int, int]:
+def _error(got: tuple, want: tuple) -> float:
+    """The largest difference of a component (SI units) between two samples' quantities."""
+    return max((abs(g - w) for gv, wv in zip(got, want, strict=True) if gv is not None and wv
+                is not None for g, w in zip(gv, wv, strict=True)), default=0.0)  # fmt: skip
+
+
+def score(clean: list[tuple], got: list[tuple], window: int = 400,
+          errors: list[tuple[float, float]] | None = None) -> tuple[int, int]:  # fmt: skip
     """``(kept, wrong)``: samples of ``got`` that equal a clean sample near their place (in order),
-    and samples that equal none."""
+    and samples that equal none. A sample missing a quantity (a WitMotion run split by a lost
+    frame) that equals the rest of the sample before it is neither."""
     kept = wrong = 0
     j = 0
     for values in got:
-        for k in range(j, min(j + window, len(clean))):
+        # a sample missing a quantity (a WitMotion frame lost) is matched close to its place
+        # only: the magnetic field alone, say, is the same for many samples
+        partial = any(v is None for v in values)
+        if partial and j and _matches(values, clean[j - 1]):
+            continue  # the rest of the sample before it (a run split by a lost byte)
+        for k in range(j, min(j + (8 if partial else window), len(clean))):
             if _matches(values, clean[k]):
                 kept += 1
                 j = k + 1
                 break
         else:
             wrong += 1
+            if errors is not None and j < len(clean):
+                # how wrong: against the sample it most likely is (the next one expected), in
+                # m/s^2 for the specific force and rad/s for the angular rate
+                want = clean[j]
+                errors.append((_error((values[0], None, None), (want[0], None, None)),
+                               _error((None, values[1], None), (None, want[1], None))))  # fmt: skip
     return kept, wrong
 
 
@@ -672,7 +691,7 @@ def serial_matrix(n_frames: int = 6000, seed: int = 1, out: Callable[[str], None
     session = read_session(SAMPLES / "drive_40kmh.mcap")
     rows = []
     out(f"{'protocol':<10} {'fault':<22} {'sent':>6} {'kept':>6} {'kept %':>7} {'wrong':>6} "
-        f"{'implausible':>11} {'dropped*':>8}")  # fmt: skip
+        f"{'implausible':>11} {'dropped*':>8} {'worst m/s2':>10} {'rad/s':>9}")  # fmt: skip
     for protocol in SERIAL_PROTOCOLS:
         frames = imu_frames(session, protocol)[:n_frames]
         clean_parser = PARSERS[protocol]()
@@ -684,16 +703,24 @@ def serial_matrix(n_frames: int = 6000, seed: int = 1, out: Callable[[str], None
                 got = _through_pty(faulty, parser)
             else:
                 got = parser.feed(b"".join(d for _, d in faulty), 0)
-            kept, wrong = score(clean, [_sample_values(s) for s in got])
+            errors: list[tuple[float, float]] = []
+            kept, wrong = score(clean, [_sample_values(s) for s in got], errors=errors)
+            acc_err = max((e[0] for e in errors), default=0.0)
+            gyro_err = max((e[1] for e in errors), default=0.0)
             implausible = getattr(parser.stats, "implausible", 0)
             dropped = parser.stats.dropped_samples
             rows.append({"protocol": protocol, "fault": name, "sent": len(clean), "kept": kept,
-                         "wrong": wrong, "implausible": implausible, "dropped": dropped})  # fmt: skip
+                         "wrong": wrong, "implausible": implausible, "dropped": dropped,
+                         "worst_acc_error": acc_err, "worst_gyro_error": gyro_err})  # fmt: skip
             out(
                 f"{protocol:<10} {name:<22} {len(clean):>6} {kept:>6} "
-                f"{kept / len(clean) * 100:>6.1f}% {wrong:>6} {implausible:>11} {dropped:>8}"
+                f"{kept / len(clean) * 100:>6.1f}% {wrong:>6} {implausible:>11} {dropped:>8} "
+                f"{acc_err:>10.3g} {gyro_err:>9.3g}"
             )
-    out("* dropped: samples the device's sequence counter says were lost ($IMU only)")
+    out(
+        "* dropped: samples the device's sequence counter says were lost ($IMU only); worst: the "
+        "largest error of a wrong sample's specific force (m/s^2) and angular rate (rad/s)"
+    )
     return rows
 
 

@@ -18,6 +18,15 @@ Counters (``ParserStats``):
   field count, a number that does not parse, an unknown type, an overlong line, a banner line).
 - ``skipped_bytes``: bytes thrown away while hunting for the start of a frame.
 - ``dropped_samples``: samples the device numbered but we never received (gaps in ``seq``).
+- ``implausible``: of ``rejected_frames``, those that passed the checksum and decoded but hold
+  what the device cannot report (:class:`Plausibility`): a value beyond its full scale, a jump
+  between two samples no physical sensor makes, a sequence counter or clock that jumps.
+
+An 8-bit checksum (the WitMotion sum, the NMEA XOR) misses about one damaged frame in 256 (two
+flipped bits that cancel, a lost byte whose value the sum does not see): that is what the
+plausibility checks are for. They cannot catch a wrong value that is plausible (a flipped low bit:
+a change within the sensor's noise); a 16-bit CRC (VectorNav and ``$IMU`` ``*hhhh``) misses about
+one in 65,536.
 """
 
 from __future__ import annotations
@@ -63,6 +72,53 @@ class ParserStats:
     checksum_errors: int = 0
     skipped_bytes: int = 0
     dropped_samples: int = 0
+    implausible: int = 0
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a sensor can report, per quantity: ``full_scale`` (largest |component|, in the
+    quantity's SI unit) and ``step`` (largest change of a component from one sample to the next;
+    None: not checked)."""
+
+    full_scale: float
+    step: float | None = None
+
+
+class Plausibility:
+    """Rejects values a physical sensor cannot produce: a component that is not finite or beyond
+    the full scale, or a jump from the last accepted value (or the one before it: the last one
+    may itself have been damage the check could not see) larger than ``step``. When two samples
+    in a row are rejected but agree with each other, the level really changed (or the reference
+    was wrong): the second is accepted and becomes the reference. So one damaged sample costs
+    itself, and never the samples after it."""
+
+    def __init__(self, limits: Limits) -> None:
+        self.limits = limits
+        self.accepted: list[Vec3] = []  # the last two accepted values
+        self.rejected: Vec3 | None = None
+
+    def _close(self, a: Vec3, b: Vec3) -> bool:
+        step = self.limits.step
+        return step is None or all(abs(x - y) <= step for x, y in zip(a, b, strict=True))
+
+    def accept(self, value: Vec3 | None) -> bool:
+        """Whether ``value`` (None: nothing to check) is plausible; remembers it either way."""
+        if value is None:
+            return True
+        fs = self.limits.full_scale
+        if not all(math.isfinite(v) and abs(v) <= fs for v in value):
+            return False
+        if (
+            not self.accepted
+            or any(self._close(value, a) for a in self.accepted)
+            or (self.rejected is not None and self._close(value, self.rejected))
+        ):
+            self.accepted = [*self.accepted[-1:], value]
+            self.rejected = None
+            return True
+        self.rejected = value
+        return False
 
 
 class Parser(Protocol):

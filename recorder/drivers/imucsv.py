@@ -11,7 +11,10 @@ and ``resets`` is incremented.
 
 Faults: bytes outside ``$...`` (the sketch's banner, boot noise) count in ``skipped_bytes``; a bad
 or missing checksum in ``checksum_errors``; a checked line that is not ``$IMU`` with 8 or 11 numeric
-fields in ``rejected_frames``. Lines are bounded (``max_len``).
+fields in ``rejected_frames``. Lines are bounded (``max_len``). A line that passed its checksum but
+cannot be a sample (a value beyond :data:`ACC_LIMITS` and the other full scales, a jump between
+two samples no sensor makes, a ``seq`` that jumps forward without ``t_us``) counts in
+``implausible`` (and ``rejected_frames``): a corrupted counter is not taken as dropped samples.
 
 Plain CSV (:class:`CsvParser`): one sample per line, columns picked by a user-given map such as
 ``"t_us=0,ax=1,ay=2,az=3,gx=4,gy=5,gz=6"`` (see :func:`parse_column_map`).
@@ -25,10 +28,13 @@ from collections.abc import Mapping, Sequence
 from imulog.schemas.errors import InputError
 
 from .base import (
+    STANDARD_GRAVITY,
     ClockUnwrapper,
     ImuSample,
+    Limits,
     LineScanner,
     ParserStats,
+    Plausibility,
     SentenceScanner,
     SequenceUnwrapper,
     Vec3,
@@ -38,6 +44,16 @@ from .base import (
 from .checksums import crc16_xmodem, nmea_xor, split_checked
 
 U32 = 1 << 32
+
+#: The largest full scales of the MEMS an ``$IMU`` sketch reads (+-32 g, +-4000 deg/s, +-4.9 mT:
+#: ADXL/LSM6/ICM/AK09916 class parts) and the largest change between two samples (8 g, 1000
+#: deg/s); the magnetometer has no step limit.
+ACC_LIMITS = Limits(32.0 * STANDARD_GRAVITY, 8.0 * STANDARD_GRAVITY)
+GYRO_LIMITS = Limits(math.radians(4000.0), math.radians(1000.0))
+MAG_LIMITS = Limits(5e-3)
+#: Before the sample period is known, a forward ``seq`` step up to this is taken as drops; once it
+#: is, a step must agree with the time ``t_us`` advanced (within 5 %, or 2 samples).
+MAX_SEQ_GAP_UNTIMED = 1000
 
 
 def decode_imu_line(body: bytes) -> tuple[int, int, Vec3, Vec3, Vec3 | None]:
@@ -70,6 +86,57 @@ class ImuCsvParser:
         self.scanner = SentenceScanner(self.stats, max_len=max_len)
         self.seq = SequenceUnwrapper(32)
         self.clock = ClockUnwrapper(32, 1000)
+        self.checks = (Plausibility(ACC_LIMITS), Plausibility(GYRO_LIMITS),
+                       Plausibility(MAG_LIMITS))  # fmt: skip
+        self.period_us: float | None = None  # the sample period, from steps of one
+        self.recent: list[tuple[int, int]] = []  # (seq, t_us) of the last two accepted lines
+        self.held: tuple[int, int] | None = None  # the last line refused for its seq/t_us
+
+    def _counts_agree(self, seq: int, t_us: int) -> tuple[int, int] | None | bool:
+        """The accepted line (the last, or the one before it) that ``seq`` and ``t_us`` follow
+        from, True for the first line, or None: a step forward must agree with the time the
+        board's clock advanced, a step back is a board reset only when ``t_us`` went back too (a
+        counter that jumps alone is damage the checksum missed, not lost samples nor a reset).
+        Two refused lines that agree with each other are a new start (a jump the board really
+        made): True."""
+        if not self.recent:
+            return True
+        best: tuple[int, tuple[int, int]] | None = None  # the nearest line it follows from
+        reset: tuple[int, int] | None = None
+        for last_seq, last_t in reversed(self.recent):
+            step = (seq - last_seq) % U32
+            dt = (t_us - last_t) % U32 if t_us < U32 and last_t < U32 else t_us - last_t
+            if step == 0 or step >= U32 // 2:
+                if reset is None and t_us < last_t and not 0 < dt < U32 // 4:
+                    reset = (last_seq, last_t)  # both went back: a reset
+                continue
+            if not 0 < dt < U32 // 2:
+                continue
+            if self.period_us is None:
+                agrees = step <= MAX_SEQ_GAP_UNTIMED
+            else:
+                expected = dt / self.period_us
+                agrees = abs(step - expected) <= max(2.0, 0.05 * expected)
+            if agrees and (best is None or step < best[0]):
+                best = (step, (last_seq, last_t))
+        if best is not None:
+            return best[1]
+        if reset is not None:
+            return reset
+        held = self.held
+        if held is not None and (seq - held[0]) % U32 == 1 and 0 < t_us - held[1] < 10**6:
+            return True
+        return None
+
+    def _remember(self, seq: int, t_us: int) -> None:
+        if self.recent:
+            last_seq, last_t = self.recent[-1]
+            dt = (t_us - last_t) % U32 if t_us < U32 and last_t < U32 else t_us - last_t
+            if (seq - last_seq) % U32 == 1 and 0 < dt < U32 // 2:
+                p = self.period_us
+                self.period_us = float(dt) if p is None else 0.9 * p + 0.1 * dt
+        self.recent = [*self.recent[-1:], (seq, t_us)]
+        self.held = None
 
     @property
     def resets(self) -> int:
@@ -89,6 +156,20 @@ class ImuCsvParser:
             except ValueError:
                 self.stats.rejected_frames += 1
                 continue
+            ref = self._counts_agree(seq, t_us)
+            values = [c.accept(v) for c, v in zip(self.checks, (acc, gyro, mag), strict=True)]
+            if ref is None or not all(values):
+                if ref is None:
+                    self.held = (seq, t_us)
+                self.stats.rejected_frames += 1
+                self.stats.implausible += 1
+                continue
+            if isinstance(ref, tuple) and self.seq.last_raw is not None:
+                self.seq.last_raw = ref[0]  # count drops from the line it follows
+            elif ref is True and self.recent:
+                self.seq.last_raw = (seq - 1) % U32  # a new start: no drops
+                self.clock.rebase(t_us, host_ns)
+            self._remember(seq, t_us)
             resets = self.seq.resets
             useq, missed = self.seq.update(seq)
             if self.seq.resets != resets:

@@ -6,6 +6,10 @@ check") is accepted only with ``accept_unchecked=True``. The sentence kinds are 
 :data:`SENTENCES` (header, field count, decoder). Magnetic fields arrive in gauss and leave in
 tesla (1 G = 1e-4 T); acceleration is m/s^2 and angular rate rad/s already.
 
+Plausibility: a sentence whose checksum passed but whose values the sensor cannot report (beyond
+:data:`ACC_LIMITS` and the other full scales, or a jump between two samples no sensor makes) is
+rejected and counted in ``implausible`` (and ``rejected_frames``).
+
 Faults: bytes outside ``$...`` are skipped (``skipped_bytes``); a sentence with a wrong or missing
 checksum counts in ``checksum_errors``; one with a valid checksum but an unknown header, a wrong
 field count or a field that is not a number counts in ``rejected_frames``; a sentence longer than
@@ -15,13 +19,32 @@ next ``$`` ends the sentence, and the checksum decides.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from .base import ImuSample, ParserStats, SentenceScanner, Vec3, parse_number
+from .base import (
+    STANDARD_GRAVITY,
+    ImuSample,
+    Limits,
+    ParserStats,
+    Plausibility,
+    SentenceScanner,
+    Vec3,
+    parse_number,
+)
 from .checksums import crc16_xmodem, nmea_xor, split_checked
 
 GAUSS_T = 1e-4  # tesla per gauss
+
+#: The VN-100/VN-200 full scales (datasheet: +-16 g, +-2000 deg/s, +-2.5 G) and the largest change
+#: between two samples (half the full scale); the magnetometer has no step limit. Temperature
+#: -40 .. +85 degC (operating range), pressure 10 .. 120 kPa (the barometer's range).
+ACC_LIMITS = Limits(16.0 * STANDARD_GRAVITY, 8.0 * STANDARD_GRAVITY)
+GYRO_LIMITS = Limits(math.radians(2000.0), math.radians(1000.0))
+MAG_LIMITS = Limits(2.5 * GAUSS_T)
+TEMPERATURE_RANGE_C = (-40.0, 85.0)
+PRESSURE_RANGE_KPA = (10.0, 120.0)
 
 
 @dataclass(frozen=True)
@@ -94,6 +117,19 @@ class VectornavParser:
         self.accept_unchecked = accept_unchecked
         self.stats = ParserStats()
         self.scanner = SentenceScanner(self.stats, max_len=max_len)
+        self.checks = (Plausibility(ACC_LIMITS), Plausibility(GYRO_LIMITS),
+                       Plausibility(MAG_LIMITS))  # fmt: skip
+
+    def _plausible(self, r: VnReading) -> bool:
+        """A sentence that passed its checksum but holds what the sensor cannot report (beyond
+        its full scale, a jump no sensor makes, a temperature or pressure out of range)."""
+        for value, (low, high) in ((r.temperature_c, TEMPERATURE_RANGE_C),
+                                   (r.pressure_kpa, PRESSURE_RANGE_KPA)):  # fmt: skip
+            if value is not None and not low <= value <= high:
+                return False
+        results = [c.accept(v) for c, v in zip(self.checks, (r.specific_force, r.angular_rate,
+                                                             r.magnetic_field), strict=True)]  # fmt: skip
+        return all(results)
 
     def feed(self, data: bytes, host_ns: int) -> list[ImuSample]:
         """Consume ``data`` received at ``host_ns``; return one sample per valid sentence."""
@@ -109,6 +145,10 @@ class VectornavParser:
                 r = decode_sentence(body)
             except ValueError:
                 self.stats.rejected_frames += 1
+                continue
+            if not self._plausible(r):
+                self.stats.rejected_frames += 1
+                self.stats.implausible += 1
                 continue
             self.stats.frames += 1
             self.stats.samples += 1

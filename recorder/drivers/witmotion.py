@@ -38,7 +38,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
-from .base import STANDARD_GRAVITY, ImuSample, ParserStats, Vec3
+from .base import STANDARD_GRAVITY, ImuSample, Limits, ParserStats, Plausibility, Vec3
 from .checksums import sum8
 
 HEADER = 0x55
@@ -53,6 +53,13 @@ ACC_SCALE = 16.0 * STANDARD_GRAVITY / 32768.0  # m/s^2 per count (+-16 g full sc
 GYRO_SCALE = math.radians(2000.0) / 32768.0  # rad/s per count (+-2000 deg/s full scale)
 ANGLE_SCALE = 180.0 / 32768.0  # deg per count
 TEMP_SCALE = 0.01  # degC per count
+
+#: What a WitMotion can report (the frame table's full scale: an int16 cannot exceed it) and the
+#: largest change between two samples (half the full scale: 8 g, 1000 deg/s); the magnetometer
+#: has no step limit. The module's operating temperature is -40 .. +85 degC.
+ACC_LIMITS = Limits(16.0 * STANDARD_GRAVITY, 8.0 * STANDARD_GRAVITY)
+GYRO_LIMITS = Limits(math.radians(2000.0), math.radians(1000.0))
+TEMPERATURE_RANGE_C = (-40.0, 85.0)
 
 
 @dataclass(frozen=True)
@@ -162,6 +169,8 @@ class WitmotionParser:
         self.cycle_types: frozenset[int] = frozenset()
         self.gap = 0  # bytes skipped since the last accepted frame
         self.run_clean = True  # no bytes skipped inside the current run
+        self.plausible = {ACC: Plausibility(ACC_LIMITS), GYRO: Plausibility(GYRO_LIMITS),
+                          MAG: Plausibility(Limits(32768 * self.mag_scale_t))}  # fmt: skip
 
     def feed(self, data: bytes, host_ns: int) -> list[ImuSample]:
         """Consume ``data`` received at ``host_ns``; return the samples whose runs it completed."""
@@ -208,11 +217,26 @@ class WitmotionParser:
             except ValueError:
                 stats.rejected_frames += 1
                 continue
+            if not self._plausible(decoded):
+                stats.rejected_frames += 1
+                stats.implausible += 1
+                continue
             stats.frames += 1
             out.extend(self._add(decoded, host_ns))
         self.gap += stats.skipped_bytes - skipped0
         del buf[:pos]
         return out
+
+    def _plausible(self, frame: WitFrame) -> bool:
+        """A frame that passed its SUM but holds what the module cannot send (a temperature out
+        of its operating range, a jump no sensor makes: see :data:`ACC_LIMITS`) is damage."""
+        check = self.plausible.get(frame.type_id)
+        if check is None:
+            return True
+        low, high = TEMPERATURE_RANGE_C
+        if frame.extra is not None and not low <= frame.extra <= high:
+            return False
+        return check.accept(_vec(frame))
 
     def _add(self, frame: WitFrame, host_ns: int) -> list[ImuSample]:
         """Add a decoded frame to the current run; return the samples of the runs it ended."""
