@@ -78,9 +78,10 @@ MIN_B1_BLOCKS = 4
 #: How far (in log-log slope) a segment may be from -1/2 and still count as white noise.
 SLOPE_TOLERANCE = 0.2
 #: Fewest equivalent degrees of freedom of a point that can be the minimum (bias instability):
-#: at 10 its sigma is known to about +-22 % (1 sd); the last octaves of a record, with 2-6,
-#: scatter by a factor of two and would make the minimum a matter of luck.
-MIN_EDF_MINIMUM = 10.0
+#: at 20 its sigma is known to about +-16 % (1 sd); the last octaves of a record, with 2-15,
+#: scatter so much that the lowest of them would make the minimum a matter of luck (on
+#: two-hour records with a flicker floor, 20 halved the scatter of B that 10 gave).
+MIN_EDF_MINIMUM = 20.0
 #: How flat (in log-log slope) two consecutive segments must be to count as a flicker floor.
 FLAT_SLOPE = 0.1
 #: ``sigma_min = 0.664 B`` for flicker noise: sqrt(2 ln 2 / pi) (IEEE 952 Annex C, C.1.3).
@@ -386,6 +387,33 @@ def _flat_floor(slopes: np.ndarray) -> bool:
     return bool(np.any(flat[:-1] & flat[1:]))
 
 
+def _floor_points(sigma: np.ndarray, edf: np.ndarray, k: int) -> tuple[int, int]:
+    """Indices ``[a, b]`` of the floor around the minimum ``k``: the run of points, each with at
+    least ``MIN_EDF_MINIMUM`` degrees of freedom, within two standard deviations (``ln sigma``
+    has ``1 / sqrt(2 edf)``) of the floor's level, the slope-0 line through the run itself;
+    grown from the minimum until it holds still. Anchored on the minimum alone, a noisy floor
+    would read low (its lowest point is low by chance); where the minimum is only a crossing,
+    its neighbours differ from it by more than their few percent and the run is the minimum."""
+    a = b = k
+    for _ in range(len(sigma)):
+        level = math.log(_fixed_slope(np.ones(b - a + 1), sigma[a : b + 1] ** 2,
+                                      edf[a : b + 1], 0.0, 1.0))  # fmt: skip
+
+        def agrees(j: int, level: float = level) -> bool:
+            sd = 1.0 / math.sqrt(2.0 * edf[j])
+            return bool(edf[j] >= MIN_EDF_MINIMUM and abs(math.log(sigma[j]) - level) <= 2 * sd)
+
+        a2, b2 = k, k
+        while a2 - 1 >= 0 and agrees(a2 - 1):
+            a2 -= 1
+        while b2 + 1 < len(sigma) and agrees(b2 + 1):
+            b2 += 1
+        if (a2, b2) == (a, b):
+            break
+        a, b = a2, b2
+    return a, b
+
+
 def _walk_beside_floor(tau: np.ndarray, rest: np.ndarray, edf: np.ndarray, sigma: np.ndarray,
                        k: int) -> Term | None:  # fmt: skip
     """The random walk ``K`` read from ``rest = F + K^2 tau / 3`` (``rest``: sigma^2 less the
@@ -445,12 +473,16 @@ def fit_terms(curve: AllanCurve, unit: str = "") -> AxisTerms:
     else:
         departed = k < len(sigma) - 1 and rises
     floor = _flat_floor(slopes)
+    # the floor: the well-measured points around the minimum whose interval reaches it; its
+    # level is their slope-0 line (the lowest point alone would be biased low on a noisy floor)
+    a, b = _floor_points(sigma, edf, k)
+    level = _fixed_slope(tau[a : b + 1], sigma[a : b + 1] ** 2, edf[a : b + 1], 0.0, 1.0)
     # the minimum is established when the curve rises significantly after it, or is flat on
-    # both sides of it (over two octaves somewhere, or on the segments around it)
+    # both sides of it (two octaves of flat segments or of floor points, or the segments at it)
     flat_here = 0 < k < len(sigma) - 1 and slopes[k - 1] > -0.25 and slopes[k] > -0.25
-    established = rises or floor or flat_here
-    bound = float(sigma[k] / FLICKER_FACTOR)
-    at_most = (f"bias instability not known, at most {bound:.3g} {unit} (sigma {sigma[k]:.3g} "
+    established = rises or floor or flat_here or b - a >= 2
+    bound = float(level / FLICKER_FACTOR)
+    at_most = (f"bias instability not known, at most {bound:.3g} {unit} (sigma {level:.3g} "
                f"/ 0.664 at {tau[k]:.3g} s); a longer record would show the floor")  # fmt: skip
     if not departed:
         bias = Term(bound=bound, tau=float(tau[k]),
@@ -464,7 +496,7 @@ def fit_terms(curve: AllanCurve, unit: str = "") -> AxisTerms:
         note = "" if floor or not math.isfinite(n_white) else (
             "no flat floor seen over two octaves (slopes within 0.1 of 0): where the minimum is "
             "only white noise meeting a random walk, B read there overstates any flicker floor")  # fmt: skip
-        bias = Term(bound, float(tau[k]), float(tau[k]), float(tau[k]), 1, note=note)
+        bias = Term(bound, float(tau[k]), float(tau[a]), float(tau[b]), b - a + 1, note=note)
 
     # rate random walk: slope +1/2, with the white-noise line taken out (and a flicker floor,
     # where there is one, fitted beside it)

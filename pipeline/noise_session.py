@@ -107,7 +107,8 @@ def characterise_session(session: Session, where: str = "", *, start_s: float | 
     """The noise characterisation of ``session`` (``where`` names it in messages and in the
     model's ``source``): over ``[start_s, end_s]`` (s since its first IMU sample) when either
     is given, else over every static interval pooled (``all_intervals``), else over the longest
-    static interval (the whole session when it is static throughout).
+    static interval (the whole session when it is static throughout: the interval reaches
+    within one detector window of both ends).
 
     Raises:
         PipelineError: too few samples, no static interval, or a span outside the session.
@@ -136,7 +137,14 @@ def characterise_session(session: Session, where: str = "", *, start_s: float | 
             spans, kind = found, ALL_INTERVALS
         else:
             spans = found[[int(np.argmax(lengths))]]
-            kind = WHOLE if spans[0, 1] - spans[0, 0] == n else LONGEST
+            # static throughout: the interval reaches within one detector window of both ends
+            # (the moving variance is padded there, and an outlying first or last sample can
+            # keep its half window out)
+            window = params.window_s * sample_rate(imu.stamp_ns)
+            if spans[0, 0] <= window and spans[0, 1] >= n - window:
+                spans, kind = np.array([[0, n]]), WHOLE
+            else:
+                kind = LONGEST
     return _run(session, where, spans, kind, confidence)
 
 
