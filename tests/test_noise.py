@@ -242,8 +242,9 @@ def test_model_json_round_trip_in_kalibr_keys(tmp_path) -> None:
     path = tmp_path / "noise.json"
     path.write_text(model.to_json())
     data = json.loads(path.read_text())
-    for key in ("accelerometer_noise_density", "accelerometer_random_walk",
-                "gyroscope_noise_density", "gyroscope_random_walk"):  # Kalibr's imu.yaml keys
+    kalibr = ("accelerometer_noise_density", "accelerometer_random_walk",
+              "gyroscope_noise_density", "gyroscope_random_walk")  # fmt: skip
+    for key in kalibr:  # Kalibr's imu.yaml keys
         assert key in data
     assert data["accelerometer_random_walk"] is None  # unknown: null, not NaN
     loaded = NoiseModel.load(path)

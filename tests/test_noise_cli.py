@@ -239,7 +239,7 @@ def test_vehsense_longest_stop() -> None:
     session = import_csv(REPO / "mappings" / "vehsense_phone_obd_2018-08-04.toml", VEHSENSE)
     run = ns.characterise_session(session, "vehsense")
     assert run.record["kind"] == ns.LONGEST
-    assert 315.0 <= run.record["start_s"] and run.record["end_s"] <= 378.5
+    assert run.record["start_s"] >= 315.0 and run.record["end_s"] <= 378.5
     assert run.record["duration_s"] > 30.0
     given = ns.characterise_session(session, "vehsense", start_s=315.8, end_s=378.1)
     assert given.record["kind"] == ns.GIVEN and given.record["duration_s"] == pytest.approx(
