@@ -263,6 +263,9 @@ def main(argv: list[str] | None = None) -> None:
 
     results += bench_pipeline(data, sizes, work)
     results += bench_recorder(data, sizes, work)
+    from benchmarks.noise import bench_noise
+
+    results += bench_noise(data, sizes, work)
     print_table(results)
     if args.quick:
         print(

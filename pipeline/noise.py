@@ -178,10 +178,14 @@ def acf_noise_id(y: np.ndarray, m: int, dmax: int = 1) -> int:
     Raises:
         ValueError: fewer than ``MIN_ACF_BLOCKS`` averages.
     """
-    x = _block_means(np.asarray(y, dtype=np.float64), int(m))
-    if len(x) < MIN_ACF_BLOCKS:
-        raise ValueError(f"{len(x)} averages of {m} samples: too few for the lag-1 noise id")
-    x = _detrend(x)
+    return _acf_alpha(_block_means(np.asarray(y, dtype=np.float64), int(m)), dmax)
+
+
+def _acf_alpha(means: np.ndarray, dmax: int = 1) -> int:
+    """:func:`acf_noise_id` of the averages themselves."""
+    if len(means) < MIN_ACF_BLOCKS:
+        raise ValueError(f"{len(means)} averages: too few for the lag-1 noise id")
+    x = _detrend(means)
     d = 0
     while True:
         r1 = _lag1(x)
@@ -197,9 +201,13 @@ def b1_noise_id(y: np.ndarray, m: int) -> int:
     the ``m``-sample averages ``ybar`` (k of them): ``B1 = s^2(ybar) / sigma_A^2(ybar)`` against
     its expectation ``B1(k, mu)`` (``allantools.ci.b1_theory``) for ``mu = -1, 0, 1`` (``alpha =
     -mu - 1``), split at the geometric means (``allantools.ci.b1_boundary``)."""
+    return _b1_alpha(_block_means(np.asarray(y, dtype=np.float64), int(m)))
+
+
+def _b1_alpha(x: np.ndarray) -> int:
+    """:func:`b1_noise_id` of the averages themselves."""
     from allantools import ci as allan_ci
 
-    x = _block_means(np.asarray(y, dtype=np.float64), int(m))
     k = len(x)
     avar = 0.5 * float(np.mean(np.diff(x) ** 2))
     if not avar > 0:
@@ -226,15 +234,24 @@ def _edf(alpha: int, m: int, n_phase: int) -> float:
 
 
 def _noise_types(y: np.ndarray, ms: np.ndarray) -> np.ndarray:
-    """The noise type at each factor of ``ms`` (lag-1 ACF, then B1, then the previous one)."""
+    """The noise type at each factor of ``ms`` (increasing powers of two, from
+    :func:`octave_factors`): lag-1 ACF, then B1, then the previous one. The ``2m``-sample means
+    are the pairwise means of the ``m``-sample ones (``N // 2m`` of them, as directly), so all of
+    them cost two passes over ``y`` rather than one per ``tau``."""
     out = np.zeros(len(ms), dtype=np.int64)
     previous = 0
+    means, level = np.asarray(y, dtype=np.float64), 1
     for i, m in enumerate(ms):
-        k = len(y) // int(m)
-        if k >= MIN_ACF_BLOCKS:
-            alpha = acf_noise_id(y, int(m))
-        elif k >= MIN_B1_BLOCKS:
-            alpha = b1_noise_id(y, int(m))
+        while level < m:
+            k = len(means) // 2
+            means = 0.5 * (means[0 : 2 * k : 2] + means[1 : 2 * k : 2])
+            level *= 2
+        if level != m:
+            raise ValueError(f"averaging factors must be powers of two, got {m}")
+        if len(means) >= MIN_ACF_BLOCKS:
+            alpha = _acf_alpha(means)
+        elif len(means) >= MIN_B1_BLOCKS:
+            alpha = _b1_alpha(means)
         else:
             alpha = min(previous, 0)
         alpha = int(np.clip(alpha, -2, 2))
