@@ -23,7 +23,15 @@ from imulog.pipeline.ins import InsResult, run_ins
 from imulog.pipeline.integrate import cumulative, integrate
 from imulog.pipeline.multiposition import MULTI_POSITION
 from imulog.pipeline.noise_model import NoiseModel
-from imulog.pipeline.params import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, INS, ZUPT, Params
+from imulog.pipeline.params import (
+    ALIGN_LEVEL,
+    ALIGN_MOUNT,
+    ALIGN_NONE,
+    INS,
+    PAPER,
+    ZUPT,
+    Params,
+)
 from imulog.pipeline.segments import segment_spans, segments_table
 from imulog.pipeline.static import (
     interval_mask,
@@ -197,7 +205,8 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     comp = compare(imu.stamp_ns, velocity, distance, speeds, odo)
     spans = step.spans if step.spans is not None else segment_spans(static)
     segs = segments_table(imu.stamp_ns, distance, spans, step.spans_std, speeds,
-                          odo.get(topics.ODOMETER))  # fmt: skip
+                          odo.get(topics.ODOMETER), integ[cols.ZERO_VELOCITY].to_numpy(
+                              zero_copy_only=False) if params.method != PAPER else static)  # fmt: skip
     fig = figures(comp, velocity, distance)
     if topics.ODOMETER not in odo or not np.isfinite(fig.odometer_delta):
         notes.append("fewer than two odometer readings: no distance error")

@@ -125,8 +125,9 @@ class InsResult:
     """The smoothed estimate. Per sample (n,): ``velocity`` forward m/s, ``velocity_std`` m/s,
     ``acceleration`` forward m/s^2 (gravity removed), ``distance`` m (cumulative trapezoid of
     ``velocity``), ``distance_std`` m, ``road_pitch`` rad, ``zero_velocity`` bool (inside an
-    accepted stop). Estimates: ``mount`` (3, 3), accelerometer and gyro biases (3,) with their
-    standard deviations (time means over the drive), the stops accepted and refused (sample
+    accepted stop). Estimates: ``mount`` (3, 3), accelerometer and gyro biases (3,) and the
+    gyro's scale factor about the car's vertical, with their standard deviations (time means
+    over the drive), the stops accepted and refused (sample
     index ranges ``[start, end)``), the ``segments`` between stops, and counts of updates."""
 
     velocity: np.ndarray
@@ -141,6 +142,8 @@ class InsResult:
     acc_bias_std: np.ndarray
     gyro_bias: np.ndarray
     gyro_bias_std: np.ndarray
+    gyro_scale_factor: float
+    gyro_scale_factor_std: float
     stops: list[tuple[int, int]]
     refused: list[tuple[int, int]]
     segments: list[Segment] = field(default_factory=list)
@@ -205,7 +208,8 @@ def run_ins(
     moving = ~static_epoch
     angle = nose_up_angle(inc.dtheta @ start.mount[1], inc.duration, moving)
     force = (inc.dv @ start.mount[0]) / inc.duration
-    body_gain = body_pitch_gain(angle, force, moving, inc.duration, params.road_window_s,
+    mid_angle = angle - 0.5 * np.where(moving, -inc.dtheta @ start.mount[1], 0.0)  # mid-epoch
+    body_gain = body_pitch_gain(mid_angle, force, moving, inc.duration, params.road_window_s,
                                 math.radians(BODY_PITCH_LIMIT_DEG))  # fmt: skip
     road_angle = angle - body_gain * (force - g * angle)  # what the body's pitch does not explain
     q_road = road_pitch_rate(road_angle, inc.duration, moving, levels.gyroscope,
@@ -320,6 +324,8 @@ def _per_sample(t: np.ndarray, f: np.ndarray, edges: np.ndarray, g: float, rec: 
         acc_bias_std=np.sqrt(sm.var[:, BA].mean(axis=0)),
         gyro_bias=bg.mean(axis=0),
         gyro_bias_std=np.sqrt(sm.var[:, BG].mean(axis=0)),
+        gyro_scale_factor=float(np.mean(rec.ks + err[:, GS])),
+        gyro_scale_factor_std=float(np.sqrt(np.mean(sm.var[:, GS]))),
         stops=stops,
         refused=refused,
         segments=segments,
@@ -537,28 +543,31 @@ def _false_stop(P: np.ndarray, v: np.ndarray, C: np.ndarray, M: np.ndarray, rec:
     return highest - speed < p.brake_share * max(abs(highest), abs(speed))
 
 
-def _non_holonomic(P: np.ndarray, dx: np.ndarray, axes: np.ndarray, v: np.ndarray,
-                   body: float, lateral_r: float, vertical_r: float) -> None:  # fmt: skip
-    """The non-holonomic constraint into ``P`` and ``dx``: the velocity ``v`` along the car's
-    left and up (``axes`` columns 1 and 2, navigation frame) is zero, except ``-u body`` upwards
-    when the body pitches by ``body`` (rad) against the road tangent at forward speed ``u``;
-    noise variances ``lateral_r`` and ``vertical_r`` (m/s)^2."""
+def non_holonomic_rows(axes: np.ndarray, v: np.ndarray,
+                       body: float) -> list[tuple[np.ndarray, float]]:  # fmt: skip
+    """The non-holonomic constraint as two scalar measurements ``(h, innovation)``: the velocity
+    ``v`` (navigation frame) along the car's left and up (``axes`` (3, 3), columns forward, left,
+    up in the navigation frame) is zero, except ``-u body`` upwards when the body pitches by
+    ``body`` (rad) against the road tangent at forward speed ``u``. ``h`` (17,): the derivative
+    of that velocity component by the error state."""
     vv = v @ axes  # the velocity in the vehicle frame
     vx_v = skew(v)
-    for axis, expected, r in ((1, 0.0, lateral_r), (2, -float(vv[0]) * body, vertical_r)):
+    rows = []
+    for axis, expected in ((1, 0.0), (2, -float(vv[0]) * body)):
         h = np.zeros(N_STATE)
         h[V], h[PHI] = axes[:, axis], axes[:, axis] @ vx_v
         if axis == 1:
-            h[13] = vv[0]  # -[vv x]: mount yaw turns forward speed into sideways
+            h[13] = vv[0]  # -[vv x] (0, pitch, yaw): the mount's yaw turns speed sideways
         else:
-            h[12] = -vv[0]  # mount pitch turns it into vertical
-        _scalar_update(P, dx, h, expected - float(vv[axis]), r)
+            h[12] = -vv[0]  # and its pitch turns it upwards
+        rows.append((h, expected - float(vv[axis])))
+    return rows
 
 
-def _road_pitch(P: np.ndarray, dx: np.ndarray, axes: np.ndarray, expected: float,
-                r: float) -> None:  # fmt: skip
-    """The car's pitch (elevation of its forward axis, ``axes`` column 0) equals ``expected``
-    (the road pitch state plus the body pitch, rad) within variance ``r`` (rad^2)."""
+def road_pitch_row(axes: np.ndarray, expected: float) -> tuple[np.ndarray, float]:
+    """The car's pitch (the elevation of its forward axis, ``axes`` column 0) less the road-pitch
+    state as a scalar measurement ``(h, innovation)``: the pitch is ``expected`` (the road-pitch
+    state plus the body pitch, rad)."""
     xn = axes[:, 0]
     pitch = math.asin(max(-1.0, min(1.0, float(xn[2]))))
     cp = max(math.cos(pitch), 1e-6)
@@ -566,7 +575,7 @@ def _road_pitch(P: np.ndarray, dx: np.ndarray, axes: np.ndarray, expected: float
     h[PHI] = (xn[1] / cp, -xn[0] / cp, 0.0)  # (xn x e_z) / cos(pitch)
     h[12], h[13] = float(axes[2, 2]) / cp, -float(axes[2, 1]) / cp
     h[RD] = -1.0
-    _scalar_update(P, dx, h, expected - pitch, r)
+    return h, expected - pitch
 
 
 def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessNoise,
@@ -630,10 +639,13 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
         if not rec.zupt[k]:
             yaw_rate = float(rate @ M[2]) / (1.0 + ks)
             lateral_r = nhc_r + (yaw_rate * p.nhc_lever_m) ** 2
-            _non_holonomic(P, dx, axes, v, body, scale * lateral_r,
-                           scale * (nhc_r + float(axes[:, 0] @ v) ** 2 * (body_r - body_r0)))  # fmt: skip
+            vertical_r = nhc_r + float(axes[:, 0] @ v) ** 2 * (body_r - body_r0)
+            for (h, innovation), r in zip(non_holonomic_rows(axes, v, body),
+                                          (lateral_r, vertical_r), strict=True):  # fmt: skip
+                _scalar_update(P, dx, h, innovation, r * scale)
         if p.road_state:
-            _road_pitch(P, dx, axes, road + body, body_r * scale)
+            h, innovation = road_pitch_row(axes, road + body)
+            _scalar_update(P, dx, h, innovation, body_r * scale)
         P = 0.5 * (P + P.T)
         v = v + dx[V]
         C = exp_so3(dx[PHI]) @ C

@@ -80,7 +80,7 @@ class InsParams:
     acc_bias_sigma0: float = 0.1
     acc_bias_sigma0_calibrated: float = 0.02
     gyro_bias_sigma0: float = 2e-3
-    gyro_scale_sigma0: float = 0.01
+    gyro_scale_sigma0: float = 0.005
     mount_sigma0_deg: float = 5.0
     tilt_sigma0_deg: float = 1.0
     road_state: bool = True

@@ -8,13 +8,15 @@ of the estimate's ``distance`` over the span; its standard deviation comes from 
 ``paper`` and ``zupt`` give none).
 
 For each speed reference (speedometer, OBD, GPS) the distance is the trapezoid of its readings
-over the span, with the reference linearly interpolated at the span's ends. Its uncertainty from
+over the span, with the reference linearly interpolated at the span's ends (or the nearest
+reading held there). Its uncertainty from
 the reading resolution ``r``: a rounded reading is off by up to ``r / 2`` (standard deviation
 ``r / sqrt(12)``), and while the speed holds, that error does not average out between readings,
 so the bound taken is ``duration * r / sqrt(12)`` (correlated rounding errors). A reference
-that does not cover the span (no reading within ``gap_s`` of each end) gives null. The odometer
-gives a delta where two readings bound the segment (within ``gap_s`` of its ends), with the
-resolution of the two readings.
+that does not cover the span (no reading within 3 s, or twice its own median interval between
+readings, of each end) gives null. The odometer
+gives a delta where two readings bound the segment (read in the rest before and the rest after
+it, or within ``gap_s`` of its ends), with the resolution of the two readings.
 """
 
 from __future__ import annotations
@@ -59,16 +61,26 @@ def reference_distance(
     return float(cumulative(np.interp(tt, t, v), tt)[-1])
 
 
-def _odometer_delta(t_s: np.ndarray, reading: np.ndarray, resolution: np.ndarray, ta: float,
-                    tb: float, gap_s: float) -> tuple[float, float]:  # fmt: skip
-    """The odometer's delta (m) between its readings nearest to ``ta`` and ``tb`` when both lie
-    within ``gap_s``, and the coarser resolution of the two; NaN otherwise."""
-    if len(t_s) < 2:
+def _odometer_delta(t_s: np.ndarray, reading: np.ndarray, resolution: np.ndarray,
+                    start: tuple[float, float], end: tuple[float, float]) -> tuple[float, float]:  # fmt: skip
+    """The odometer's delta (m) between a reading inside the ``start`` window (s, s) and one
+    inside the ``end`` window, the latest of the first and the earliest of the second, and the
+    coarser resolution of the two; NaN when a window holds none."""
+    first = np.flatnonzero((t_s >= start[0]) & (t_s <= start[1]))
+    last = np.flatnonzero((t_s >= end[0]) & (t_s <= end[1]))
+    if not len(first) or not len(last) or first[-1] >= last[0]:
         return math.nan, math.nan
-    i, j = int(np.argmin(np.abs(t_s - ta))), int(np.argmin(np.abs(t_s - tb)))
-    if i == j or abs(t_s[i] - ta) > gap_s or abs(t_s[j] - tb) > gap_s:
-        return math.nan, math.nan
+    i, j = first[-1], last[0]
     return float(reading[j] - reading[i]), float(max(resolution[i], resolution[j]))
+
+
+def _rest_bounds(rest_start: np.ndarray, rest_end: np.ndarray, index: int) -> tuple[int, int]:
+    """The first and last sample of the rest (runs ``[rest_start, rest_end)``) around sample
+    ``index``; ``index`` itself, twice, when it is not at rest."""
+    k = int(np.searchsorted(rest_end, index, side="right"))
+    if k < len(rest_start) and rest_start[k] <= index:
+        return int(rest_start[k]), int(rest_end[k]) - 1
+    return index, index
 
 
 def segments_table(
@@ -78,13 +90,15 @@ def segments_table(
     distance_std: list[float] | None,
     speed: dict[str, SpeedReadings],
     odometer: DistanceReadings | None,
+    stops: np.ndarray,
 ) -> pa.Table:
     """The ``segments`` table (one row per span).
 
     ``stamp_ns`` (n,) int64 ns and ``distance`` (n,) m of the estimate; ``spans`` sample index
     pairs (:func:`segment_spans`, or the method's own); ``distance_std`` the method's standard
     deviation of each span's distance (m; ``None``: not known); ``speed``: speed topic ->
-    readings; ``odometer``: the odometer's readings, or ``None``.
+    readings; ``odometer``: the odometer's readings, or ``None``; ``stops`` (n,) bool: the
+    samples at rest (an odometer read anywhere in the rest before or after a segment bounds it).
     """
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     t0 = int(stamp_ns[0]) if len(stamp_ns) else 0
@@ -110,8 +124,9 @@ def segments_table(
         if r is not None and len(r):
             tr = (r.stamp_ns - t0) / 1e9
             res = float(np.nanmax(r.resolution)) if np.isfinite(r.resolution).any() else 0.0
+            gap = max(REFERENCE_GAP_S, 2.0 * float(np.median(np.diff(tr))) if len(tr) > 1 else 0.0)
             for i in range(len(spans)):  # one per segment, not per sample
-                ref[i] = reference_distance(tr, r.speed, ta[i], tb[i], REFERENCE_GAP_S)
+                ref[i] = reference_distance(tr, r.speed, ta[i], tb[i], gap)
                 ref_std[i] = (tb[i] - ta[i]) * res / math.sqrt(12.0) if np.isfinite(ref[i]) \
                     else math.nan  # fmt: skip
         data[f"{prefix}_distance"] = ref
@@ -123,9 +138,13 @@ def segments_table(
     odo_res = np.full(len(spans), np.nan)
     if odometer is not None and len(odometer):
         to = (odometer.stamp_ns - t0) / 1e9
+        rests = runs(np.asarray(stops, dtype=bool))
+        gap = REFERENCE_GAP_S
         for i in range(len(spans)):
+            before, after = _rest_bounds(*rests, int(a[i]))[0], _rest_bounds(*rests, int(b[i]))[1]
             odo[i], odo_res[i] = _odometer_delta(to, odometer.distance, odometer.resolution,
-                                                 ta[i], tb[i], REFERENCE_GAP_S)  # fmt: skip
+                                                 (t[before] - gap, ta[i] + gap),
+                                                 (tb[i] - gap, t[after] + gap))  # fmt: skip
     data[cols.ODOMETER_DELTA] = odo
     data[cols.ODOMETER_RESOLUTION] = odo_res
     data[cols.ODOMETER_ERROR] = est - odo
