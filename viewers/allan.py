@@ -61,10 +61,24 @@ def _lighter(color: tuple[int, int, int]) -> tuple[int, int, int]:
     return tuple(int(c + (255 - c) * 0.45) for c in color)  # type: ignore[return-value]
 
 
-def allan_blueprint() -> rrb.Blueprint:
+def _tau_axis(tau_range: tuple[float, float] | None) -> rrb.TimeAxis:
+    """The horizontal axis over the whole tau range, half an octave of margin on each side,
+    not linked to the time cursor (rerun's default: a window around it)."""
+    if tau_range is None:
+        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                             end=rrb.TimeRangeBoundary.infinite())  # fmt: skip
+    else:
+        lo, hi = (int(v) for v in tau_index(np.array(tau_range)))
+        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seq=lo - 150),
+                             end=rrb.TimeRangeBoundary.absolute(seq=hi + 150))  # fmt: skip
+    return rrb.TimeAxis(link=rrb.components.LinkAxis.Independent, view_range=whole)
+
+
+def allan_blueprint(tau_range: tuple[float, float] | None = None) -> rrb.Blueprint:
     """Two plots, accelerometer above gyro, each axis in its colour (x red, y green, z blue as
     in the drive view): the deviation as a line, its confidence interval as thin lines, the
-    fitted terms as lighter lines; the figures beside them."""
+    fitted terms as lighter lines; the figures beside them. ``tau_range`` (s): what the
+    horizontal axis shows (default: everything)."""
     views = []
     for sensor, (_axes, unit, title) in SENSORS.items():
         overrides: dict[str, rrb.Visualizer] = {}
@@ -84,12 +98,13 @@ def allan_blueprint() -> rrb.Blueprint:
             origin=f"{ROOT}/{sensor}",
             name=f"{title}: log10 Allan deviation, log10(sigma / ({unit})) against "
                  f"1000 log10(tau / s)",
-            overrides=overrides, plot_legend=rrb.Corner2D.RightTop,
+            overrides=overrides, plot_legend=rrb.Corner2D.LeftBottom,
+            axis_x=_tau_axis(tau_range),
         ))  # fmt: skip
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*views), rrb.TextDocumentView(origin=TERMS_DOC,
                                                                   name="Noise terms"),
-                       column_shares=[3, 1]),
+                       column_shares=[5, 2]),
         rrb.TimePanel(timeline=TAU_TIMELINE, state="collapsed"),
         collapse_panels=False,
     )  # fmt: skip
@@ -178,7 +193,9 @@ def show(table: pa.Table, document: dict, target: Target, name: str = "allan") -
         NoDisplayError, ViewerError: the target cannot be reached (checked first).
     """
     check(target)
-    out = Output(target, APPLICATION_ID, name, allan_blueprint())
+    tau = table[nz.TAU].to_numpy(zero_copy_only=False)
+    tau_range = (float(tau.min()), float(tau.max())) if len(tau) else None
+    out = Output(target, APPLICATION_ID, name, allan_blueprint(tau_range))
     try:
         log_allan(out.rec, table, document)
     except BaseException:
