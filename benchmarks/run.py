@@ -266,6 +266,9 @@ def main(argv: list[str] | None = None) -> None:
     from benchmarks.noise import bench_noise
 
     results += bench_noise(data, sizes, work)
+    from benchmarks.ins import bench_ins
+
+    results += bench_ins(data, sizes, work)
     print_table(results)
     if args.quick:
         print(
