@@ -81,7 +81,8 @@ def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
         max_speed = row.get(cols.MAX_SPEED)
         rows.append((
             row.get(cols.DRIVE_ID), cal, row.get(cols.METHOD),
-            _num(row.get(cols.DISTANCE), ".1f"), odo_text,
+            _num(row.get(cols.DISTANCE), ".1f") + (f" ±{row[cols.DISTANCE_STD]:.1f}" if _known(
+                row.get(cols.DISTANCE_STD)) else ""), odo_text,
             _num(row.get(cols.DISTANCE_ERROR), "+.1f"),
             _num(row.get(cols.DISTANCE_ERROR_PERCENT), "+.2f"), _num(rmse, ".2f"),
             _num(max_speed * 3.6 if _known(max_speed) else None, ".1f"),
@@ -124,14 +125,18 @@ def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
     default=ZUPT,
     show_default=True,
     help="paper: plain integration (the paper's eq. 6); zupt: zero velocity at stops, "
-    "drift between stops removed.",
+    "drift between stops removed (a level road and a sensor along the car); ins: strapdown "
+    "smoother with zero-velocity, non-holonomic and road-pitch updates, mount and biases "
+    "estimated (real roads, a phone in a holder; --align does not apply), a standard deviation "
+    "with every estimate.",
 )
 @click.option(
     "--align",
     type=click.Choice(ALIGN_CHOICES),
     default=ALIGN_LEVEL,
     show_default=True,
-    help="Mounting alignment. level: level the sensor with the gravity seen in the first stop "
+    help="Mounting alignment for paper and zupt. level: level the sensor with the gravity seen "
+    "in the first stop "
     "(a sensor fixed along the car, as in the paper); mount: also find the forward direction "
     "from the driving accelerations (vs a speed reference when there is one), for a sensor "
     "turned in the car, e.g. a phone; none: use the sensor axes as they are.",
