@@ -180,10 +180,13 @@ def _run(session: Session, where: str, spans: np.ndarray, kind: str,
         "end_s": float(t[spans[-1, 1] - 1]), "duration_s": samples / rate,
         "records": len(spans), "samples": samples, "rate_hz": rate,
     }  # fmt: skip
-    run = NoiseRun(nz.characterise(imu.specific_force, imu.angular_rate, rate,
-                                   [(int(a), int(b)) for a, b in spans], "",
-                                   confidence), record, notes)  # fmt: skip
-    run.result.model = dataclasses.replace(run.model, source=run.describe())
+    try:
+        result = nz.characterise(imu.specific_force, imu.angular_rate, rate,
+                                 [(int(a), int(b)) for a, b in spans], "", confidence)  # fmt: skip
+    except ValueError as err:  # e.g. a NaN sample: said with the session's name
+        raise PipelineError(where, str(err)) from err
+    run = NoiseRun(result, record, notes)
+    run.result.model = dataclasses.replace(run.model, source=f"{where} ({kind})")
     run.notes = notes + run.result.notes + _term_notes(run.result)
     return run
 

@@ -179,7 +179,7 @@ def test_process_gives_each_drive_its_calibration_noise_model(tmp_path, monkeypa
     assert not report.failed
     assert (out / "cal" / "allan.parquet").is_file() and (out / "cal" / "noise.json").is_file()
     model = seen[-1]
-    assert model is not None and "cal.mcap: calibration holds" in model.source
+    assert model is not None and model.source.endswith("cal.mcap (calibration holds)")
     # six 30 s holds pooled: the simulator's default white noise within 5 %
     assert model.accelerometer_noise_density == pytest.approx(0.02 / math.sqrt(60), rel=0.05)
     assert model.gyroscope_noise_density == pytest.approx(0.003 / math.sqrt(60), rel=0.05)
@@ -248,3 +248,14 @@ def test_vehsense_longest_stop() -> None:
         assert all(math.isnan(r.result.terms[a].random_walk.value) for a in nz.AXES)
         assert all(math.isfinite(r.result.terms[a].white.value) for a in nz.AXES)
         assert any("rate random walk not seen" in n for n in r.notes)
+
+
+def test_a_non_finite_sample_is_one_line_naming_the_file(tmp_path) -> None:
+    sim = simulate_static(StaticOptions(static_s=60.0, seed=1))
+    sim.session.imu.angular_rate[100, 1] = np.nan
+    path = tmp_path / "nan.mcap"
+    write_session(path, sim.session)
+    result = _run("noise", str(path), "--start", "0", "--out-dir", str(tmp_path / "out"))
+    assert result.exit_code == 2, result.output
+    assert result.output.strip().startswith(f"imulog: error: {path}:")
+    assert "not finite" in result.output and len(result.output.strip().splitlines()) == 1
