@@ -18,13 +18,29 @@ from imulog.pipeline.multiposition import (
 G = 9.80
 BIAS = np.array([0.3, -0.2, 0.5])
 SCALE = np.array([1.02, 0.97, 1.01])
-ALPHA = np.array([0.01, -0.02, 0.015])
+ALPHA = np.array([0.01, -0.02, 0.015])  # (a_yz, a_zy, a_zx) rad
+#: T of Tedaldi et al. eq. 8, [[1, -a_yz, a_zy], [0, 1, -a_zx], [0, 0, 1]], written out by hand
+#: from ALPHA (not built by the code under test).
+T_TRUE = np.array([[1.0, -0.01, -0.02], [0.0, 1.0, -0.015], [0.0, 0.0, 1.0]])
 
 
 def raw_of(true: np.ndarray) -> np.ndarray:
-    """The raw reading (n, 3) of a true specific force (n, 3): f = (T K)^-1 a + b."""
-    TK = misalignment_matrix(ALPHA) * SCALE
+    """The raw reading (n, 3) of a true specific force (n, 3): a = T K (f - b), so
+    f = (T K)^-1 a + b, with K = diag(SCALE) multiplying T's columns."""
+    TK = T_TRUE @ np.diag(SCALE)
     return true @ np.linalg.inv(TK).T + BIAS
+
+
+def test_misalignment_matrix_is_eq_8() -> None:
+    np.testing.assert_array_equal(misalignment_matrix(ALPHA), T_TRUE)
+
+
+def test_model_of_a_hand_computed_reading() -> None:
+    """``apply_model`` on one reading worked out by hand: f - b = (1, 2, 3) + b; K (f - b) =
+    (1.02, 1.94, 3.03); T times that: x = 1.02 - 0.01 * 1.94 + (-0.02) * 3.03 = 0.94,
+    y = 1.94 - 0.015 * 3.03 = 1.89455, z = 3.03."""
+    got = apply_model(np.array([[1.3, 1.8, 3.5]]), BIAS, SCALE, ALPHA)
+    np.testing.assert_allclose(got, [[0.94, 1.89455, 3.03]], rtol=0, atol=1e-12)
 
 
 def test_fit_recovers_parameters() -> None:

@@ -18,7 +18,16 @@ from imulog.pipeline.estimate import (
     six_position,
 )
 from imulog.pipeline.integrate import integrate
-from imulog.pipeline.static import detect_static, interval_mask, phase_mask, runs
+from imulog.pipeline.params import StaticParams
+from imulog.pipeline.static import (
+    detect_static,
+    interval_mask,
+    long_runs,
+    phase_mask,
+    reference_rest_mask,
+    runs,
+    static_mask,
+)
 from imulog.schemas import topics
 from imulog.schemas.earth import DEFAULT_LATITUDE_DEG
 from imulog.schemas.session import DistanceReadings, Events, SpeedReadings
@@ -71,12 +80,98 @@ def test_static_detector_finds_rest_from_its_own_noise():
     assert iv10[cols.START_INDEX].to_pylist() == iv[cols.START_INDEX].to_pylist()
 
 
-def test_static_detector_drops_short_rest_and_honours_allowed():
+def _square_wave(n: int, amplitude: np.ndarray) -> np.ndarray:
+    """(n, 3): +a, -a, +a, ... on x, its amplitude per sample ``amplitude`` (n,). Over any even
+    number of samples of one amplitude its mean is 0 and its variance exactly a^2: the moving
+    variance of the static detector is known in closed form."""
+    return np.outer(np.where(np.arange(n) % 2 == 0, 1.0, -1.0) * amplitude, [1.0, 0.0, 0.0])
+
+
+def _segments(parts: list[tuple[float, float]]) -> tuple[np.ndarray, ...]:
+    """Stamps, specific force and angular rate of consecutive segments ``(seconds, amplitude)``
+    of :func:`_square_wave` (accelerometer amplitude in m/s^2, the gyro's a tenth of it in
+    rad/s), on top of gravity; and the sample index where each segment starts."""
+    lengths = [int(round(s * RATE)) for s, _ in parts]
+    amplitude = np.concatenate([np.full(k, a) for k, (_, a) in zip(lengths, parts, strict=True)])
+    n = len(amplitude)
+    f = _square_wave(n, amplitude) + [0.0, 0.0, G]
+    w = _square_wave(n, amplitude / 10)
+    return stamps(n), f, w, np.cumsum([0, *lengths])
+
+
+WINDOW = int(StaticParams().window_s * RATE)  # 120 samples: a sample is at rest when the whole
+# centred window around it is; a rest of k samples gives a static run of k - WINDOW + 1 samples
+
+
+def test_static_detector_drops_a_short_rest_and_keeps_a_longer_one():
+    """Rests of 4 s and 7 s between movements: their static runs are 4 - 2 and 7 - 2 s long (the
+    2 s window), so the first is shorter than min_duration_s (3 s) and dropped, the second kept."""
+    assert StaticParams().min_duration_s == 3.0 and StaticParams().window_s == 2.0
+    t, f, w, edge = _segments([(20, 0.01), (10, 1.0), (4, 0.01), (10, 1.0), (7, 0.01),
+                               (10, 1.0), (20, 0.01)])  # fmt: skip
+    iv = detect_static(t, f, w)
+    start, end = iv[cols.START_INDEX].to_numpy(), iv[cols.END_INDEX].to_numpy()
+    half = WINDOW // 2
+    # the first and last rests reach the ends (the window is padded with the end values there)
+    assert start.tolist() == [0, edge[4] + half, edge[6] + half]
+    assert end.tolist() == [edge[1] - half + 1, edge[5] - half + 1, len(t)]
+    assert iv[cols.DURATION_S].to_numpy()[1] == pytest.approx(5.0, abs=1.5 / RATE)
+    # with a shorter minimum the 4 s rest's 2 s run is kept too
+    iv2 = detect_static(t, f, w, StaticParams(min_duration_s=1.5))
+    assert iv2[cols.START_INDEX].to_numpy().tolist() == [0, edge[2] + half, edge[4] + half,
+                                                         edge[6] + half]  # fmt: skip
+
+
+def test_long_runs_keeps_runs_of_at_least_min_duration():
+    mask = np.zeros(1000, dtype=bool)
+    mask[10 : 10 + 175] = True  # 175 samples: 174 intervals of 1/60 s = 2.9 s
+    mask[300 : 300 + 181] = True  # 3.0 s exactly
+    mask[600 : 600 + 187] = True  # 3.1 s
+    start, end = long_runs(stamps(1000), mask, 3.0)
+    assert start.tolist() == [300, 600] and end.tolist() == [481, 787]
+    assert long_runs(stamps(1000), mask, 0.0)[0].tolist() == [10, 300, 600]
+
+
+def test_static_threshold_is_factor_times_the_noise_floor():
+    """The threshold is ``factor`` (2) times the session's 5 % quantile of the moving variance,
+    which here is the rest's a^2 exactly (rests fill more than 5 % of the time). A movement whose
+    variance is 3 a^2 (1.5 times the threshold) is not rest; one of 1.5 a^2 (below it) is."""
+    a = 0.01
+    t, f, w, edge = _segments([(20, a), (20, a * np.sqrt(3)), (20, a), (20, a * np.sqrt(1.5)),
+                               (20, a)])  # fmt: skip
+    mask = static_mask(f, w, RATE)
+    half = WINDOW // 2
+    inner = lambda k: slice(edge[k] + half, edge[k + 1] - half)  # noqa: E731
+    assert not mask[inner(1)].any()
+    assert mask[inner(3)].all()
+    assert mask[inner(0)].all() and mask[inner(2)].all() and mask[inner(4)].all()
+    # a factor of 1.4 rules out the 1.5 a^2 movement as well, one of 3.5 lets the 3 a^2 one in
+    assert not static_mask(f, w, RATE, StaticParams(factor=1.4))[inner(3)].any()
+    assert static_mask(f, w, RATE, StaticParams(factor=3.5))[inner(1)].all()
+
+
+def test_static_detector_honours_allowed():
     t, f, w = _rest_move_rest(np.random.default_rng(2))
     allowed = np.ones(len(t), dtype=bool)
     allowed[int(45 * RATE) :] = False
     iv = detect_static(t, f, w, allowed=allowed)
-    assert iv[cols.END_INDEX].to_numpy()[-1] <= 45 * RATE
+    assert iv.num_rows == 2
+    assert iv[cols.END_INDEX].to_numpy()[-1] == int(45 * RATE)
+
+
+def test_reference_rest_mask_uses_the_coarser_of_threshold_and_resolution():
+    """A speedometer read in 5 km/h steps (1.39 m/s): a reading of one step cannot tell a car
+    creeping from one at rest, so it does not rule rest out; two steps do. A GPS speed of 0.1
+    m/s resolution rules rest out above max_rest_speed (0.5 m/s)."""
+    t = stamps(int(60 * RATE))
+    marks = t[[0, 1200, 2400]]  # readings 20 s apart; each speaks for 3 s around it
+    step = 5 / 3.6
+    coarse = reference_rest_mask(t, marks, [0.0, step, 2 * step], step)
+    near = lambda k: np.abs(t - marks[k]) <= 3e9  # noqa: E731
+    assert coarse[near(0)].all() and coarse[near(1)].all() and not coarse[near(2)].any()
+    assert coarse[~(near(0) | near(1) | near(2))].all()  # nothing known: rest allowed
+    fine = reference_rest_mask(t, marks, [0.0, 0.6, 0.4], 0.1)
+    assert fine[near(0)].all() and not fine[near(1)].any() and fine[near(2)].all()
 
 
 def test_phase_mask():
@@ -223,23 +318,74 @@ def test_integrate_paper_constant_acceleration_is_exact():
     assert out[cols.DISTANCE].to_numpy() == pytest.approx(0.25 * ts**2, abs=1e-9)
 
 
-def test_zupt_removes_a_constant_bias_exactly():
-    # rest 10 s, accelerate 1 m/s^2 for 10 s, decelerate for 10 s, rest 10 s; bias 0.05 m/s^2
+def _rest_drive_rest() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """Rest 10 s, +1 m/s^2 for 10 s, -1 m/s^2 for 10 s, rest 10 s at 60 Hz: stamps, acceleration,
+    static mask, the true velocity at each sample and the distance's error bound (m).
+
+    The trapezoid rule sees each step of the sampled acceleration as a ramp over one sample
+    interval, whose integral equals that of the step moved half an interval earlier: at every
+    sample the exact integral is the velocity of the steps at 10 - dt/2, 20 - dt/2, 30 - dt/2 s
+    (closed form below, 0 -> 10 m/s -> 0). The distance of that velocity is 100 m; the trapezoid
+    of the velocity samples is off from it only at the three kinks, by slope change * dt^2 / 8
+    each, at most (1 + 2 + 1) dt^2 / 8 = 1.4e-4 m in all.
+    """
     t = stamps(int(40 * RATE) + 1)
     ts = (t - t[0]) / 1e9
     a = np.where((ts >= 10) & (ts < 20), 1.0, 0.0) - np.where((ts >= 20) & (ts < 30), 1.0, 0.0)
     static = (ts < 10) | (ts >= 30)
-    truth = integrate(t, a, static, "paper")
-    biased = a + 0.05
-    zupt = integrate(t, biased, static, "zupt")
-    paper = integrate(t, biased, static, "paper")
-    true_distance = truth[cols.DISTANCE].to_numpy()[-1]
-    assert true_distance == pytest.approx(100.0, abs=0.1)
-    assert zupt[cols.DISTANCE].to_numpy()[-1] == pytest.approx(true_distance, abs=1e-6)
-    assert abs(paper[cols.DISTANCE].to_numpy()[-1] - true_distance) > 30  # 0.05 * 40^2 / 2
-    assert not zupt[cols.VELOCITY].to_numpy()[static].any()
+    u = ts + 0.5 / RATE
+    v_true = np.clip(u - 10, 0, 10) - np.clip(u - 20, 0, 10)
+    return t, a, static, v_true, 4 / 8 / RATE**2
+
+
+def test_zupt_removes_a_constant_bias_exactly():
+    t, a, static, v_true, kinks = _rest_drive_rest()
+    bias = 0.05  # m/s^2: a constant bias makes the raw velocity drift by bias * t
+    zupt = integrate(t, a + bias, static, "zupt")
+    paper = integrate(t, a + bias, static, "paper")
+    clean = integrate(t, a, static, "paper")
+    np.testing.assert_allclose(clean[cols.VELOCITY].to_numpy(), v_true, rtol=0, atol=1e-9)
+    # the drift is linear between the two rests, so ZUPT removes it exactly: v is the truth
+    np.testing.assert_allclose(zupt[cols.VELOCITY].to_numpy(), v_true, rtol=0, atol=1e-9)
+    assert zupt[cols.DISTANCE].to_numpy()[-1] == pytest.approx(100.0, abs=kinks)
+    # zero velocity exactly on the static samples, and only there
+    zero = zupt[cols.ZERO_VELOCITY].to_numpy(zero_copy_only=False)
+    np.testing.assert_array_equal(zero, static)
+    assert (zupt[cols.VELOCITY].to_numpy()[static] == 0).all()
+    # the paper's plain integral keeps the drift: bias * T^2 / 2 = 40 m more over the 40 s
+    # (the trapezoid integrates the bias's linear velocity exactly)
+    assert paper[cols.DISTANCE].to_numpy()[-1] == pytest.approx(100.0 + bias * 40**2 / 2, abs=kinks)
+    assert not paper[cols.ZERO_VELOCITY].to_numpy(zero_copy_only=False).any()
     with pytest.raises(ValueError):
         integrate(t, a, static, "magic")
+
+
+def test_zupt_from_a_known_initial_velocity():
+    """Recording starts at 5 m/s, constant, then brakes at -1 m/s^2 to rest; bias 0.02 m/s^2.
+    With the known start the drift before the first rest is spread from the first sample (c = 0
+    there), so the bias is removed exactly. The sampled brake acts from 10 - dt/2 s (see
+    :func:`_rest_drive_rest`), so the distance is 5 (10 - dt/2) + 5^2 / 2 = 62.458 m, less the
+    trapezoid's error at the two kinks (at most 2 dt^2 / 8)."""
+    t = stamps(int(30 * RATE) + 1)
+    ts = (t - t[0]) / 1e9
+    a = np.where((ts >= 10) & (ts < 15), -1.0, 0.0)
+    static = ts >= 15
+    u = ts + 0.5 / RATE
+    v_true = 5.0 - np.clip(u - 10, 0, 5)
+    out = integrate(t, a + 0.02, static, "zupt", initial_velocity=5.0)
+    np.testing.assert_allclose(out[cols.VELOCITY].to_numpy(), v_true, rtol=0, atol=1e-9)
+    assert out[cols.DISTANCE].to_numpy()[-1] == pytest.approx(
+        5 * (10 - 0.5 / RATE) + 12.5, abs=2 / 8 / RATE**2
+    )
+
+
+def test_per_axis_calibration_by_hand():
+    """f = (f_raw - b) / (1 + SF): raw x 10.098 with b 0.2, SF 0.01 is (10.098 - 0.2) / 1.01 =
+    9.8; raw y -9.6 with b 0.1, SF -0.02 is -9.7 / 0.98 = -9.897959..., raw z 0.3 with b 0.3 is 0."""
+    cal = Calibration(np.array([0.2, 0.1, 0.3]), np.array([0.01, -0.02, 0.005]))
+    got, kind = apply_calibration(np.array([[10.098, -9.6, 0.3]]), cal)
+    assert kind == "per-axis"
+    np.testing.assert_allclose(got, [[9.8, -9.7 / 0.98, 0.0]], rtol=0, atol=1e-12)
 
 
 def test_compare_interpolates_and_reports_the_odometer_span():
@@ -249,13 +395,17 @@ def test_compare_interpolates_and_reports_the_odometer_span():
     v = np.full(n, 10.0)
     s = 10.0 * ts
     speed = {topics.SPEEDOMETER: SpeedReadings(t[[30, 300]] + 5_000_000, [11.0, 9.0], 0.28, "op")}
-    odo = {topics.ODOMETER: DistanceReadings([t[60], t[600], t[600] + 10**10],
-                                             [1000.0, 1100.0, 1200.0], 100.0, "op")}  # fmt: skip
+    # the first odometer reading is 5 s before the first IMU frame: the span starts at the second
+    odo = {topics.ODOMETER: DistanceReadings([t[0] - 5 * 10**9, t[60], t[600], t[600] + 10**10],
+                                             [900.0, 1000.0, 1100.0, 1200.0], 100.0, "op")}  # fmt: skip
     table = compare(t, v, s, speed, odo)
-    assert table.num_rows == 5
+    assert table.num_rows == 6
     assert table[cols.ERROR].to_pylist()[:2] == pytest.approx([-1.0, 1.0])
     est = table[cols.ESTIMATE].to_pylist()
-    assert est[2:4] == pytest.approx([0.0, 90.0]) and est[4] is None  # outside the IMU span
+    assert est[2] is None and est[5] is None  # outside the IMU span
+    assert est[3:5] == pytest.approx([0.0, 90.0])
+    assert table[cols.REFERENCE].to_pylist()[2:] == pytest.approx([-100.0, 0.0, 100.0, 200.0])
+    assert table[cols.RESOLUTION].to_pylist() == pytest.approx([0.28, 0.28, 100, 100, 100, 100])
     fig = figures(table, v, s)
     assert fig.rmse[topics.SPEEDOMETER] == pytest.approx(1.0)
     assert fig.odometer_delta == pytest.approx(100.0) and fig.odometer_resolution == 100.0
