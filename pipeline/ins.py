@@ -394,11 +394,27 @@ class FilterRecord:
 @dataclass(frozen=True)
 class ProcessNoise:
     """White-noise variances of the filter: accelerometer (m/s^2)^2/Hz, gyro (rad/s)^2/Hz, and
-    the random-walk rates of the biases and the mount (per second) as an (16,) diagonal."""
+    the random-walk rates of the biases, the mount and the gyro scale factor (per second) as a
+    (17,) diagonal."""
 
     acc: float
     gyro: float
     walks: np.ndarray
+    _white: dict[float, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
+
+    def white(self, T: float) -> np.ndarray:
+        """A new (17, 17) process noise of one epoch of ``T`` s without the terms that depend
+        on the epoch's motion: the random walks, the white noise into velocity, attitude and
+        distance (built once per ``T``: the epochs of a drive mostly share one)."""
+        base = self._white.get(T)
+        if base is None:
+            base = np.diag(self.walks * T)
+            base[V, V] += self.acc * T * _I3
+            base[PHI, PHI] += self.gyro * T * _I3
+            base[S, S] = self.acc * T**3 / 3.0
+            if len(self._white) < 64:
+                self._white[T] = base
+        return base.copy()
 
 
 def predict(C: np.ndarray, v: np.ndarray, ba: np.ndarray, dbg: np.ndarray, scale: float,
@@ -442,15 +458,13 @@ def propagation_one(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarr
     Phi[PHI, GS] = pb @ per_yaw
     h0, h1 = _speed_row(C0, v0, M), _speed_row(C1, v1, M)
     Phi[S] += (0.5 * T) * (h0 + h1 @ Phi)
-    Q = np.diag(noise.walks * T)
-    qa, qg = noise.acc * T, noise.gyro * T
-    Q[V, V] += qa * _I3 + (qg / 3.0) * (Sdv @ Sdv.T)
+    Q = noise.white(T)
+    qg = noise.gyro * T
+    Q[V, V] += (qg / 3.0) * (Sdv @ Sdv.T)
     Q[V, PHI] = Sdv * (-0.5 * qg)
     Q[PHI, V] = Sdv * (0.5 * qg)
-    Q[PHI, PHI] += qg * _I3
     Q[RD, RD] = q_road * T
-    Q[S, S] = qa * T * T / 3.0
-    Q[V, S] = Q[S, V] = (0.5 * qa * T) * (Cm @ M[0])
+    Q[V, S] = Q[S, V] = (0.5 * noise.acc * T * T) * (Cm @ M[0])
     return Phi, Q
 
 
@@ -521,7 +535,7 @@ def _scalar_update(P: np.ndarray, dx: np.ndarray, h: np.ndarray, z: float, r: fl
     ph = P @ h
     gain = ph / (h @ ph + r)
     dx += gain * (z - h @ dx)
-    P -= np.outer(gain, ph)
+    P -= gain[:, None] * ph
 
 
 def _false_stop(P: np.ndarray, v: np.ndarray, C: np.ndarray, M: np.ndarray, rec: FilterRecord,
