@@ -62,7 +62,7 @@ from imulog.pipeline.integrate import cumulative, zero_velocity_drift
 from imulog.pipeline.noise_model import NoiseModel
 from imulog.pipeline.params import InsParams
 from imulog.pipeline.rts import Smoothed, smooth
-from imulog.pipeline.static import runs, sample_rate
+from imulog.pipeline.static import moving_mean, runs, sample_rate
 from imulog.pipeline.strapdown import (
     Increments,
     cross,
@@ -215,7 +215,10 @@ def run_ins(
     q_road = road_pitch_rate(road_angle, inc.duration, moving, levels.gyroscope,
                              params.road_window_s, params.road_threshold,
                              params.road_rate_floor)  # fmt: skip
-    rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road, body_gain)
+    window = max(int(np.median(np.diff(edges))), 1)
+    boundary_force = moving_mean(f @ start.mount[0], window)[edges[1:]]  # along the car, (K,)
+    rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road, body_gain,
+                  boundary_force)
 
     def transitions(lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
         e = slice(lo, hi)
@@ -593,8 +596,8 @@ def road_pitch_row(axes: np.ndarray, expected: float) -> tuple[np.ndarray, float
 
 
 def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessNoise,
-            start: InsStart, p: InsParams, q_road: np.ndarray,
-            body_gain: float) -> FilterRecord:  # fmt: skip
+            start: InsStart, p: InsParams, q_road: np.ndarray, body_gain: float,
+            boundary_force: np.ndarray) -> FilterRecord:  # fmt: skip
     """The forward pass: propagate, update and record every epoch (see the module docstring).
     ``body_gain``: the body's pitch per m/s^2 of acceleration (rad s^2/m)."""
     K = len(inc.duration)
@@ -633,7 +636,9 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
         rec.C_pred[k], rec.v_pred[k], rec.dvn[k] = C1, v1, dvn
         axes = C1 @ M.T  # the car's forward, left and up (columns), navigation frame
         s += 0.5 * T * (float(fwd0 @ v) + float(axes[:, 0] @ v1))
-        accel = float(axes[:, 0] @ (v1 - v)) / T  # along the car, gravity out (m/s^2)
+        # the car's acceleration at the epoch's end: the specific force along it there (a mean
+        # over one epoch), less the estimated bias and gravity
+        accel = float(boundary_force[k] - ba @ M[0] - g * axes[2, 0])
         C, v = C1, v1
         dx = np.zeros(N_STATE)
         sid = stop_id[k]
