@@ -217,8 +217,7 @@ def run_ins(
                              params.road_rate_floor)  # fmt: skip
     window = max(int(np.median(np.diff(edges))), 1)
     boundary_force = moving_mean(f @ start.mount[0], window)[edges[1:]]  # along the car, (K,)
-    rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road, body_gain,
-                  boundary_force)
+    rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road, body_gain, boundary_force)
 
     def transitions(lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
         e = slice(lo, hi)
