@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import pytest
@@ -56,11 +57,24 @@ def make_session(n: int = 600, rate_hz: float = 60.0, seed: int = 0) -> Session:
     )  # fmt: skip
 
 
+#: CI sets this (``.ci/run`` runs the README's test command with ``IMULOG_CI=1``): there a check
+#: whose tool is missing fails instead of skipping, because CI has every tool.
+IN_CI = os.environ.get("IMULOG_CI") == "1"
+
+
+def skip_unless_ci(reason: str) -> NoReturn:
+    """Skip the test (a developer's machine may lack a tool), or fail it in CI."""
+    if IN_CI:
+        pytest.fail(f"{reason} (IMULOG_CI=1: CI must run this check)", pytrace=False)
+    pytest.skip(reason)
+
+
 def conformance(paths: list[Path]) -> subprocess.CompletedProcess:
-    """Run Foxglove's reader (shared/tools/mcap-conformance) on ``paths``; skip when it cannot run."""
+    """Run Foxglove's reader (shared/tools/mcap-conformance) on ``paths``; skip when it cannot run
+    (fail in CI)."""
     if shutil.which("node") is None or shutil.which("npm") is None:
-        pytest.skip("node/npm not installed: mcap-conformance needs them")
+        skip_unless_ci("node/npm not installed: mcap-conformance needs them")
     if not CONFORMANCE.exists():
-        pytest.skip(f"{CONFORMANCE} not found (shared/ is not beside the repository)")
+        skip_unless_ci(f"{CONFORMANCE} not found (shared/ is not beside the repository)")
     return subprocess.run(["bash", str(CONFORMANCE), *map(str, paths)], capture_output=True,
                           text=True, timeout=600)  # fmt: skip

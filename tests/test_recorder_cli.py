@@ -8,7 +8,6 @@ import io
 import os
 import random
 import resource
-import shutil
 import signal
 import subprocess
 import threading
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import conformance
 from recorder_support import (
     ThreadedRecording,
     emulator_for,
@@ -33,11 +33,8 @@ from imulog.recorder.emulator import byte_stream, imu_frames
 from imulog.recorder.recording import RecordConfig, Recorder
 from imulog.recorder.status import Console
 from imulog.schemas import topics
-from imulog.schemas.errors import DeviceError
+from imulog.schemas.errors import DeviceError, SessionFileError
 from imulog.schemas.reader import read_session
-
-REPO = Path(__file__).resolve().parents[1]
-CONFORMANCE = REPO.parent / "shared" / "tools" / "mcap-conformance" / "check.sh"
 
 
 class StderrLines:
@@ -132,32 +129,39 @@ def test_keyboard_annotations_and_clean_stop(tmp_path, imu_stream, sig):
     assert len(got.imu) > 100
 
 
-def test_sigkill_loses_at_most_the_last_second_and_recover_conforms(tmp_path, imu_stream):
+def _frames_on_disk(path: Path) -> int:
+    """IMU frames of the complete chunks a recording in progress has on disk (0 before any)."""
+    try:
+        return len(read_session(path).imu)
+    except SessionFileError:
+        return 0
+
+
+def test_sigkill_loses_only_the_chunk_in_progress_and_recover_conforms(tmp_path, imu_stream):
+    """SIGKILL at a random moment (when the file holds a random number of frames, 1 to 2 s of
+    the stream): every frame that was on disk is still there, exactly the first frames sent, in
+    order. What is lost is the chunk in progress, which spans less than 1 s of log time
+    (``test_chunks_span_at_most_chunk_seconds``): the file's whole loss is that second."""
     session, emu = imu_stream
     out = tmp_path / "killed.mcap"
     proc = spawn_recorder(
         ["-o", str(out), "--device", emu.address, "--protocol", "imucsv", "--quiet"]
     )
+    at_least = random.randint(600, 1200)  # frames on disk when it is killed (10x: 1 to 2 s)
     try:
-        wait_until(recording_started(out), 10, "the recording to start")
-        time.sleep(random.uniform(1.6, 3.0))  # a random moment, > 1.5 s of data
-        kill_at = time.monotonic()
+        wait_until(lambda: _frames_on_disk(out) >= at_least, 30, f"{at_least} frames on disk")
         proc.send_signal(signal.SIGKILL)
         proc.wait(5)
     finally:
         if proc.poll() is None:
             proc.kill()
-    sent_at = np.array(emu.sent_at[: len(emu.sent)])
-    old = np.array(emu.sent)[sent_at < kill_at - 1.5]
-    assert len(old) > 60
     got = read_session(out)
     assert got.loss is not None  # no footer: it was killed
-    # Every frame sent more than 1.5 s before the kill is in the file, in order.
-    assert len(got.imu) >= len(old)
-    np.testing.assert_allclose(
-        got.imu.specific_force[: len(old)], session.imu.specific_force[old], rtol=1e-6
-    )
-
+    assert len(got.imu) >= at_least
+    # consecutive frames of the stream, from where this recorder came in, none left out
+    sf = session.imu.specific_force
+    first = int(np.argmin(np.abs(sf - got.imu.specific_force[0]).max(axis=1)))
+    np.testing.assert_allclose(got.imu.specific_force, sf[first : first + len(got.imu)], rtol=1e-6)
     rec = subprocess.run(
         imulog_command("recover", str(out)), capture_output=True, text=True, timeout=60
     )
@@ -166,11 +170,7 @@ def test_sigkill_loses_at_most_the_last_second_and_recover_conforms(tmp_path, im
     assert str(copy) in rec.stdout and "lost" in rec.stdout
     again = read_session(copy)
     assert again.loss is None and len(again.imu) == len(got.imu)
-    if shutil.which("node") is None or not CONFORMANCE.exists():
-        pytest.skip("node or the mcap-conformance tool is absent: conformance not checked")
-    check = subprocess.run(
-        [str(CONFORMANCE), str(copy)], capture_output=True, text=True, timeout=300
-    )
+    check = conformance([copy])
     assert check.returncode == 0, check.stdout + check.stderr
 
 

@@ -46,7 +46,10 @@ def test_disconnect_and_reconnect(tmp_path, protocol):
     assert ev.label[i] == "disconnect"
     assert emu.address in ev.text[i] and "gap=" in ev.text[i]
     gap_s = float(ev.text[i].split("gap=")[1].split()[0])
-    assert 0.5 <= gap_s < 5.0
+    # the gap is from the port's loss (the event's stamp) to its data again (its log time), and
+    # at least the 0.6 s the emulator stays unplugged (real time: a loaded machine only adds)
+    assert gap_s == pytest.approx((ev.log_ns[i] - ev.stamp_ns[i]) / 1e9, abs=5e-4)
+    assert gap_s >= 0.6
     # What was recorded is what was sent, in order; frames due while unplugged never came.
     sent = np.array(emu.sent)
     assert sent[-1] == len(session.imu) - 1 and len(sent) < len(session.imu)
@@ -69,3 +72,6 @@ def test_disconnect_and_reconnect(tmp_path, protocol):
     before = got.imu.stamp_ns[recorded < first_after_gap]
     after_gap = got.imu.stamp_ns[recorded >= first_after_gap]
     assert before[-1] <= ev.stamp_ns[i] <= after_gap[0]
+    log_before = got.imu.log_ns[recorded < first_after_gap]
+    log_after = got.imu.log_ns[recorded >= first_after_gap]
+    assert log_before[-1] <= ev.stamp_ns[i] and ev.log_ns[i] <= log_after[0]

@@ -2,22 +2,18 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import conformance
 from recorder_support import imulog_command, synthetic_session
 
 from imulog.recorder.recovery import recover, recovered_path
 from imulog.schemas.errors import SessionFileError
 from imulog.schemas.reader import read_session
 from imulog.schemas.writer import SessionWriter
-
-CONFORMANCE = (
-    Path(__file__).resolve().parents[2] / "shared" / "tools" / "mcap-conformance" / "check.sh"
-)
 
 
 def _cut_recording(tmp_path: Path) -> tuple[Path, int]:
@@ -56,11 +52,7 @@ def test_recover_writes_a_complete_copy(tmp_path):
     np.testing.assert_array_equal(copy.imu.specific_force, original.imu.specific_force[:complete])
     with pytest.raises(SessionFileError, match="exists"):
         recover(path)
-    if shutil.which("node") is None or not CONFORMANCE.exists():
-        pytest.skip("node or the mcap-conformance tool is absent: conformance not checked")
-    check = subprocess.run(
-        [str(CONFORMANCE), str(result.output)], capture_output=True, text=True, timeout=300
-    )
+    check = conformance([result.output])
     assert check.returncode == 0, check.stdout + check.stderr
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 
 import numpy as np
 import pytest
@@ -407,12 +406,10 @@ def test_obd_and_gps_speed_have_their_resolution():
     assert np.std(gps.speed - horizontal) == pytest.approx(0.05, rel=0.25)  # documented noise
 
 
-def test_twenty_minutes_at_60_hz_simulate_fast():
-    start = time.perf_counter()
+def test_twenty_minutes_at_60_hz():
+    # how fast is the benchmarks' business (about 0.15 s on one core), not a test's
     sim = simulate_drive(ROAD_CASES["twenty_minutes"])
-    elapsed = time.perf_counter() - start
     assert len(sim.session.imu) == 72001
-    assert elapsed < 5.0  # about 0.15 s on one core; generous for a loaded machine
 
 
 def test_cli_options_reach_the_simulation(tmp_path):

@@ -1,10 +1,9 @@
 """The live view: frames fed as a recorder would (small batches) reach the recording whole, the
-recorder's call stays cheap, and once the bias is found at rest the running velocity follows the
-simulated truth."""
+recorder's call only queues them, and once the bias is found at rest the running velocity follows
+the simulated truth."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -31,30 +30,24 @@ def drive():
     return simulate_drive(opts)
 
 
-def feed(live: LiveView, session) -> float:
-    """Feed every frame, reference and event; return the mean time of one ``add_frames`` (s)."""
+def feed(live: LiveView, session) -> None:
+    """Feed every frame, reference and event, as a recorder would."""
     imu = session.imu
-    spent, calls = 0.0, 0
     for i in range(0, len(imu), BATCH):
-        t0 = time.perf_counter()
         live.add_frames(imu.stamp_ns[i : i + BATCH], imu.specific_force[i : i + BATCH],
                         imu.angular_rate[i : i + BATCH])  # fmt: skip
-        spent += time.perf_counter() - t0
-        calls += 1
     for topic, readings in session.speed.items():
         live.add_speed(topic, readings.stamp_ns, readings.speed)
     ev = session.events
     for stamp, kind, label, text in zip(ev.stamp_ns, ev.kind, ev.label, ev.text, strict=True):
         live.add_event(int(stamp), str(kind), str(label), str(text))
-    return spent / calls
 
 
 def test_live_view_streams_frames_and_a_running_velocity(drive, tmp_path: Path) -> None:
     rrd = tmp_path / "live.rrd"
     live = LiveView("live test", Target.save(rrd), period_s=0.01, auto_bias_s=5.0)
-    per_call = feed(live, drive.session)
+    feed(live, drive.session)
     live.close()
-    assert per_call < 1e-3, f"add_frames takes {per_call * 1e6:.0f} us"
     imu = drive.session.imu
     found = read_rrd(rrd)
     t, force = series(found[ent.RAW_ACCELERATION])
@@ -74,6 +67,19 @@ def test_live_view_streams_frames_and_a_running_velocity(drive, tmp_path: Path) 
     assert np.max(np.abs(velocity - truth)) < VELOCITY_TOLERANCE_KMH
     assert live.bias is not None
     assert RrdReader(rrd).blueprints(), "no blueprint stored"
+
+
+def test_the_recorders_call_only_queues(drive, tmp_path: Path) -> None:
+    """What keeps ``add_frames`` cheap for the recording loop, whatever the machine's speed: it
+    sends nothing to rerun and integrates nothing in the caller's thread; the sending thread (or
+    ``flush``) does. A view whose thread never comes round (period of an hour) has sent nothing
+    after every frame was added, and everything after one flush."""
+    imu = drive.session.imu
+    with LiveView("queue", Target.save(tmp_path / "q.rrd"), period_s=3600.0) as live:
+        feed(live, drive.session)
+        assert live.frames_sent == 0 and live.bias is None
+        live.flush()
+        assert live.frames_sent == len(imu) and live.bias is not None
 
 
 def test_live_view_with_a_given_bias(drive, tmp_path: Path) -> None:
