@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 
-import numpy as np
 import pyarrow.parquet as pq
 from recorder_support import ThreadedRecording, imulog_command, wait_stable, wait_until
 
@@ -46,13 +46,15 @@ def test_recorded_drive_processes_like_the_simulated_one(tmp_path):
             text=True,
             timeout=120,
         )
-    distance = {
-        name: pq.read_table(tmp_path / f"out_{name}" / "summary.parquet")
-        .column("distance")
-        .to_numpy()
-        for name in runs
-    }
-    assert len(distance["rec"]) == 1
-    np.testing.assert_allclose(distance["rec"], distance["sim"], rtol=1e-4)
     for name, run in runs.items():
         assert "Traceback" not in run.stderr, f"imulog process ({name}): {run.stderr[-400:]}"
+    # Both against the simulated truth, not one against the other. With no calibration session
+    # in the folder the drive is corrected by its in-run bias only, so its distance is off by
+    # about the uncorrected scale factor of the forward axis, plus noise and the bias's walk
+    # over the short drive (0.3 %; the budget of test_no_calibration_falls_back_to_in_run_bias).
+    true_distance = sim.truth["distance"].to_numpy()[-1]
+    sf_x = abs(json.loads(sim.truth.schema.metadata[b"imulog.truth"])["sensor"]["scale_factor"][0])
+    for name in runs:
+        distance = pq.read_table(tmp_path / f"out_{name}" / "summary.parquet").column("distance")
+        assert len(distance) == 1
+        assert abs(distance[0].as_py() / true_distance - 1) < sf_x + 0.003, name
