@@ -75,7 +75,7 @@ _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = (
     0x06,
 )
 _OP_MESSAGE_INDEX, _OP_METADATA, _OP_DATA_END = 0x07, 0x0C, 0x0F
-_OP_STATISTICS = 0x0B
+_OP_STATISTICS, _OP_METADATA_INDEX = 0x0B, 0x0D
 #: Opcodes of the MCAP records (1-15); anything else at a record boundary is damage.
 _KNOWN = frozenset(range(0x01, 0x10))
 _KNOWN_TABLE = np.zeros(256, dtype=bool)
@@ -490,6 +490,7 @@ class _SessionReader:
         self.size = 0
         self.data_end: int | None = None  # offset just past the DataEnd record
         self.spare: dict[int, _Channel] = {}  # channels defined in the summary
+        self.metadata_length = -1  # bytes of the imulog.session record read (opcode and length too)
 
     # -- top level --------------------------------------------------------------------------
     def read(self, fd: int, size: int) -> None:
@@ -785,6 +786,7 @@ class _SessionReader:
                     self.report.notes["a second, different imulog.session record was ignored"] += 1
                 elif self.metadata is None:
                     self.metadata = record
+                    self.metadata_length = end - body + 9  # as a metadata index counts it
         elif opcode == _OP_MESSAGE and not in_chunk:
             if end - body < 22:
                 raise _MalformedError("message record")
@@ -885,32 +887,41 @@ class _SessionReader:
                                       starts[:-1][empty]])  # fmt: skip
             g_stop = np.concatenate([o, starts[k[last] + 1], starts[1:][empty]])
             g_chunk = np.concatenate([k, k[last], np.flatnonzero(empty)])
-            extra: dict[int, list[tuple[int, int]]] = {}  # chunk -> (channel, offset) in gaps
-            for g in np.flatnonzero(g_start != g_stop).tolist():
-                kk = int(g_chunk[g])
-                if walk[kk]:
+            # the gaps and the chunks to walk whole, in file order: a schema record must be
+            # read before the channel record after it, even across a chunk boundary
+            gaps = np.flatnonzero(g_start != g_stop)
+            todo = [(int(g_start[g]), int(g_stop[g]), int(g_chunk[g])) for g in gaps.tolist()]
+        else:
+            todo = []
+        todo += [(int(starts[kk]), int(starts[kk + 1]), kk) for kk in np.flatnonzero(walk).tolist()]
+        todo.sort()
+        extra: dict[int, list[tuple[int, int]]] = {}  # chunk -> (channel, offset) in gaps
+        whole: dict[int, list[tuple[int, int]]] = {}  # chunk -> (channel, offset), walked whole
+        for start, stop, kk in todo:
+            if kk in whole:
+                continue
+            if not walk[kk]:
+                got = self._walk(buf, start, stop)
+                if got is not None:
+                    if got:
+                        extra.setdefault(kk, []).extend(got)
                     continue
-                got = self._walk(buf, int(g_start[g]), int(g_stop[g]))
-                if got is None:
-                    walk[kk] = True
-                elif got:
-                    extra.setdefault(kk, []).extend(got)
+                walk[kk] = True  # the gap is not whole records: walk the chunk itself
+            whole[kk] = self._walk(buf, int(starts[kk]), int(starts[kk + 1]), partial=True) or []
+        if group.index_chunk:
             keep = ~walk[chunk] & lands
             for cid in sorted(set(body_channel.tolist())):
                 mine = keep & (channel == cid)
                 if mine.any():
                     found.setdefault(cid, []).append(offsets[mine])
-            for kk, got in extra.items():
-                if not walk[kk]:
-                    self.report.notes["a message index left out messages its chunk holds"] += 1
-                    for cid, off in got:
-                        found.setdefault(cid, []).append(np.array([off], dtype=np.int64))
+            if any(not walk[kk] for kk in extra):
+                self.report.notes["a message index left out messages its chunk holds"] += 1
             if bad.any():
                 self.report.notes["a message index disagreed with its chunk (the chunk's own "
                                   "records were read)"] += int(bad.sum())  # fmt: skip
-        for kk in np.flatnonzero(walk).tolist():
-            got = self._walk(buf, int(starts[kk]), int(starts[kk + 1]), partial=True)
-            for cid, off in got or []:
+        kept = [got for kk, got in extra.items() if not walk[kk]]
+        for got in [*kept, *whole.values()]:
+            for cid, off in got:
                 found.setdefault(cid, []).append(np.array([off], dtype=np.int64))
         by_channel = {}
         for cid, parts in found.items():
@@ -1063,6 +1074,7 @@ class _SessionReader:
         after the file's end; when the summary's CRC matches, compares its message counts with
         what was read (what is missing is reported per topic)."""
         pos, footer, stats = start, None, None
+        indexes: list[tuple[int, int]] = []  # metadata index record bodies
         cut = True  # the summary runs past the end of the file (rather than into garbage)
         while pos + 9 <= size:
             opcode, length = struct.unpack_from("<BQ", mm, pos)
@@ -1076,6 +1088,8 @@ class _SessionReader:
                 break
             if opcode == _OP_STATISTICS:
                 stats = (pos + 9, pos + 9 + length)
+            elif opcode == _OP_METADATA_INDEX:
+                indexes.append((pos + 9, pos + 9 + length))
             pos += 9 + length
         end = None if footer is None else footer + 9 + 20 + len(MAGIC)
         if end is None or end > size:
@@ -1092,6 +1106,14 @@ class _SessionReader:
         (crc,) = struct.unpack_from("<I", mm, footer + 9 + 16)
         if stats is None or not crc or zlib.crc32(mm[start : footer + 9 + 16]) != crc:
             return
+        for body, stop in indexes:  # a metadata record the summary lists but the data lacks
+            with contextlib.suppress(_MalformedError, struct.error):
+                (length,) = struct.unpack_from("<Q", mm, body + 8)
+                name, _ = _string(mm, body + 16, stop)
+                if name == topics.METADATA_NAME and (
+                    self.metadata is None or self.metadata_length != length
+                ):
+                    self.report.dropped["imulog.session metadata record (lost or damaged)"] += 1
         try:
             counts = _channel_counts(mm, *stats)
         except (_MalformedError, struct.error):

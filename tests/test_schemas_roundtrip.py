@@ -278,9 +278,6 @@ def write_third_party(path, session: Session, frames: dict[str, list[str]], chun
         w.finish()
 
 
-@pytest.mark.xfail(strict=True, reason="reader regression since 6bc538a: a channel record is "
-                   "parsed before the schema record that precedes it in an earlier chunk of the "
-                   "same group (the gaps between indexed messages are walked out of file order)")  # fmt: skip
 def test_a_schema_record_before_a_chunk_boundary(tmp_path):
     """mcap's writer closes a chunk when a record takes it past chunk_size, also right after a
     schema record: the schema then ends one chunk and its channel starts the next. Legal MCAP
