@@ -1,8 +1,9 @@
 """The layouts of imulog's recordings (rerun blueprints) and the styling of every series.
 
 Names and colours live here, as blueprint overrides, not in the logged data: the estimate is
-always blue and drawn as a line; each reference has its own colour and is drawn as points, the
-same in every view. One function builds each blueprint: :func:`drive_blueprint`,
+always blue and drawn as a line, its +-2 sigma band (when the method gives one) as two thin
+lighter blue lines; each reference has its own colour and is drawn as points, the same in every
+view. One function builds each blueprint: :func:`drive_blueprint`,
 :func:`folder_blueprint`, :func:`live_blueprint`.
 """
 
@@ -20,6 +21,11 @@ from imulog.viewers import entities as ent
 Rgb = tuple[int, int, int]
 
 ESTIMATE_COLOR: Rgb = (31, 119, 180)
+#: The +-2 sigma band around the estimate: a lighter blue, thinner than the estimate.
+BAND_COLOR: Rgb = (140, 190, 235)
+BAND_WIDTH = 1.0
+#: Legend names of the band's two series (upper, lower).
+BAND_NAMES = ("±2σ", "±2σ")
 REFERENCE_COLORS: dict[str, Rgb] = {
     topics.SPEEDOMETER: (255, 127, 14),
     topics.OBD_SPEED: (44, 160, 44),
@@ -54,8 +60,11 @@ MARK_MARKER_SIZE = 7.0
 class DriveLayout:
     """What a drive's recording holds: the speed and distance reference topics present (and those
     with more than ``DENSE_READINGS`` readings), the event
-    marks (one series per kind of event), whether the raw acceleration is there, and how long
-    the drive is (s; ``None``: unknown)."""
+    marks (one series per kind of event), whether the raw acceleration is there, how long
+    the drive is (s; ``None``: unknown), whether the velocity and the distance have a +-2 sigma
+    band and the road pitch is estimated (``ins``), and whether there is a segments table.
+    ``window_s``: the span (s since the first sample, start and end) the plots open on instead
+    of the whole drive (e.g. for a screenshot of a detail; the user can still zoom out)."""
 
     speed_topics: Sequence[str] = ()
     dense_topics: Sequence[str] = ()
@@ -63,6 +72,11 @@ class DriveLayout:
     marks: Sequence[str] = ()
     raw: bool = True
     duration_s: float | None = None
+    velocity_band: bool = False
+    distance_band: bool = False
+    road_pitch: bool = False
+    segments: bool = False
+    window_s: tuple[float, float] | None = None
 
 
 def reference_color(topic: str) -> Rgb:
@@ -85,13 +99,18 @@ def _points(color: Rgb, name: str, marker: str = "circle",
     return rr.SeriesPoints(colors=color, names=name, markers=marker, marker_sizes=size).visualizer()
 
 
-def _whole_drive(duration_s: float | None) -> rrb.TimeAxis:
+def _whole_drive(
+    duration_s: float | None, window_s: tuple[float, float] | None = None
+) -> rrb.TimeAxis:
     """The time axis of every plot: the whole recording with a 2 % margin (so the first and last
     readings are not cut by the frame), the same for the stacked plots so they line up. (rerun
     0.41 opens plots linked with ``LinkAxis.LinkToGlobal`` on a window of about a minute around
     the time cursor and takes no range for them from the blueprint; a user can still link them
-    in each view's properties, "Time axis".)"""
-    if duration_s is None or not duration_s > 0:
+    in each view's properties, "Time axis".) ``window_s``: that span (s) instead, no margin."""
+    if window_s is not None:
+        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=window_s[0]),
+                             end=rrb.TimeRangeBoundary.absolute(seconds=window_s[1]))  # fmt: skip
+    elif duration_s is None or not duration_s > 0:
         whole = rr.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
                              end=rrb.TimeRangeBoundary.infinite())  # fmt: skip
     else:
@@ -115,6 +134,12 @@ def _reference(topic: str, dense: bool = False) -> rrb.Visualizer:
     return _points(reference_color(topic), ent.reference_name(topic))
 
 
+def _band() -> rrb.Visualizer:
+    """The +-2 sigma band: the two series of one entity, thin lines in the band's colour."""
+    return rr.SeriesLines(colors=[BAND_COLOR, BAND_COLOR], names=list(BAND_NAMES),
+                          widths=BAND_WIDTH).visualizer()  # fmt: skip
+
+
 def _mark_overrides(plot: str, marks: Sequence[str]) -> dict[str, rrb.Visualizer]:
     colors = mark_colors(marks)
     return {
@@ -131,56 +156,74 @@ def _panels() -> list[rrb.BlueprintPart]:
 
 def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
     """One drive: raw acceleration, corrected forward acceleration, velocity against each speed
-    reference and distance against the odometer, stacked on one time axis; the summary, the
-    calibration and the event log beside them."""
+    reference and distance against the odometer (each with its +-2 sigma band when there is
+    one), and the estimated road pitch when there is one, stacked on one time axis; the summary,
+    the segments, the calibration and the event log beside them."""
     plots: list[rrb.View] = []
     if layout.raw:
         plots.append(rrb.TimeSeriesView(
             origin=ent.RAW_ACCELERATION, name="Raw specific force, sensor frame (m/s²)",
-            axis_x=_whole_drive(layout.duration_s),
+            axis_x=_whole_drive(layout.duration_s, layout.window_s),
             overrides={ent.RAW_ACCELERATION: rr.SeriesLines(
                 colors=list(AXIS_COLORS), names=["raw x", "raw y", "raw z"], widths=1.0,
             ).visualizer()},
         ))  # fmt: skip
     plots.append(rrb.TimeSeriesView(
-        origin=ent.FORWARD, name="Forward acceleration, corrected (m/s²)", axis_x=_whole_drive(layout.duration_s),
+        origin=ent.FORWARD, name="Forward acceleration, corrected (m/s²)", axis_x=_whole_drive(layout.duration_s, layout.window_s),
         overrides={ent.FORWARD_CORRECTED: _line(ESTIMATE_COLOR, "corrected x", 1.0),
                    **_mark_overrides(ent.FORWARD, layout.marks)},
     ))  # fmt: skip
     plots.append(rrb.TimeSeriesView(
-        origin=ent.VELOCITY, name="Velocity (km/h)", axis_x=_whole_drive(layout.duration_s),
+        origin=ent.VELOCITY, name="Velocity (km/h)", axis_x=_whole_drive(layout.duration_s, layout.window_s),
         plot_legend=rrb.Corner2D.LeftTop,
         overrides={ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
+                   **({ent.VELOCITY_BAND: _band()} if layout.velocity_band else {}),
                    **{ent.reference(ent.VELOCITY, t): _reference(t, t in layout.dense_topics)
                       for t in layout.speed_topics},
                    **_mark_overrides(ent.VELOCITY, layout.marks)},
     ))  # fmt: skip
     plots.append(rrb.TimeSeriesView(
-        origin=ent.DISTANCE, name="Distance (m)", axis_x=_whole_drive(layout.duration_s),
+        origin=ent.DISTANCE, name="Distance (m)", axis_x=_whole_drive(layout.duration_s, layout.window_s),
         plot_legend=rrb.Corner2D.LeftTop,
         overrides={ent.DISTANCE_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
+                   **({ent.DISTANCE_BAND: _band()} if layout.distance_band else {}),
                    **{ent.reference(ent.DISTANCE, t): _points(reference_color(t),
                                                               ent.reference_name(t), "square", 7.0)
                       for t in layout.distance_topics},
                    **_mark_overrides(ent.DISTANCE, layout.marks)},
     ))  # fmt: skip
-    shares = [2, 2, 3, 3] if layout.raw else [2, 3, 3]
-    texts = rrb.Vertical(
-        rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary"),
-        rrb.TextDocumentView(origin=ent.CALIBRATION, name="Calibration applied"),
-        rrb.TextLogView(origin=ent.EVENTS, name="Events"),
-        row_shares=[5, 3, 2],
-    )
+    if layout.road_pitch:
+        plots.append(rrb.TimeSeriesView(
+            origin=ent.ROAD_PITCH, name="Road pitch, estimated (deg)",
+            axis_x=_whole_drive(layout.duration_s, layout.window_s),
+            plot_legend=rrb.PlotLegend(visible=False),  # one curve, named by the title
+            overrides={ent.ROAD_PITCH_ESTIMATE: _line(ESTIMATE_COLOR, "road pitch", 1.5)},
+        ))  # fmt: skip
+    shares = ([2, 2] if layout.raw else [2]) + [3, 3] + ([2] if layout.road_pitch else [])
+    summary = rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary")
+    calibration = rrb.TextDocumentView(origin=ent.CALIBRATION, name="Calibration applied")
+    events = rrb.TextLogView(origin=ent.EVENTS, name="Events")
+    if layout.segments:  # wider, for the segments table; calibration and events share a tab
+        segments = rrb.TextDocumentView(origin=ent.SEGMENTS, name="Segments (between stops)")
+        texts = rrb.Vertical(summary, segments, rrb.Tabs(calibration, events),
+                             row_shares=[5, 3, 3])  # fmt: skip
+        columns = [3, 2]
+    else:
+        texts = rrb.Vertical(summary, calibration, events, row_shares=[5, 3, 2])
+        columns = [5, 2]
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*plots, row_shares=shares), texts, column_shares=[5, 2]),
+        rrb.Horizontal(rrb.Vertical(*plots, row_shares=shares), texts, column_shares=columns),
         *_panels(),
     )
 
 
-def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None) -> rrb.Blueprint:
+def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
+                     segment_drives: Sequence[str] = (), segments: bool = False) -> rrb.Blueprint:  # fmt: skip
     """Every drive of a results folder: velocity and distance overlaid (one colour per drive, the
-    same in both plots, time since each drive's start) above the summary table. ``duration_s``:
-    the longest drive (s)."""
+    same in every plot, time since each drive's start) above the summary table. ``duration_s``:
+    the longest drive (s). ``segment_drives``: the drives whose segment errors over sigma are
+    plotted (points at each segment's middle, beside the other two plots); ``segments``: whether
+    there is a table of segment errors (beside the summary)."""
     colors = {d: DRIVE_COLORS[i % len(DRIVE_COLORS)] for i, d in enumerate(drive_ids)}
 
     def plot(origin: str, name: str) -> rrb.TimeSeriesView:
@@ -189,14 +232,25 @@ def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None) 
             overrides={ent.drive(origin, d): _line(colors[d], d) for d in drive_ids},
         )  # fmt: skip
 
+    plots: list[rrb.View] = [plot(ent.VELOCITY, "Velocity (km/h)"),
+                             plot(ent.DISTANCE, "Distance (m)")]  # fmt: skip
+    if segment_drives:
+        plots.append(rrb.TimeSeriesView(
+            origin=ent.SEGMENT_ERRORS, name="Segment error / σ, against the best reference",
+            axis_x=_whole_drive(duration_s),
+            overrides={ent.drive(ent.SEGMENT_ERRORS, d): _points(colors[d], d, "diamond", 8.0)
+                       for d in segment_drives if d in colors},
+        ))  # fmt: skip
+    summary = rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary")
+    texts: rrb.Container | rrb.View = summary
+    if segments:
+        texts = rrb.Horizontal(
+            summary,
+            rrb.TextDocumentView(origin=ent.SEGMENTS, name="Segment errors"),
+            column_shares=[2, 1],
+        )
     return rrb.Blueprint(
-        rrb.Vertical(
-            rrb.Horizontal(
-                plot(ent.VELOCITY, "Velocity (km/h)"), plot(ent.DISTANCE, "Distance (m)")
-            ),
-            rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary"),
-            row_shares=[3, 2],
-        ),
+        rrb.Vertical(rrb.Horizontal(*plots), texts, row_shares=[3, 2]),
         *_panels(),
     )
 

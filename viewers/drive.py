@@ -2,8 +2,15 @@
 session), logged as whole columns on the ``time`` and ``sensor_time`` timelines.
 
 Velocity is shown in km/h (the edge of the program, where people read it); everything else keeps
-the pipeline's SI units. The odometer readings are placed so that the first one sits on the
-estimated distance curve: the later ones then show how far the estimate has drifted from them.
+the pipeline's SI units (the road pitch in degrees, as the pipeline writes it). The odometer
+readings are placed so that the first one sits on the estimated distance curve: the later ones
+then show how far the estimate has drifted from them.
+
+When the method gives a standard deviation with its estimate (``--method ins``: the
+``velocity_std`` and ``distance_std`` columns of ``integrated.parquet``), the velocity and the
+distance get a band, the estimate +- 2 sigma, and the estimated road pitch its own plot. The
+``segments`` table (``segments.parquet``, absent from folders processed before it existed) is a
+text document: each drive between two stops against each reference over the same span.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from imulog.pipeline import parquet_io as pio
 from imulog.pipeline.drive import process_drive
 from imulog.pipeline.params import Params
 from imulog.pipeline.runner import load_calibration
+from imulog.schemas import topics
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Events, ImuFrames, Session
 from imulog.viewers import entities as ent
@@ -36,14 +44,114 @@ from imulog.viewers.errors import ViewerError
 #: km/h per m/s.
 KMH_PER_MPS = 3.6
 APPLICATION_ID = "imulog_drive"
+#: The band drawn around an estimate: this many standard deviations either side.
+BAND_SIGMAS = 2.0
+#: Tables of a processed drive read when they are there (folders processed before they existed
+#: lack them): the segments.
+OPTIONAL_TABLES = (cols.SEGMENTS,)
+
+
+@dataclass(frozen=True)
+class SegmentReference:
+    """A reference's columns in the ``segments`` table: its distance over the segment (m), the
+    column of that distance's standard deviation (m; ``None``: the odometer, whose standard
+    deviation comes from its resolution), the error ``estimate - reference`` (m) and the error
+    in % (``None``: computed here)."""
+
+    topic: str
+    name: str
+    distance: str
+    std: str | None
+    error: str
+    error_percent: str | None
+
+
+_SHORT_NAMES = {topics.SPEEDOMETER: "speedometer", topics.OBD_SPEED: "OBD",
+                topics.GPS_SPEED: "GPS"}  # fmt: skip
+#: The references of the segments table, in the order of its columns.
+SEGMENT_REFERENCES: tuple[SegmentReference, ...] = (
+    *(SegmentReference(topic, _SHORT_NAMES.get(topic, prefix), f"{prefix}_distance",
+                       f"{prefix}_distance_std", f"{prefix}_error", f"{prefix}_error_percent")
+      for topic, prefix in cols.SEGMENT_REFERENCES),
+    SegmentReference(topics.ODOMETER, "odometer", cols.ODOMETER_DELTA, None, cols.ODOMETER_ERROR,
+                     None),
+)  # fmt: skip
+#: The reference a segment's error is judged against: the first of these it has.
+BEST_REFERENCE_ORDER = (topics.OBD_SPEED, topics.SPEEDOMETER, topics.GPS_SPEED, topics.ODOMETER)
+
+
+def _number(value: Any) -> float:
+    """``value`` as a float; NaN when it is missing or not a number."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    return math.nan
+
+
+@dataclass(frozen=True)
+class SegmentFigures:
+    """One reference over one segment: its distance (m) and standard deviation (m), the error
+    ``estimate - reference`` (m) and in % of the reference; NaN where unknown."""
+
+    distance: float
+    std: float
+    error: float
+    error_percent: float
+
+
+def segment_figures(row: dict[str, Any], ref: SegmentReference) -> SegmentFigures:
+    """The figures of ``ref`` in one row of the ``segments`` table. The odometer's standard
+    deviation is ``resolution / sqrt(6)``: the delta of two readings, each off by up to one
+    step (rounded or truncated), whose errors are independent and uniform."""
+    distance = _number(row.get(ref.distance))
+    if ref.std is not None:
+        std = _number(row.get(ref.std))
+    else:
+        std = _number(row.get(cols.ODOMETER_RESOLUTION)) / math.sqrt(6.0)
+    error = _number(row.get(ref.error))
+    if ref.error_percent is not None:
+        percent = _number(row.get(ref.error_percent))
+    else:
+        percent = 100.0 * error / distance if distance > 0 else math.nan
+    if not math.isfinite(distance):
+        return SegmentFigures(math.nan, math.nan, math.nan, math.nan)
+    return SegmentFigures(distance, std, error, percent)
+
+
+def segment_references(rows: Sequence[dict[str, Any]]) -> list[SegmentReference]:
+    """The references with a distance in at least one of ``rows`` (segments table rows), the
+    best first (``BEST_REFERENCE_ORDER``)."""
+    by_topic = {ref.topic: ref for ref in SEGMENT_REFERENCES}
+    return [by_topic[t] for t in BEST_REFERENCE_ORDER
+            if any(math.isfinite(segment_figures(r, by_topic[t]).distance) for r in rows)]  # fmt: skip
+
+
+def best_reference(row: dict[str, Any]) -> tuple[SegmentReference, SegmentFigures] | None:
+    """The best reference a segment (a row of the ``segments`` table) has, the first of
+    ``BEST_REFERENCE_ORDER`` with an error there, and its figures; ``None``: no reference covers
+    the segment."""
+    by_topic = {ref.topic: ref for ref in SEGMENT_REFERENCES}
+    for topic in BEST_REFERENCE_ORDER:
+        figures = segment_figures(row, by_topic[topic])
+        if math.isfinite(figures.error):
+            return by_topic[topic], figures
+    return None
+
+
+def combined_sigma(row: dict[str, Any], figures: SegmentFigures) -> float:
+    """The standard deviation (m) of a segment's error against a reference: ``sqrt(distance_std^2
+    + reference_std^2)``, the reference's taken as 0 when unknown; NaN when the method gives no
+    ``distance_std`` (``paper``, ``zupt``)."""
+    other = figures.std if math.isfinite(figures.std) else 0.0
+    return math.hypot(_number(row.get(cols.DISTANCE_STD)), other)
 
 
 @dataclass
 class DriveData:
     """Everything a drive's view shows: the pipeline's four tables (``calibration``,
-    ``corrected``, ``integrated``, ``comparison``; :mod:`imulog.pipeline.columns`), its summary
-    row (column -> value), and from the session, when it can be read, the raw IMU frames and the
-    events. ``notes``: what the view could not show, and why."""
+    ``corrected``, ``integrated``, ``comparison``; :mod:`imulog.pipeline.columns`) and the
+    ``segments`` table when there is one, its summary row (column -> value), and from the
+    session, when it can be read, the raw IMU frames and the events. ``notes``: what the view
+    could not show, and why."""
 
     drive_id: str
     tables: dict[str, pa.Table]
@@ -54,6 +162,11 @@ class DriveData:
 
     def table(self, spec: cols.TableSpec) -> pa.Table:
         return self.tables[spec.name]
+
+    @property
+    def segments(self) -> pa.Table | None:
+        """The ``segments`` table, or ``None`` (an output folder written before it existed)."""
+        return self.tables.get(cols.SEGMENTS.name)
 
     @property
     def start_ns(self) -> int:
@@ -77,8 +190,20 @@ class DriveData:
                                       if q == cols.DISTANCE_QUANTITY))  # fmt: skip
         stamps = self.table(cols.INTEGRATED)[cols.STAMP_NS]
         duration = (stamps[-1].as_py() - stamps[0].as_py()) / 1e9 if len(stamps) > 1 else None
+        integrated = self.table(cols.INTEGRATED)
         return DriveLayout(speed_topics=speed, dense_topics=dense, distance_topics=distance, marks=self.marks(),
-                           raw=self.raw is not None and len(self.raw) > 0, duration_s=duration)  # fmt: skip
+                           raw=self.raw is not None and len(self.raw) > 0, duration_s=duration,
+                           velocity_band=_finite_any(integrated, cols.VELOCITY_STD),
+                           distance_band=_finite_any(integrated, cols.DISTANCE_STD),
+                           road_pitch=_finite_any(integrated, cols.ROAD_PITCH),
+                           segments=self.segments is not None)  # fmt: skip
+
+
+def _finite_any(table: pa.Table, name: str) -> bool:
+    """Whether ``table`` has the column ``name`` with at least one finite value."""
+    if name not in table.schema.names:
+        return False
+    return bool(np.isfinite(_column(table, name).astype(np.float64)).any())
 
 
 # ---- loading ---------------------------------------------------------------------------------
@@ -122,15 +247,20 @@ def _source_candidates(source: str, folder: Path, drive_id: str) -> list[Path]:
 
 
 def load_drive_folder(folder: str | Path) -> DriveData:
-    """A processed drive, ``OUT/<drive_id>``: its four Parquet tables, its summary row (from the
-    outputs' metadata, else ``OUT/summary.parquet``), and the raw frames and events of its session
-    when the session file named in the outputs' provenance can still be read.
+    """A processed drive, ``OUT/<drive_id>``: its four Parquet tables and ``segments.parquet``
+    when it is there (``OPTIONAL_TABLES``), its summary row (from the outputs' metadata, else
+    ``OUT/summary.parquet``), and the raw frames and events of its session when the session file
+    named in the outputs' provenance can still be read.
 
     Raises:
-        ViewerError: an output is missing or unreadable.
+        ViewerError: an output is missing or unreadable (a table of ``OPTIONAL_TABLES`` may be
+            missing, but not unreadable).
     """
     folder = Path(folder)
     tables = {spec.name: read_table(folder / spec.file_name) for spec in cols.DRIVE_TABLES}
+    for spec in OPTIONAL_TABLES:
+        if spec.name not in tables and (folder / spec.file_name).is_file():
+            tables[spec.name] = read_table(folder / spec.file_name)
     meta = pio.read_metadata(folder / cols.COMPARISON.file_name) or {}
     summary = json.loads(meta[pio.KEY_SUMMARY]) if pio.KEY_SUMMARY in meta else {}
     summary = summary or _summary_from_folder(folder)
@@ -233,6 +363,24 @@ def send_events(rec: rr.RecordingStream, events: Events, start_ns: int,
             send_scalars(rec, ent.event_marks(plot, mark), stamp[sel], at[sel], start_ns)
 
 
+def send_band(rec: rr.RecordingStream, entity: str, table: pa.Table, value: str, std: str,
+              start_ns: int, scale: float = 1.0) -> None:  # fmt: skip
+    """The band ``value +- BAND_SIGMAS * std`` of ``table`` (columns in SI units, times
+    ``scale`` for the view: e.g. ``KMH_PER_MPS``) as one entity of two series, upper then
+    lower, at the samples where the standard deviation is finite; nothing when the table has no
+    ``std`` column or no finite value in it (``paper``, ``zupt``)."""
+    if std not in table.schema.names:
+        return
+    sigma = _column(table, std).astype(np.float64)
+    ok = np.isfinite(sigma)
+    if not ok.any():
+        return
+    centre = _column(table, value).astype(np.float64)[ok]
+    half = BAND_SIGMAS * sigma[ok]
+    send_scalars(rec, entity, _column(table, cols.STAMP_NS)[ok],
+                 np.column_stack((centre + half, centre - half)) * scale, start_ns)  # fmt: skip
+
+
 def _odometer_offset(comparison_ns: np.ndarray, integrated: pa.Table) -> float:
     """The estimated distance at the first odometer reading: added to the readings (which count
     from that first reading) to put them on the estimated curve."""
@@ -262,6 +410,16 @@ def log_drive(rec: rr.RecordingStream, data: DriveData) -> None:
     distance = _column(integrated, cols.DISTANCE)
     send_scalars(rec, ent.VELOCITY_ESTIMATE, i_ns, velocity_kmh, start)
     send_scalars(rec, ent.DISTANCE_ESTIMATE, i_ns, distance, start)
+    send_band(rec, ent.VELOCITY_BAND, integrated, cols.VELOCITY, cols.VELOCITY_STD, start,
+              KMH_PER_MPS)  # fmt: skip
+    send_band(rec, ent.DISTANCE_BAND, integrated, cols.DISTANCE, cols.DISTANCE_STD, start)
+    if cols.ROAD_PITCH in integrated.schema.names:
+        pitch = _column(integrated, cols.ROAD_PITCH).astype(np.float64)
+        ok = np.isfinite(pitch)
+        send_scalars(rec, ent.ROAD_PITCH_ESTIMATE, i_ns[ok], pitch[ok], start)
+    if data.segments is not None:
+        rec.log(ent.SEGMENTS, rr.TextDocument(segments_markdown(data.segments),
+                                              media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
     topic = np.array(comparison[cols.TOPIC].to_pylist(), dtype=object)
     quantity = np.array(comparison[cols.QUANTITY].to_pylist(), dtype=object)
     ref_ns = _column(comparison, cols.STAMP_NS)
@@ -313,6 +471,30 @@ def _kmh(value: Any) -> Any:
     return value * KMH_PER_MPS if isinstance(value, int | float) else value
 
 
+def _with_sigma(value: Any, sigma: Any, digits: int = 1, unit: str = "") -> str:
+    """``value ± sigma unit`` (``value unit`` when ``sigma`` is unknown)."""
+    if not math.isfinite(_number(sigma)) or not math.isfinite(_number(value)):
+        return fmt(value, digits, unit)
+    return f"{fmt(value, digits)} ± {fmt(sigma, digits, unit)}"
+
+
+def _ins_rows(s: dict[str, Any]) -> list[list[str]]:
+    """The summary rows of the ``ins`` method's own figures (none for the other methods)."""
+    rows = []
+    acc = [s.get(c) for c in cols.INS_ACC_BIAS_XYZ]
+    if any(math.isfinite(_number(v)) for v in acc):
+        rows.append(["accelerometer bias, ins (x, y, z)",
+                     ", ".join(fmt(v, 4) for v in acc) + " m/s²"])  # fmt: skip
+    gyro = [s.get(c) for c in cols.INS_GYRO_BIAS_XYZ]
+    if any(math.isfinite(_number(v)) for v in gyro):
+        rows.append(["gyro bias, ins (x, y, z)", ", ".join(fmt(v, 5) for v in gyro) + " rad/s"])
+    if s.get(cols.NOISE_MODEL):
+        rows.append(["noise model", str(s[cols.NOISE_MODEL])])
+    if s.get(cols.REFUSED_STOPS) is not None:
+        rows.append(["stops refused", str(s[cols.REFUSED_STOPS])])
+    return rows
+
+
 def summary_markdown(data: DriveData) -> str:
     """The drive's summary figures as a markdown table, with the notes below it."""
     s = data.summary
@@ -323,7 +505,7 @@ def summary_markdown(data: DriveData) -> str:
                      f"at {fmt(s.get(cols.RATE_HZ), 1, 'Hz')}"],
         ["integration", f"{s.get(cols.METHOD, '-')}; {s.get(cols.STATIC_COUNT, '-')} static "
                         f"interval(s), {fmt(s.get(cols.STATIC_S), 1, 's')}"],
-        ["distance, estimate", fmt(s.get(cols.DISTANCE), 1, "m")],
+        ["distance, estimate", _with_sigma(s.get(cols.DISTANCE), s.get(cols.DISTANCE_STD), 1, "m")],
         ["odometer", f"{fmt(s.get(cols.ODOMETER_DELTA), 0, 'm')} "
                      f"(± {fmt(s.get(cols.ODOMETER_RESOLUTION), 0, 'm')})"],
         ["estimate over the odometer span", fmt(s.get(cols.DISTANCE_OVER_ODOMETER), 1, "m")],
@@ -331,12 +513,15 @@ def summary_markdown(data: DriveData) -> str:
                            f"({fmt(s.get(cols.DISTANCE_ERROR_PERCENT), 1, '%', True)})"],
         ["max speed, estimate", fmt(_kmh(s.get(cols.MAX_SPEED)), 1, "km/h")],
     ]  # fmt: skip
+    if s.get(cols.SEGMENT_COUNT) is not None:
+        rows.append(["segments (between stops)", str(s[cols.SEGMENT_COUNT])])
     for topic, column in cols.RMSE_COLUMNS:
         value = s.get(column)
         if value is not None and math.isfinite(value):
             rows.append(
                 [f"velocity RMSE vs {ent.reference_name(topic)}", fmt(_kmh(value), 2, "km/h")]
             )
+    rows += _ins_rows(s)
     notes = [n for n in str(s.get(cols.NOTES) or "").split("; ") if n] + data.notes
     text = "## Summary\n\n" + markdown_table(["figure", "value"], rows) + "\n"
     if notes:
@@ -368,4 +553,37 @@ def calibration_markdown(data: DriveData) -> str:
     if s.get(cols.ALIGNED):
         lines += [f"levelled: roll {fmt(s.get(cols.ALIGN_ROLL), 2, '°')}, pitch "
                   f"{fmt(s.get(cols.ALIGN_PITCH), 2, '°')}", ""]  # fmt: skip
+    return "\n".join(lines)
+
+
+def segments_markdown(segments: pa.Table) -> str:
+    """The ``segments`` table as markdown, one row per segment: its start and duration (s), the
+    estimated distance +- its standard deviation (m), and for each reference present its distance
+    +- its own standard deviation (m) and the error ``estimate - reference`` in m and %."""
+    rows = segments.to_pylist()
+    refs = segment_references(rows)
+    header = ["#", "start (s)", "duration (s)", "estimate (m)",
+              *(h for ref in refs for h in (f"{ref.name} (m)", "error"))]  # fmt: skip
+    body = []
+    for r in rows:
+        cells = [str(r.get(cols.SEGMENT, "-")), fmt(r.get(cols.START_S), 1),
+                 fmt(r.get(cols.DURATION_S), 1),
+                 _with_sigma(r.get(cols.DISTANCE), r.get(cols.DISTANCE_STD))]  # fmt: skip
+        for ref in refs:
+            f = segment_figures(r, ref)
+            error = fmt(f.error, 1, "m", True)
+            if math.isfinite(f.error_percent):
+                error += f", {fmt(f.error_percent, 2, '%', True)}"
+            cells += [_with_sigma(f.distance, f.std), error if math.isfinite(f.error) else "-"]
+        body.append(cells)
+    lines = ["## Segments", ""]
+    if not rows:
+        lines += ["No segment: the drive has no sample outside its stops.", ""]
+        return "\n".join(lines)
+    lines += [markdown_table(header, body), ""]
+    sigma = "estimate ± 1σ" if any(math.isfinite(_number(r.get(cols.DISTANCE_STD)))
+                                   for r in rows) else "the method gives no σ"  # fmt: skip
+    lines += [f"Each drive between two stops ({sigma}); each reference over the same span, ± its "
+              "own σ (a speed reference: duration × resolution / √12; the odometer: "
+              "resolution / √6); error = estimate − reference.", ""]  # fmt: skip
     return "\n".join(lines)

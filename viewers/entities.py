@@ -6,17 +6,30 @@ A drive's recording (:mod:`imulog.viewers.drive`)::
     /forward_acceleration/corrected      corrected forward acceleration, vehicle x (m/s^2)
     /forward_acceleration/events/<mark>  the events, as marks on that curve
     /velocity/estimate                   estimated velocity (km/h)
+    /velocity/estimate/band              estimate +2 sigma and -2 sigma, two series (km/h; ins)
     /velocity/<reference>                each speed reference (speedometer, obd_speed, gps_speed)
     /velocity/events/<mark>
     /distance/estimate                   estimated distance (m)
+    /distance/estimate/band              estimate +2 sigma and -2 sigma, two series (m; ins)
     /distance/odometer                   the odometer readings (m), the first one on the curve
     /distance/events/<mark>
+    /road_pitch/estimate                 estimated road pitch, nose up positive (deg; ins)
     /events                              the events, as a text log
-    /calibration, /summary               text documents (markdown), static
+    /calibration, /summary, /segments    text documents (markdown), static
 
-A folder's recording (:mod:`imulog.viewers.folder`): ``/velocity/<drive>``, ``/distance/<drive>``
-and ``/summary``. The live view (:mod:`imulog.viewers.live`): ``/raw_acceleration``,
-``/angular_rate``, ``/velocity/estimate``, ``/velocity/<reference>``, ``/events``.
+The bands and the road pitch are there only when the drive's ``integrated`` table has them
+(``--method ins``); ``/segments`` only when the drive has a ``segments`` table.
+
+A folder's recording (:mod:`imulog.viewers.folder`)::
+
+    /velocity/<drive>, /distance/<drive> each drive's estimate (km/h, m)
+    /segment_errors/<drive>              each segment's error against the best reference over
+                                         its sigma (dimensionless), at the segment's middle
+    /summary, /segments                  text documents (markdown), static: the drives, and
+                                         every segment's error against its sigma
+
+The live view (:mod:`imulog.viewers.live`): ``/raw_acceleration``, ``/angular_rate``,
+``/velocity/estimate``, ``/velocity/<reference>``, ``/events``.
 
 Timelines: ``time``, a duration since the drive's first IMU sample, and ``sensor_time``, the
 sample stamps (UTC); both from int64 nanoseconds.
@@ -41,9 +54,19 @@ VELOCITY = "/velocity"
 VELOCITY_ESTIMATE = f"{VELOCITY}/estimate"
 DISTANCE = "/distance"
 DISTANCE_ESTIMATE = f"{DISTANCE}/estimate"
+#: The +-2 sigma band of the estimate: one entity of two series (estimate + 2 sigma, - 2 sigma),
+#: below the estimate (so the legend lists it right after the estimate).
+VELOCITY_BAND = f"{VELOCITY_ESTIMATE}/band"
+DISTANCE_BAND = f"{DISTANCE_ESTIMATE}/band"
+ROAD_PITCH = "/road_pitch"
+ROAD_PITCH_ESTIMATE = f"{ROAD_PITCH}/estimate"
 EVENTS = "/events"
 CALIBRATION = "/calibration"
 SUMMARY = "/summary"
+#: The segments table (a drive), or every drive's segment errors (a folder).
+SEGMENTS = "/segments"
+#: A folder's plot of each segment's error over its sigma, one entity per drive below it.
+SEGMENT_ERRORS = "/segment_errors"
 
 #: The plots that carry the event marks.
 MARKED_PLOTS = (FORWARD, VELOCITY, DISTANCE)

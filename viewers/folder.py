@@ -1,21 +1,37 @@
 """A results folder's recording: the velocity and distance of every drive overlaid (one entity per
-drive, on the ``time`` timeline: time since each drive's own start), and the summary table."""
+drive, on the ``time`` timeline: time since each drive's own start), the summary table, and for
+the drives with a ``segments`` table each segment's error against the best reference it has,
+over its standard deviation: as points at the segment's middle (one series per drive) and as a
+table, with a line in the summary saying how many segments lie within 1 and 2 sigma."""
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 import rerun as rr
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline import parquet_io as pio
 from imulog.viewers import entities as ent
-from imulog.viewers.drive import KMH_PER_MPS, fmt, iso, markdown_table, read_table, send_scalars
+from imulog.viewers.drive import (
+    KMH_PER_MPS,
+    SegmentFigures,
+    SegmentReference,
+    best_reference,
+    combined_sigma,
+    fmt,
+    iso,
+    markdown_table,
+    read_table,
+    send_scalars,
+)
 from imulog.viewers.errors import ViewerError
 
 APPLICATION_ID = "imulog_folder"
@@ -24,13 +40,51 @@ APPLICATION_ID = "imulog_folder"
 @dataclass
 class FolderData:
     """The drives of a results folder: ``drives`` maps each drive id to its ``integrated`` table,
-    ``summary`` holds one row per drive (column -> value); ``notes``: drives that cannot be
-    shown."""
+    ``segments`` each drive that has one to its ``segments`` table (folders processed before it
+    existed have none), ``summary`` holds one row per drive (column -> value); ``notes``: drives
+    that cannot be shown."""
 
     root: Path
     drives: dict[str, pa.Table]
     summary: list[dict[str, Any]]
     notes: list[str] = field(default_factory=list)
+    segments: dict[str, pa.Table] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SegmentError:
+    """One segment of one drive against the best reference it has: the segment's row of the
+    ``segments`` table, the reference and its figures, the combined standard deviation ``sigma``
+    (m; :func:`~imulog.viewers.drive.combined_sigma`) and ``z = error / sigma`` (dimensionless;
+    NaN when the method gives no standard deviation)."""
+
+    drive_id: str
+    row: dict[str, Any]
+    reference: SegmentReference
+    figures: SegmentFigures
+    sigma: float
+
+    @property
+    def z(self) -> float:
+        """The error over its standard deviation (dimensionless; NaN: no sigma)."""
+        ok = math.isfinite(self.sigma) and self.sigma > 0
+        return self.figures.error / self.sigma if ok else math.nan
+
+
+def segment_errors(data: FolderData) -> list[SegmentError]:
+    """Every segment of every drive that a reference covers, in the order of the drives."""
+    found = []
+    for drive_id, table in data.segments.items():
+        for row in table.to_pylist():
+            best = best_reference(row)
+            if best is not None:
+                found.append(SegmentError(drive_id, row, *best, combined_sigma(row, best[1])))
+    return found
+
+
+def segment_drives(data: FolderData) -> list[str]:
+    """The drives with at least one segment error over a finite sigma (those the plot shows)."""
+    return list(dict.fromkeys(e.drive_id for e in segment_errors(data) if math.isfinite(e.z)))
 
 
 def is_results_folder(path: Path) -> bool:
@@ -59,23 +113,41 @@ def load_folder(root: str | Path) -> FolderData:
             row = json.loads(meta[pio.KEY_SUMMARY]) if pio.KEY_SUMMARY in meta else {}
             rows.append({**row, cols.DRIVE_ID: drive_id})
     drives: dict[str, pa.Table] = {}
+    segments: dict[str, pa.Table] = {}
     for row in rows:
         drive_id = str(row.get(cols.DRIVE_ID))
         path = root / drive_id / cols.INTEGRATED.file_name
         if path.is_file():
             drives[drive_id] = read_table(path)
+            if (root / drive_id / cols.SEGMENTS.file_name).is_file():
+                segments[drive_id] = read_table(root / drive_id / cols.SEGMENTS.file_name)
         else:
             notes.append(f"{drive_id}: {path} missing, not shown")
     if not drives:
         raise ViewerError(root, "no processed drives here (no summary.parquet or "
                           "<drive>/integrated.parquet): run `imulog process DIR -o OUT`, then view OUT")  # fmt: skip
-    return FolderData(root, drives, rows, notes)
+    return FolderData(root, drives, rows, notes, segments)
 
 
 def log_folder(rec: rr.RecordingStream, data: FolderData) -> None:
-    """Log every drive's velocity (km/h) and distance (m), and the summary table."""
+    """Log every drive's velocity (km/h) and distance (m), the summary table, and each
+    segment's error over its sigma (at the segment's middle, time since its drive's start) with
+    the table of them."""
     rec.log(ent.SUMMARY, rr.TextDocument(summary_markdown(data), media_type=rr.MediaType.MARKDOWN),
             static=True)  # fmt: skip
+    errors = segment_errors(data)
+    if data.segments:
+        rec.log(ent.SEGMENTS, rr.TextDocument(segments_markdown(errors),
+                                              media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
+    for drive_id in dict.fromkeys(e.drive_id for e in errors):
+        mine = [e for e in errors if e.drive_id == drive_id and math.isfinite(e.z)]
+        if not mine:
+            continue
+        start = int(mine[0].row[cols.START_NS] - round(mine[0].row[cols.START_S] * 1e9))
+        middle = np.array([(e.row[cols.START_NS] + e.row[cols.END_NS]) // 2 for e in mine],
+                          dtype=np.int64)  # fmt: skip
+        send_scalars(rec, ent.drive(ent.SEGMENT_ERRORS, drive_id), middle,
+                     np.array([e.z for e in mine]), start, False)  # fmt: skip
     for drive_id, integrated in data.drives.items():
         stamp = integrated[cols.STAMP_NS].to_numpy()
         if len(stamp) == 0:
@@ -117,6 +189,8 @@ def summary_markdown(data: FolderData) -> str:
         + markdown_table(header, rows)
         + "\n"
     )
+    if data.segments:
+        text += "\n" + within_sigma_line(segment_errors(data)) + "\n"
     if data.notes:
         text += "\n" + "\n".join(f"- {n}" for n in data.notes) + "\n"
     return text
@@ -127,3 +201,41 @@ def longest_s(data: FolderData) -> float | None:
     spans = [(t[cols.STAMP_NS][-1].as_py() - t[cols.STAMP_NS][0].as_py()) / 1e9
              for t in data.drives.values() if t.num_rows > 1]  # fmt: skip
     return max(spans) if spans else None
+
+
+def within_sigma_line(errors: Sequence[SegmentError]) -> str:
+    """How many segments lie within 1 and 2 sigma of their best reference (of those with a
+    sigma), and how many could not be counted."""
+    judged = [e for e in errors if math.isfinite(e.z)]
+    if not judged:
+        return ("**Segments**: no segment has a standard deviation to judge its error by (the "
+                "`ins` method gives one; `paper` and `zupt` do not).")  # fmt: skip
+    n = len(judged)
+    one = sum(abs(e.z) <= 1.0 for e in judged)
+    two = sum(abs(e.z) <= 2.0 for e in judged)
+    text = (f"**Segments**: {one} of {n} within 1σ of their best reference ({100 * one / n:.0f} %), "
+            f"{two} within 2σ ({100 * two / n:.0f} %)")  # fmt: skip
+    left = len(errors) - n
+    if left:
+        text += f"; {left} without σ (`paper`, `zupt`) not counted"
+    return text + "."
+
+
+def segments_markdown(errors: Sequence[SegmentError]) -> str:
+    """Every segment a reference covers, one row each: its drive, number, start and duration
+    (s), the best reference it has, the error ``estimate - reference`` (m), the combined
+    sigma (m) and the error over it."""
+    header = ["drive", "#", "start (s)", "duration (s)", "against", "error (m)", "σ (m)",
+              "error / σ"]  # fmt: skip
+    rows = [[e.drive_id, str(e.row.get(cols.SEGMENT, "-")), fmt(e.row.get(cols.START_S), 1),
+             fmt(e.row.get(cols.DURATION_S), 1), e.reference.name,
+             fmt(e.figures.error, 1, signed=True), fmt(e.sigma, 1),
+             fmt(e.z, 2, signed=True)] for e in errors]  # fmt: skip
+    lines = ["## Segment errors", ""]
+    if not rows:
+        lines += ["No segment is covered by a reference.", ""]
+        return "\n".join(lines)
+    lines += [markdown_table(header, rows), "",
+              "Each segment against the best reference it has (OBD, then speedometer, GPS, "
+              "odometer); σ = √(σ_estimate² + σ_reference²).", ""]  # fmt: skip
+    return "\n".join(lines)

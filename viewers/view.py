@@ -43,7 +43,8 @@ def recording_for(path: str | Path, calibration: str | Path | None = None) -> Re
     elif path.is_dir() and folder.is_results_folder(path):
         results = folder.load_folder(path)
         return Recording(folder.APPLICATION_ID, f"{path.resolve().name} ({len(results.drives)} drives)",
-                         folder_blueprint(list(results.drives), folder.longest_s(results)),
+                         folder_blueprint(list(results.drives), folder.longest_s(results),
+                                          folder.segment_drives(results), bool(results.segments)),
                          lambda rec: folder.log_folder(rec, results))  # fmt: skip
     elif path.is_dir() and next(path.rglob("*.mcap"), None) is not None:
         raise ViewerError(path, "holds sessions, not results: run `imulog process "
