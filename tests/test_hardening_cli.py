@@ -81,7 +81,13 @@ def mapping(tmp_path: Path, *, offset="1.7e9", tolerance="0.0", file="imu.csv", 
         ({"scale": "inf"}, "scale"),
         ({"scale": "nan"}, "scale"),
         ({"offset_value": "-inf"}, "offset"),
-        ({"extra": "where = 5"}, "where"),
+        (
+            {
+                "extra": '[[speed]]\ntopic = "gps"\nfile = "imu.csv"\ncolumn = "ax"\nunit = "m/s"\n'
+                "where = 5"
+            },
+            "where",
+        ),
         ({"file": "/etc/shadow"}, "file"),
         ({"file": "../outside.csv"}, "file"),
     ],
