@@ -73,6 +73,10 @@ CONFIDENCE = 0.95
 #: Fewest ``m``-sample averages for the lag-1 autocorrelation noise identification (Riley &
 #: Greenhall 2004 recommend at least 30); below it the B1 ratio decides.
 MIN_ACF_BLOCKS = 30
+#: Most averages the lag-1 autocorrelation is taken over (the first ones): its estimate from
+#: 65,536 of them is good to +-0.004, far inside the noise types' bands (0.25 wide in rho), and
+#: more would only cost time (the 3.6 million samples of 10 h at 100 Hz, at every tau).
+MAX_ACF_POINTS = 1 << 16
 #: Fewest averages for the B1 ratio; below it the noise type of the previous ``tau`` is kept.
 MIN_B1_BLOCKS = 4
 #: How far (in log-log slope) a segment may be from -1/2 and still count as white noise.
@@ -182,10 +186,10 @@ def acf_noise_id(y: np.ndarray, m: int, dmax: int = 1) -> int:
 
 
 def _acf_alpha(means: np.ndarray, dmax: int = 1) -> int:
-    """:func:`acf_noise_id` of the averages themselves."""
+    """:func:`acf_noise_id` of the averages themselves (the first ``MAX_ACF_POINTS`` of them)."""
     if len(means) < MIN_ACF_BLOCKS:
         raise ValueError(f"{len(means)} averages: too few for the lag-1 noise id")
-    x = _detrend(means)
+    x = _detrend(means[:MAX_ACF_POINTS])
     d = 0
     while True:
         r1 = _lag1(x)
