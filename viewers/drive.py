@@ -583,7 +583,8 @@ def segments_markdown(segments: pa.Table) -> str:
     lines += [markdown_table(header, body), ""]
     sigma = "estimate ± 1σ" if any(math.isfinite(_number(r.get(cols.DISTANCE_STD)))
                                    for r in rows) else "the method gives no σ"  # fmt: skip
-    lines += [f"Each drive between two stops ({sigma}); each reference over the same span, ± its "
-              "own σ (a speed reference: duration × resolution / √12; the odometer: "
-              "resolution / √6); error = estimate − reference.", ""]  # fmt: skip
+    lines += [f"One row per part of the drive between stops, and before the first and after the "
+              f"last ({sigma}); each reference over the same span, ± its own σ (a speed "
+              "reference: duration × resolution / √12; the odometer: resolution / √6); error = "
+              "estimate − reference.", ""]  # fmt: skip
     return "\n".join(lines)

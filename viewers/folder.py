@@ -143,7 +143,8 @@ def log_folder(rec: rr.RecordingStream, data: FolderData) -> None:
         mine = [e for e in errors if e.drive_id == drive_id and math.isfinite(e.z)]
         if not mine:
             continue
-        start = int(mine[0].row[cols.START_NS] - round(mine[0].row[cols.START_S] * 1e9))
+        stamps = data.drives[drive_id][cols.STAMP_NS]
+        start = int(stamps[0].as_py()) if len(stamps) else 0  # as the drive's curves
         middle = np.array([(e.row[cols.START_NS] + e.row[cols.END_NS]) // 2 for e in mine],
                           dtype=np.int64)  # fmt: skip
         send_scalars(rec, ent.drive(ent.SEGMENT_ERRORS, drive_id), middle,
