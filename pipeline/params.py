@@ -74,8 +74,8 @@ class InsParams:
     zupt_gate_speed: float = 1.0
     brake_window_s: float = 20.0
     brake_share: float = 0.5
-    acc_bias_rw: float = 1e-4
-    gyro_bias_rw: float = 1e-5
+    acc_bias_rw: float = 3e-5
+    gyro_bias_rw: float = 3e-6
     mount_rw: float = 1e-5
     acc_bias_sigma0: float = 0.1
     acc_bias_sigma0_calibrated: float = 0.02
