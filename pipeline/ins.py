@@ -79,6 +79,8 @@ V, PHI, BA, BG, MU, RD, S, GS = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9,
 N_STATE = 17
 _I3, _I17 = np.eye(3), np.eye(N_STATE)
 _DIAG = np.arange(N_STATE)
+#: The car's acceleration for its body pitch: the specific force along it over this long (s).
+BODY_FORCE_WINDOW_S = 0.1
 #: The largest body pitch per m/s^2 of acceleration believed (deg; cars: about 0.3-1).
 BODY_PITCH_LIMIT_DEG = 2.0
 #: Random walk of the gyro's scale factor (1/sqrt(s)): constant over a drive, but not exactly.
@@ -215,7 +217,7 @@ def run_ins(
     q_road = road_pitch_rate(road_angle, inc.duration, moving, levels.gyroscope,
                              params.road_window_s, params.road_threshold,
                              params.road_rate_floor)  # fmt: skip
-    window = max(int(np.median(np.diff(edges))), 1)
+    window = max(int(round(BODY_FORCE_WINDOW_S * rate)), 1)
     boundary_force = moving_mean(f @ start.mount[0], window)[edges[1:]]  # along the car, (K,)
     rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road, body_gain, boundary_force)
 
