@@ -542,6 +542,20 @@ def _scalar_update(P: np.ndarray, dx: np.ndarray, h: np.ndarray, z: float, r: fl
     P -= gain[:, None] * ph
 
 
+_ZERO_VELOCITY_ROWS = np.eye(N_STATE)[[0, 1, 2, 9, 10, 11]]  # velocity, then gyro bias
+
+
+def _zero_velocity(P: np.ndarray, dx: np.ndarray, v: np.ndarray, rate: np.ndarray,
+                   velocity_r: float, rate_r: float) -> None:  # fmt: skip
+    """A stop into ``P`` and ``dx``: the velocity ``v`` is zero (variance ``velocity_r``, (m/s)^2)
+    and the epoch's mean angular ``rate`` (bias removed) is the gyro bias error (``rate_r``,
+    (rad/s)^2)."""
+    for i in range(3):
+        _scalar_update(P, dx, _ZERO_VELOCITY_ROWS[i], -float(v[i]), velocity_r)
+    for i in range(3):
+        _scalar_update(P, dx, _ZERO_VELOCITY_ROWS[3 + i], float(rate[i]), rate_r)
+
+
 def _false_stop(P: np.ndarray, v: np.ndarray, C: np.ndarray, M: np.ndarray, rec: FilterRecord,
                 k: int, p: InsParams) -> bool:  # fmt: skip
     """Whether the stop that begins at epoch ``k`` is a false one: its zero-velocity
@@ -608,7 +622,6 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
     zupt_r, nhc_r = p.zupt_sigma**2, p.nhc_sigma**2
     body_r0 = math.radians(p.body_pitch_sigma_deg) ** 2
     body_pitch_allowance = math.radians(p.body_pitch_per_accel_deg)
-    zupt_rows = list(np.eye(N_STATE)[[0, 1, 2, 9, 10, 11]])  # velocity, then gyro bias
     v = start.attitude @ start.mount[0] * start.speed
     C, M = start.attitude.copy(), start.mount.copy()
     ba, bg = np.zeros(3), np.asarray(start.gyro_bias, dtype=np.float64).copy()
@@ -648,17 +661,14 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
             if (k == 0 or stop_id[k - 1] != sid) and _false_stop(P, v, C, M, rec, k, p):
                 refused.add(int(sid))
             if sid not in refused:
-                for i in range(3):
-                    _scalar_update(P, dx, zupt_rows[i], -float(v[i]), zupt_r)
-                for i in range(3):
-                    _scalar_update(P, dx, zupt_rows[3 + i], float(rate[i]), noise.gyro / T)
+                _zero_velocity(P, dx, v, rate, zupt_r, noise.gyro / T)
                 rec.zupt[k] = True
         scale = CONSTRAINT_INTERVAL_S / T
         body = body_gain * accel  # squat and dive: the body's pitch against the road (rad)
         body_r = body_r0 + (body_pitch_allowance * accel) ** 2
         if not rec.zupt[k]:
             yaw_rate = float(rate @ M[2]) / (1.0 + ks)
-            lateral_r = nhc_r + (yaw_rate * p.nhc_lever_m) ** 2
+            lateral_r = nhc_r + (yaw_rate * p.nhc_lever_m) ** 2  # the sensor is not on the axle
             vertical_r = nhc_r + float(axes[:, 0] @ v) ** 2 * (body_r - body_r0)
             for (h, innovation), r in zip(non_holonomic_rows(axes, v, body),
                                           (lateral_r, vertical_r), strict=True):  # fmt: skip
