@@ -258,6 +258,19 @@ def make_shim(shim: Path, copy: Path) -> None:
     (pkg / "__init__.py").write_text('"""imulog, mapped onto a mutation copy."""\n')
     for name, folder in PACKAGES.items():
         (pkg / name).symlink_to(copy / folder, target_is_directory=True)
+    (shim / "imulog_mutants_plugin.py").write_text(PLUGIN)
+
+
+#: A pytest plugin on the shim's path: hypothesis without shrinking (a failing example is
+#: enough to kill a mutant; shrinking it takes minutes), derandomized and without its example
+#: database, so that a score does not depend on the run.
+PLUGIN = '''"""benchmarks.mutants: hypothesis settings for mutant runs."""
+from hypothesis import Phase, settings
+
+settings.register_profile("imulog-mutants", derandomize=True, database=None,
+                          phases=(Phase.explicit, Phase.generate))
+settings.load_profile("imulog-mutants")
+'''
 
 
 def test_env(shim: Path, copy: Path) -> dict[str, str]:
@@ -298,8 +311,8 @@ _FAILED = re.compile(r"^(?:FAILED|ERROR) (\S+)", re.MULTILINE)
 def run_tests(copy: Path, env: dict[str, str], tests: list[str],
               timeout: float) -> tuple[int | None, tuple[str, ...]]:  # fmt: skip
     """pytest over ``tests`` in the copy: (return code or None on timeout, failing test ids)."""
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rfE",
-           "--no-header", "-o", "addopts=", *tests]  # fmt: skip
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p",
+           "imulog_mutants_plugin", "-rfE", "--no-header", "-o", "addopts=", *tests]  # fmt: skip
     try:
         done = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True,
                               timeout=timeout)  # fmt: skip

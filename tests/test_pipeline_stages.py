@@ -45,6 +45,11 @@ def test_site_gravity_published_value_and_default_note():
     g, notes = site_gravity(45.0, 0.0)
     assert g == pytest.approx(9.806199, abs=2e-6)  # GRS80 normal gravity at 45 deg
     assert notes == []
+    # GRS80 normal gravity at the equator (9.7803267715) and the pole (9.8321863685), and the
+    # free-air gradient 0.3086 mGal/m: 1000 m up is 3.086e-3 m/s^2 less
+    assert site_gravity(0.0, 0.0)[0] == pytest.approx(9.7803267715, abs=1e-6)
+    assert site_gravity(90.0, 0.0)[0] == pytest.approx(9.8321863685, abs=1e-6)
+    assert site_gravity(45.0, 1000.0)[0] == pytest.approx(9.806199 - 3.086e-3, abs=2e-6)
     g, notes = site_gravity(None, None)
     assert len(notes) == 2 and str(DEFAULT_LATITUDE_DEG) in notes[0]
 
@@ -148,6 +153,16 @@ def test_static_threshold_is_factor_times_the_noise_floor():
     # a factor of 1.4 rules out the 1.5 a^2 movement as well, one of 3.5 lets the 3 a^2 one in
     assert not static_mask(f, w, RATE, StaticParams(factor=1.4))[inner(3)].any()
     assert static_mask(f, w, RATE, StaticParams(factor=3.5))[inner(1)].all()
+
+
+def test_static_floor_is_a_low_quantile_so_a_mostly_moving_drive_keeps_its_rests():
+    """Rests fill 20 % of this drive: the 5 % quantile of the moving variance is still the
+    rests' a^2 (the median would be the movement's, and everything would pass as rest)."""
+    t, f, w, edge = _segments([(6, 0.01), (48, 1.0), (6, 0.01)])
+    mask = static_mask(f, w, RATE)
+    half = WINDOW // 2
+    assert mask[: edge[1] - half].all() and mask[edge[2] + half :].all()
+    assert not mask[edge[1] + half : edge[2] - half].any()
 
 
 def test_static_detector_honours_allowed():
@@ -309,6 +324,28 @@ def test_correct_per_axis_alignment_and_in_run_bias():
     assert plain.table[cols.ACC[0]].to_numpy()[700] == pytest.approx(np.cos(tilt), abs=1e-9)
 
 
+def test_correct_rotates_the_gyro_into_the_vehicle_frame():
+    """A sensor pitched 2 deg (about y) sees the car's yaw rate 0.1 rad/s on its own z and x
+    axes: w_sensor = R_y(2 deg) w_vehicle + bias. After the levelling rotation (the inverse of
+    that pitch: the static gravity reading goes back onto z) the vehicle frame's rate is the
+    yaw rate on z alone, and the bias is the mean over the static interval."""
+    n = 1200
+    t = stamps(n)
+    pitch = np.radians(2.0)
+    rot = np.array(
+        [[np.cos(pitch), 0, np.sin(pitch)], [0, 1, 0], [-np.sin(pitch), 0, np.cos(pitch)]]
+    )
+    static = np.arange(n) < 600
+    w_vehicle = np.where(static[:, None], 0.0, [0.0, 0.0, 0.1])
+    bias = np.array([0.01, -0.02, 0.005])
+    w_sensor = w_vehicle @ rot.T + bias
+    f_sensor = np.tile(rot @ [0.0, 0.0, G], (n, 1))
+    out = correct(t, f_sensor, w_sensor, static, static, Calibration(np.zeros(3), np.zeros(3)), G)
+    rate = np.column_stack([out.table[c].to_numpy() for c in cols.RATE])
+    assert out.gyro_bias == pytest.approx(bias, abs=1e-12)
+    np.testing.assert_allclose(rate, w_vehicle, rtol=0, atol=1e-12)
+
+
 def test_integrate_paper_constant_acceleration_is_exact():
     n = 601
     t = stamps(n)
@@ -394,20 +431,20 @@ def test_compare_interpolates_and_reports_the_odometer_span():
     ts = (t - t[0]) / 1e9
     v = np.full(n, 10.0)
     s = 10.0 * ts
-    speed = {topics.SPEEDOMETER: SpeedReadings(t[[30, 300]] + 5_000_000, [11.0, 9.0], 0.28, "op")}
+    speed = {topics.SPEEDOMETER: SpeedReadings(t[[30, 300]] + 5_000_000, [11.0, 7.0], 0.28, "op")}
     # the first odometer reading is 5 s before the first IMU frame: the span starts at the second
     odo = {topics.ODOMETER: DistanceReadings([t[0] - 5 * 10**9, t[60], t[600], t[600] + 10**10],
                                              [900.0, 1000.0, 1100.0, 1200.0], 100.0, "op")}  # fmt: skip
     table = compare(t, v, s, speed, odo)
     assert table.num_rows == 6
-    assert table[cols.ERROR].to_pylist()[:2] == pytest.approx([-1.0, 1.0])
+    assert table[cols.ERROR].to_pylist()[:2] == pytest.approx([-1.0, 3.0])
     est = table[cols.ESTIMATE].to_pylist()
     assert est[2] is None and est[5] is None  # outside the IMU span
     assert est[3:5] == pytest.approx([0.0, 90.0])
     assert table[cols.REFERENCE].to_pylist()[2:] == pytest.approx([-100.0, 0.0, 100.0, 200.0])
     assert table[cols.RESOLUTION].to_pylist() == pytest.approx([0.28, 0.28, 100, 100, 100, 100])
     fig = figures(table, v, s)
-    assert fig.rmse[topics.SPEEDOMETER] == pytest.approx(1.0)
+    assert fig.rmse[topics.SPEEDOMETER] == pytest.approx(np.sqrt((1**2 + 3**2) / 2))
     assert fig.odometer_delta == pytest.approx(100.0) and fig.odometer_resolution == 100.0
     assert fig.distance_over_odometer == pytest.approx(90.0)
     assert fig.distance_error_percent == pytest.approx(-10.0)

@@ -139,12 +139,12 @@ def _corrupt(data: bytes, at: int) -> bytes:
     return bytes(damaged)
 
 
-@pytest.mark.parametrize("where", ["crc field", "compressed data"])
+@pytest.mark.parametrize("where", ["crc-field", "compressed-data"])
 def test_a_corrupt_middle_chunk_costs_exactly_that_chunk(tmp_path, written, where):
     session, data, chunks, everything = written
     k = len(chunks) // 2
     bad = chunks[k]
-    at = bad.start + CRC_AT if where == "crc field" else (bad.start + bad.end) // 2
+    at = bad.start + CRC_AT if where == "crc-field" else (bad.start + bad.end) // 2
     path = tmp_path / "bad_chunk.mcap"
     path.write_bytes(_corrupt(data, at))
     back = read_session(path, raw_bytes=True)
@@ -152,7 +152,7 @@ def test_a_corrupt_middle_chunk_costs_exactly_that_chunk(tmp_path, written, wher
     loss = back.loss
     assert loss is not None
     assert [(o, n) for o, n, _ in loss.regions] == [(bad.start, bad.end - bad.start)]
-    if where == "crc field":
+    if where == "crc-field":
         assert loss.reason == CRC_MISMATCH
     else:  # zstd's own check or the CRC: either way that chunk
         assert loss.reason.startswith("corrupt chunk")
@@ -165,11 +165,11 @@ def test_a_corrupt_middle_chunk_costs_exactly_that_chunk(tmp_path, written, wher
 # byte offsets inside a message index record: opcode 1, length 8, channel id 2, entries length 4,
 # then entries of (log time 8, offset 8)
 INDEX_BYTES = {
-    "channel id": 9,
-    "entries length": 11,
-    "first log time": 15,
-    "first offset": 23,
-    "a later offset, high byte": 15 + 16 * 5 + 8 + 3,
+    "channel-id": 9,
+    "entries-length": 11,
+    "first-log-time": 15,
+    "first-offset": 23,
+    "later-offset-high-byte": 15 + 16 * 5 + 8 + 3,
 }
 
 
