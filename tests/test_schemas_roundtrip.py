@@ -218,11 +218,14 @@ def sessions(draw) -> tuple[Session, dict[str, list[str]]]:
 
 
 def write_third_party(path, session: Session, frames: dict[str, list[str]], chunk_size: int,
-                      compression, comment: bool = False) -> None:  # fmt: skip
+                      compression, comment: bool = False,
+                      lazy: bool = False) -> None:  # fmt: skip
     """``session`` written message by message with mcap_ros2's writer, as ros2 bag or Foxglove
     would, each message with its own frame_id, in log-time order. With ``comment`` each schema
     text has a comment line more (the same types: imulog must then decode the low-rate topics
-    with the reference decoder instead of its own)."""
+    with the reference decoder instead of its own). Schemas are registered up front (as ros2
+    bag registers a topic when it is created), or with ``lazy`` when first used (mcap's writer
+    may then end a chunk right after a schema record, its channel starting the next chunk)."""
     from mcap_ros2.writer import Writer
 
     from imulog.schemas.definitions import schema_text
@@ -264,16 +267,21 @@ def write_third_party(path, session: Session, frames: dict[str, list[str]], chun
             "data": b.data[i]}))  # fmt: skip
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=chunk_size, compression=compression)
-        # every schema up front, as ros2 bag registers a topic when it is created (schemas
-        # registered when first used: test_a_schema_record_before_a_chunk_boundary below)
         schemas = {}
-        for type_name in dict.fromkeys(topics.TOPIC_TYPES[topic] for _, topic, _ in out):
+
+        def register(type_name: str) -> None:
             definition = schema_text(type_name)
             if comment:
                 definition = "# written by another tool\n" + definition
             schemas[type_name] = w.register_msgdef(type_name, definition)
+
+        if not lazy:
+            for type_name in dict.fromkeys(topics.TOPIC_TYPES[topic] for _, topic, _ in out):
+                register(type_name)
         for log, topic, msg in sorted(out, key=lambda m: m[0]):
             type_name = topics.TOPIC_TYPES[topic]
+            if type_name not in schemas:
+                register(type_name)
             w.write_message(topic, schemas[type_name], msg, log_time=log, publish_time=log)
         w.finish()
 
@@ -314,16 +322,17 @@ def test_a_schema_record_before_a_chunk_boundary(tmp_path):
     chunk_size=st.sampled_from([256, 4096, 1 << 20]),
     compressed=st.booleans(),
     comment=st.booleans(),
+    lazy=st.booleans(),
 )
 def test_fast_reader_equals_reference_hypothesis(tmp_path, drawn, third_party, chunk_seconds,
-                                                 chunk_size, compressed, comment):  # fmt: skip
+                                                 chunk_size, compressed, comment, lazy):  # fmt: skip
     from mcap.writer import CompressionType
 
     session, frames = drawn
     path = tmp_path / "h.mcap"
     if third_party:
         compression = CompressionType.ZSTD if compressed else CompressionType.NONE
-        write_third_party(path, session, frames, chunk_size, compression, comment)
+        write_third_party(path, session, frames, chunk_size, compression, comment, lazy)
     else:
         write_session(path, session, chunk_seconds=chunk_seconds)
     back = assert_equals_reference(path)
