@@ -178,6 +178,24 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child before e
         ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
 
 
+def _rerun_cli() -> list[str]:
+    """The rerun viewer binary itself (as ``python -m rerun_cli`` finds it), so that stopping the
+    child stops the server (``python -m rerun`` runs it as a grandchild)."""
+    import importlib.util
+
+    path = os.environ.get("RERUN_CLI_PATH")
+    if path is None:
+        spec = importlib.util.find_spec("rerun_cli")
+        if spec is not None and spec.origin:
+            folder = Path(spec.origin).parent
+            bundled = folder / "Rerun.app" / "Contents" / "MacOS" / "Rerun"
+            path = str(bundled if bundled.exists() else folder / "rerun")
+            path += ".exe" if sys.platform.startswith("win") and not path.endswith(".exe") else ""
+    if path is not None and os.access(path, os.X_OK):
+        return [path]
+    return [sys.executable, "-m", "rerun"]
+
+
 def serve_web_process(bind: str, web_port: int, grpc_port: int) -> subprocess.Popen:
     """Start ``rerun --serve-web`` listening on ``bind`` (web viewer on ``web_port``, data on
     ``grpc_port``) and wait until both ports answer.
@@ -189,7 +207,7 @@ def serve_web_process(bind: str, web_port: int, grpc_port: int) -> subprocess.Po
     for port in (grpc_port, web_port):
         if _listening(local, port, timeout_s=0.5):
             raise ViewerError("web viewer", f"cannot serve: port {port} is in use")
-    cmd = [sys.executable, "-m", "rerun", "--serve-web", "--bind", bind.strip("[]"),
+    cmd = [*_rerun_cli(), "--serve-web", "--bind", bind.strip("[]"),
            "--port", str(grpc_port), "--web-viewer-port", str(web_port)]  # fmt: skip
     linux = sys.platform.startswith("linux")
     server = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
