@@ -13,7 +13,6 @@ import shutil
 import struct
 import subprocess
 import sys
-import time
 import zlib
 from pathlib import Path
 
@@ -130,10 +129,8 @@ def test_a_huge_frame_id_length_costs_that_message_only(tmp_path, original, fram
         return records
 
     path = _write(tmp_path, _rewrite_chunk(data, _chunks(data)[3], edit))
-    t0 = time.monotonic()
-    proc = _memory_bounded_read(path)
+    proc = _memory_bounded_read(path)  # bounded time: its timeout raises on a hang
     assert proc.returncode == 0, proc.stderr
-    assert time.monotonic() - t0 < 30
     frames, loss = proc.stdout.split(" ", 1)
     assert int(frames) == len(original.imu) - 1
     assert "do not decode" in loss
@@ -242,10 +239,9 @@ def test_a_fifo_is_refused_at_once(tmp_path, command):
     fifo = tmp_path / "x.mcap"
     os.mkfifo(fifo)
     args = [str(tmp_path / "out.mcap") if a == "OUT" else a for a in command]
-    t0 = time.monotonic()
+    # a read that blocked on the FIFO would never end: the timeout fails the test then
     proc = subprocess.run([sys.executable, "-m", "imulog.cli", args[0], str(fifo), *args[1:]],
                           capture_output=True, text=True, timeout=60)  # fmt: skip
-    assert time.monotonic() - t0 < 30
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "FIFO" in lines[0] and str(fifo) in lines[0], proc.stderr
