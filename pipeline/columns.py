@@ -289,8 +289,9 @@ SUMMARY = TableSpec(
         _c(RATE_HZ, F64, "Hz", "Mean IMU sample rate, `(samples - 1) / duration_s`."),
         _c(CALIBRATION_SOURCE, STR, "", "Calibration used: the calibration session paired, or "
            "the file given with `--calibration` (as given; `notes` names the session a "
-           "calibration file was estimated from), or `in-run` (no calibration: the drive's own "
-           "static periods only)."),
+           "calibration file was estimated from), `in-run` (no calibration: the drive's own "
+           "static periods only; with `ins`, its filter's bias estimates), or `none` (no "
+           "calibration and no static period: nothing was removed)."),
         _c(CORRECTION, STR, "", "`per-axis` (`(a_raw - bias) / (1 + SF)`), `matrix` (inverse "
            "of the full 3x3 model) or `none`."),
         _c(ALIGNED, BOOL, "", "Whether a mounting alignment was applied (`align_method` says "
@@ -354,6 +355,9 @@ SUMMARY = TableSpec(
         _c(REFUSED_STOPS, I64, "", "`ins`: stops the detector found that the filter refused "
            "(the IMU was moving there)."),
         _c(SEGMENT_COUNT, I64, "", "Rows of the drive's `segments` table."),
+        _c(QUALITY, STR, "", "How far the estimate can be trusted: `ok`, `doubtful` or `unusable` "
+           "(docs/outputs.md, \"Quality\")."),
+        _c(QUALITY_REASON, STR, "", "Why, worst first, separated by `; ` (empty when `ok`)."),
         _c(NOTES, STR, "", "What the user should know about this drive (fallbacks, defaults "
            "used), separated by `; `."),
         _c(VERSION, STR, "", "imulog version that produced the outputs."),

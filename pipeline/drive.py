@@ -32,6 +32,7 @@ from imulog.pipeline.params import (
     ZUPT,
     Params,
 )
+from imulog.pipeline.quality import drive_quality
 from imulog.pipeline.segments import segment_spans, segments_table
 from imulog.pipeline.static import (
     interval_mask,
@@ -55,6 +56,8 @@ MOUNT_HINT_YAW_DEG = 5.0
 INITIAL_SPEED_SIGMA_MIN = 0.3
 #: ``align_method`` of the ``ins`` method (it estimates the mounting itself).
 INS_ALIGNMENT = "ins"
+#: Key of a method's step summary: the stops its zero-velocity update used (not a column).
+STOPS_USED = "stops_used"
 
 
 # ---- one drive, in memory ------------------------------------------------------------------------
@@ -208,6 +211,20 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
                           odo.get(topics.ODOMETER), integ[cols.ZERO_VELOCITY].to_numpy(
                               zero_copy_only=False) if params.method != PAPER else static)  # fmt: skip
     fig = figures(comp, velocity, distance)
+    nothing_removed = uncalibrated and params.method != INS and not intervals.num_rows
+    quality = drive_quality(
+        uses_uncertainty=params.method == INS,
+        stops=int(step.summary.get(STOPS_USED, intervals.num_rows)),
+        calibrated=not uncalibrated,
+        velocity=velocity,
+        velocity_std=integ[cols.VELOCITY_STD].to_numpy(zero_copy_only=False),
+        distance=fig.distance,
+        distance_std=float(integ[cols.DISTANCE_STD][-1].as_py() or math.nan),
+        odometer_error=fig.distance_error,
+        odometer_resolution=fig.odometer_resolution,
+        speed_rmse=fig.rmse,
+        speed_resolution={t: _resolution(session.speed[t]) for t in fig.rmse},
+    )  # fmt: skip
     if topics.ODOMETER not in odo or not np.isfinite(fig.odometer_delta):
         notes.append("fewer than two odometer readings: no distance error")
     duration = session.duration_s
@@ -219,7 +236,7 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         cols.DURATION_S: duration,
         cols.SAMPLES: n,
         cols.RATE_HZ: (n - 1) / duration if duration > 0 else math.nan,
-        cols.CALIBRATION_SOURCE: calibration.source,
+        cols.CALIBRATION_SOURCE: cols.NO_CALIBRATION if nothing_removed else calibration.source,
         cols.CORRECTION: corr.kind,
         cols.ALIGNED: bool(aligned),
         cols.ALIGN_METHOD: align_method,
@@ -245,6 +262,8 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         cols.SEGMENT_COUNT: segs.num_rows,
         cols.NOISE_MODEL: step.summary.get(cols.NOISE_MODEL, ""),
         cols.REFUSED_STOPS: step.summary.get(cols.REFUSED_STOPS),
+        cols.QUALITY: quality.flag,
+        cols.QUALITY_REASON: quality.reason,
         cols.NOTES: "; ".join(notes),
         cols.VERSION: imulog_version(),
     }
@@ -364,7 +383,7 @@ def _ins_step(session: Session, calibration: Calibration, use_matrix: bool, stat
     _, _, yaw = euler_zyx_deg(res.mount)
     tilt = float(np.degrees(np.arccos(np.clip(res.mount[2, 2], -1.0, 1.0))))
     summary: dict[str, Any] = {cols.NOISE_MODEL: res.noise.source if res.noise else "",
-                               cols.REFUSED_STOPS: len(res.refused)}  # fmt: skip
+                               cols.REFUSED_STOPS: len(res.refused), STOPS_USED: len(res.stops)}  # fmt: skip
     for i in range(3):
         summary[cols.INS_ACC_BIAS_XYZ[i]] = float(res.acc_bias[i])
         summary[cols.INS_GYRO_BIAS_XYZ[i]] = float(res.gyro_bias[i])

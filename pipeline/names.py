@@ -110,11 +110,15 @@ DISTANCE_OVER_ODOMETER = "distance_over_odometer"
 DISTANCE_ERROR = "distance_error"
 DISTANCE_ERROR_PERCENT = "distance_error_percent"
 MAX_SPEED = "max_speed"
+QUALITY = "quality"
+QUALITY_REASON = "quality_reason"
 NOTES = "notes"
 VERSION = "imulog_version"
 
 #: Value of the summary's ``calibration`` column for a drive without calibration (in-run bias only).
 IN_RUN = "in-run"
+#: ... and for a drive of which nothing was removed (no calibration and no rest).
+NO_CALIBRATION = "none"
 
 # ---- the Allan deviation (allan.parquet: imulog noise, and each calibration session) ------------
 TAU = "tau"
