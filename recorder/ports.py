@@ -66,22 +66,68 @@ class HostClock:
         return time.monotonic_ns() + self._offset
 
 
+#: Why a port is refused when another program holds it (said once, naming the usual suspects).
+BUSY = (
+    "busy: another program has it open (another imulog record, a terminal program, ModemManager?)"
+)
+
+
 def open_port(
     spec: str, baudrate: int = 115200, timeout: float = READ_TIMEOUT_S, *, label: str = ""
 ) -> serial.SerialBase:
     """Open ``spec`` (a path or URL, see :func:`port_url`) for reading and writing. ``label``
     names the option it came from in errors (``--device``).
 
+    A serial device is opened exclusively: pyserial's ``exclusive=True`` takes an ``flock`` on it
+    (a second ``imulog record``, or any program that locks, is refused), and a real serial port
+    (not a pseudo-terminal, whose flag would outlive the close) is also set ``TIOCEXCL``, so the
+    kernel refuses any later ``open`` of it by another program (root excepted). A second reader
+    would otherwise take bytes from the stream and leave gaps in the recording.
+
     Raises:
-        DeviceError: the port does not exist or cannot be opened (names the port and the reason).
+        DeviceError: the port does not exist, cannot be opened, or is busy (names the port and
+            the reason).
     """
+    url = port_url(spec)
+    where = f"{label} {spec}" if label else spec
+    local = "://" not in url
     try:
-        return serial.serial_for_url(
-            port_url(spec), baudrate=baudrate, timeout=timeout, write_timeout=1.0
-        )
+        if local:
+            port = serial.serial_for_url(
+                url, baudrate=baudrate, timeout=timeout, write_timeout=1.0, exclusive=True
+            )
+        else:
+            port = serial.serial_for_url(url, baudrate=baudrate, timeout=timeout, write_timeout=1.0)
     except (serial.SerialException, OSError, ValueError) as err:
-        where = f"{label} {spec}" if label else spec
         raise DeviceError(where, f"cannot open: {error_reason(err)}") from err
+    if local:
+        _refuse_other_openers(port)
+    return port
+
+
+#: Linux's major device numbers of Unix98 pseudo-terminal slaves (``/dev/pts/N``).
+_PTY_SLAVE_MAJORS = range(136, 144)
+
+
+def _refuse_other_openers(port: serial.SerialBase) -> None:
+    """Set ``TIOCEXCL`` on a real serial port (not a pseudo-terminal: its flag would outlive our
+    close while the other end stays open, and refuse our own reopen). Best effort: a platform
+    without it keeps the ``flock``."""
+    import stat
+
+    try:
+        import fcntl
+        import termios
+    except ImportError:  # pragma: no cover - not POSIX
+        return
+    fd = getattr(port, "fd", None)
+    request = getattr(termios, "TIOCEXCL", None)
+    if fd is None or request is None:
+        return
+    with contextlib.suppress(OSError):
+        st = os.fstat(fd)
+        if stat.S_ISCHR(st.st_mode) and os.major(st.st_rdev) not in _PTY_SLAVE_MAJORS:
+            fcntl.ioctl(fd, request)
 
 
 #: What an errno means for a port, said once (pyserial repeats the path and the OS message).
@@ -91,7 +137,8 @@ _PORT_ERRNO_REASONS = {
     errno.ENXIO: "no such device (unplugged?)",
     errno.EACCES: "permission denied (is the user in the dialout group?)",
     errno.EPERM: "permission denied",
-    errno.EBUSY: "busy (another program has it open)",
+    errno.EBUSY: BUSY,
+    errno.EAGAIN: BUSY,  # pyserial's exclusive=True: the flock is held by another program
     errno.ENOTTY: "not a serial port",
     errno.EISDIR: "is a folder, not a serial port",
     errno.ECONNREFUSED: "connection refused",
