@@ -20,7 +20,7 @@ def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
     from imulog.pipeline.correct import correct
     from imulog.pipeline.drive import process_drive, reference_interval
     from imulog.pipeline.integrate import integrate
-    from imulog.pipeline.params import Params
+    from imulog.pipeline.params import ZUPT, Params
     from imulog.pipeline.static import detect_static, interval_mask
     from imulog.schemas import gravity, read_session
 
@@ -30,7 +30,7 @@ def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
     imu, n = s.imu, len(s.imu)
     cal = Calibration.none()
     g = float(gravity(s.metadata.latitude_deg or 56.95, s.metadata.height_m or 0.0))
-    whole = best_of(sizes.repeats, lambda: process_drive(s, cal, Params()))
+    whole = best_of(sizes.repeats, lambda: process_drive(s, cal, Params(method=ZUPT)))
 
     intervals = detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate)
     static = interval_mask(n, intervals)
@@ -47,12 +47,12 @@ def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
         "integrate (zupt)": lambda: integrate(imu.stamp_ns, acc, static),
         "compare": lambda: compare(imu.stamp_ns, v, d, speeds, dict(s.distance)),
     }  # fmt: skip
-    sec = "pipeline (one drive)"
+    sec = "pipeline (one drive, zupt; ins: below)"
     per_h = 1.0 / hours
     out = [
         Result(sec, "read_session, per hour", read * per_h, "s"),
-        Result(sec, "all stages (process_drive), per hour", whole * per_h, "s"),
-        Result(sec, "all stages / read", whole / read, "x", "<= 1x", whole <= read),
+        Result(sec, "all stages with zupt (process_drive), per hour", whole * per_h, "s"),
+        Result(sec, "zupt stages / read", whole / read, "x", "<= 1x", whole <= read),
     ]
     for name, call in stage_calls.items():
         out.append(Result(sec, f"  {name}, per hour", best_of(sizes.repeats, call) * per_h, "s"))

@@ -105,8 +105,8 @@ class InsParams:
 class Params:
     """Processing parameters (all of them go into the outputs' provenance).
 
-    ``method``: ``zupt``, ``paper`` or ``ins`` (``ins`` finds the mounting itself: ``align``
-    does not apply to it); ``align``: ``none``, ``level`` (level the sensor with the
+    ``method``: ``ins`` (the default), ``zupt`` or ``paper`` (``ins`` finds the mounting
+    itself: ``align`` does not apply to it); ``align``: ``none``, ``level`` (level the sensor with the
     gravity of the first static interval; the default, and the paper's set-up of a sensor fixed
     along the car) or ``mount`` (the full sensor-to-vehicle rotation of
     :mod:`imulog.pipeline.alignment`, for a sensor turned in the car); ``True`` / ``False`` are
@@ -116,7 +116,7 @@ class Params:
     static-interval detector's settings; ``ins``: the ``ins`` method's.
     """
 
-    method: str = ZUPT
+    method: str = INS
     align: str = ALIGN_LEVEL
     use_matrix: bool = False
     use_events: bool = True

@@ -103,7 +103,7 @@ def test_road_cases_each_segment_within_bound(name: str, bound: float, seed: int
 def test_zupt_fails_where_ins_holds() -> None:
     """The reason for the method: on the same hilly road ``zupt`` is off by several percent."""
     sim, ins_out = run_case("hills", 1)
-    zupt = process_drive(sim.session, None, Params(align="mount"))
+    zupt = process_drive(sim.session, None, Params(method="zupt", align="mount"))
     true = sim.truth["distance"].to_numpy()[-1]
     assert abs(zupt.summary[cols.DISTANCE] / true - 1.0) > 0.03
     assert abs(ins_out.summary[cols.DISTANCE] / true - 1.0) < 0.01

@@ -20,7 +20,15 @@ from imulog.pipeline.drive import process_drive
 from imulog.pipeline.estimate import calibrate_session
 from imulog.pipeline.integrate import integrate
 from imulog.pipeline.multiposition import misalignment_matrix
-from imulog.pipeline.params import ALIGN_LEVEL, ALIGN_MOUNT, ALIGN_NONE, Params, StaticParams
+from imulog.pipeline.params import (
+    ALIGN_LEVEL,
+    ALIGN_MOUNT,
+    ALIGN_NONE,
+    INS,
+    ZUPT,
+    Params,
+    StaticParams,
+)
 from imulog.pipeline.runner import FileInfo, inspect_file, pair_calibration, process_folder
 from imulog.pipeline.static import detect_static, reference_rest_mask
 from imulog.recorder.simulation import (
@@ -216,14 +224,14 @@ def test_mount_recovers_the_distance_where_level_does_not(sample_calibration, mo
                                **mount)  # fmt: skip
     sim = simulate_drive(opts)
     true = sim.truth["distance"].to_numpy()[-1]
-    level = process_drive(sim.session, sample_calibration, Params(align=ALIGN_LEVEL))
+    level = process_drive(sim.session, sample_calibration, Params(method=ZUPT, align=ALIGN_LEVEL))
     if len(mount) == 1:  # yaw alone: levelling is the identity, x sees cos(yaw) of the motion
         assert level.summary[cols.DISTANCE] == pytest.approx(
             true * np.cos(np.radians(mount["yaw_deg"])), rel=0.01
         )
     assert abs(level.summary[cols.DISTANCE] - true) > 0.15 * true
     assert any("try --align mount" in n for n in level.notes)
-    got = process_drive(sim.session, sample_calibration, Params(align=ALIGN_MOUNT))
+    got = process_drive(sim.session, sample_calibration, Params(method=ZUPT, align=ALIGN_MOUNT))
     s = got.summary
     assert s[cols.DISTANCE] == pytest.approx(true, rel=0.005)
     assert s[cols.ALIGN_YAW] == pytest.approx(mount["yaw_deg"], abs=1.0)
@@ -236,9 +244,9 @@ def test_mount_recovers_the_distance_where_level_does_not(sample_calibration, mo
 
 def test_mount_without_rest_falls_back_and_level_is_the_default(sample_calibration) -> None:
     session, _ = _trimmed(CRUISE, keep_end_rest=False)
-    out = process_drive(session, sample_calibration, Params(align=ALIGN_MOUNT))
+    out = process_drive(session, sample_calibration, Params(method=ZUPT, align=ALIGN_MOUNT))
     assert out.summary[cols.ALIGN_METHOD] == ALIGN_NONE and not out.summary[cols.ALIGNED]
-    assert Params().align == ALIGN_LEVEL
+    assert Params().align == ALIGN_LEVEL and Params().method == INS
 
 
 def test_sparse_speedometer_does_not_fix_the_heading_on_a_straight_drive(
@@ -248,7 +256,7 @@ def test_sparse_speedometer_does_not_fix_the_heading_on_a_straight_drive(
     leaves the heading free, so the principal direction is used, and the sensor's own x (yaw 0
     in the simulator) is found."""
     out = process_drive(read_session(SAMPLES / "drive_40kmh.mcap"), sample_calibration,
-                        Params(align=ALIGN_MOUNT))  # fmt: skip
+                        Params(method=ZUPT, align=ALIGN_MOUNT))  # fmt: skip
     assert out.summary[cols.ALIGN_METHOD] == "principal-direction"
     assert abs(out.summary[cols.ALIGN_YAW]) < 1.0
 

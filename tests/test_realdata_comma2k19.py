@@ -55,8 +55,9 @@ def test_axes_are_vehicle_frame(session) -> None:
 def test_process_finds_no_rest_and_starts_from_can_speed(session) -> None:
     """README: no stationary period (7.97-19.84 m/s); it rises from 8 m/s. The detector alone
     calls part of the cruise rest; the CAN speed rules it out, and the integration starts from
-    the CAN speed at the first sample."""
-    out = process_drive(session, None, Params())
+    the CAN speed at the first sample (zupt: exactly that speed; ins takes it as a prior within
+    the reading's resolution, tests/test_ins_realdata.py)."""
+    out = process_drive(session, None, Params(method="zupt"))
     s = out.summary
     assert s[cols.STATIC_COUNT] == 0
     assert any("not taken as rest" in n for n in out.notes)

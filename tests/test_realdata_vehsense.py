@@ -141,7 +141,7 @@ def processed(session, tmp_path_factory):
     out = {}
     for align in ("mount", "level"):
         result = CliRunner().invoke(cli, ["process", str(root / "in"), "-o", str(root / align),
-                                          "--align", align, "-j", "1"])  # fmt: skip
+                                          "--method", "zupt", "--align", align, "-j", "1"])  # fmt: skip
         assert result.exit_code == 0, result.output
         out[align] = (root / align, result.output)
     return out
