@@ -13,11 +13,11 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import EXIT_PARTIAL, check_output_folder, reports_errors
-from imulog.pipeline import last_run
+from imulog.pipeline import last_run, storage
 from imulog.pipeline import names as cols  # the column names alone: no pyarrow
 from imulog.pipeline.params import ALIGN_CHOICES, ALIGN_LEVEL, INS, METHODS, Params
 from imulog.pipeline.report import CALIBRATION_KIND, FAILED, SKIPPED, FileResult, RunReport
-from imulog.schemas.errors import one_line
+from imulog.schemas.errors import InputError, one_line
 
 #: What a worker process needs; the fork server imports it once and forks the workers from it.
 WORKER_MODULE = "imulog.pipeline.runner"
@@ -53,17 +53,20 @@ def _num(value: object, fmt: str) -> str:
     return format(value, fmt) if _known(value) else "-"
 
 
-def _shown_path(path: str, folder: Path | None) -> str:
+def _shown_path(path: str, folder: Path | str | None) -> str:
     """``path`` relative to ``folder`` when it is inside it, else as it is."""
     if folder is None or path in ("", cols.IN_RUN):
         return path
+    if isinstance(folder, str):  # a URL
+        prefix = folder.rstrip("/") + "/"
+        return path[len(prefix) :] if path.startswith(prefix) else path
     try:
         return Path(path).resolve().relative_to(folder.resolve()).as_posix()
     except ValueError:
         return path
 
 
-def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
+def summary_lines(report: RunReport, folder: Path | str | None = None) -> list[str]:
     """The summary as a text table: one line per drive; a calibration inside the input
     ``folder`` is shown by its path relative to it, any other as it was given."""
     header = ("drive", "calibration", "method", "distance m", "odometer m", "error m", "error %",
@@ -94,15 +97,47 @@ def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
     ]
 
 
+class _Location(click.ParamType):
+    """A local path (a :class:`Path`, checked as ``click.Path`` checks it) or the URL of a store
+    (``s3://bucket/prefix``, ``gs://``, ``file://``: a ``str``, used through fsspec)."""
+
+    name = "path or URL"
+
+    def __init__(self, exists: bool = False) -> None:
+        self.local = click.Path(exists=exists, path_type=Path)
+
+    def convert(self, value: object, param: click.Parameter | None,
+                ctx: click.Context | None) -> Path | str:  # fmt: skip
+        if isinstance(value, str) and storage.is_url(value):
+            return value
+        return self.local.convert(value, param, ctx)
+
+
+def _check_locations(folder: Path | str, output: Path | str) -> None:
+    """OUTPUT may be inside FOLDER, but neither FOLDER itself nor a folder that holds it.
+
+    Raises:
+        InputError: it is.
+    """
+    if isinstance(folder, Path) and isinstance(output, Path):
+        check_output_folder(folder, output)
+    elif isinstance(folder, str) and isinstance(output, str):
+        inside, out = folder.rstrip("/"), output.rstrip("/")
+        if out == inside or inside.startswith(out + "/"):
+            what = "the input folder" if out == inside else f"a folder that holds {folder}"
+            raise InputError(f"-o {output}", f"is {what}: give a separate output folder")
+
+
 @click.command("process")
-@click.argument("folder", type=click.Path(exists=True, path_type=Path))
+@click.argument("folder", type=_Location(exists=True))
 @click.option(
     "-o",
     "--output",
-    type=click.Path(path_type=Path),
+    type=_Location(),
     default=Path("results"),
     show_default=True,
-    help="Output folder.",
+    help="Output folder, or the URL of one in an object store (s3://bucket/prefix, gs://, "
+    "file://; credentials from the store's usual environment, never on the command line).",
 )
 @click.option(
     "--calibration",
@@ -155,18 +190,29 @@ def summary_lines(report: RunReport, folder: Path | None = None) -> list[str]:
     default=None,
     help="Parallel jobs (default: all cores).",
 )
+@click.option(
+    "--scheduler",
+    metavar="ADDRESS",
+    help="Run the jobs on a Dask cluster: tcp://HOST:PORT (a running scheduler; its workers "
+    "need imulog, and FOLDER and OUTPUT at URLs they reach) or local:N (N worker processes on "
+    "this machine, started and stopped here). Needs pip install 'imulog[fleet]'.",
+)
 @click.option("--force", is_flag=True, help="Redo drives whose outputs are up to date.")
 @reports_errors
-def process(folder: Path, output: Path, calibration_file: Path | None, noise_file: Path | None,
-            method: str, align: str, use_matrix: bool, jobs: int | None,
-            force: bool) -> None:  # fmt: skip
+def process(folder: Path | str, output: Path | str, calibration_file: Path | None,
+            noise_file: Path | None, method: str, align: str, use_matrix: bool, jobs: int | None,
+            force: bool, scheduler: str | None) -> None:  # fmt: skip
     """Process every session (*.mcap) below FOLDER into Parquet under OUTPUT.
 
     Writes OUTPUT/<drive>/{calibration,static_intervals,corrected,integrated,comparison}.parquet,
-    OUTPUT/<calibration session>/{calibration_repetitions,static_intervals,calibration}.parquet and
-    OUTPUT/summary.parquet (columns: docs/outputs.md), and prints the summary.
+    OUTPUT/<calibration session>/{calibration_repetitions,static_intervals,calibration}.parquet,
+    OUTPUT/summary.parquet and OUTPUT/fleet/ (columns: docs/outputs.md, docs/fleet.md), and
+    prints the summary. FOLDER and OUTPUT may be URLs (s3://, gs://, file://).
     """
-    check_output_folder(folder, output)
+    if scheduler is not None and jobs is not None:
+        raise InputError("-j", "give -j N (processes here) or --scheduler (a Dask cluster), "
+                               "not both")  # fmt: skip
+    _check_locations(folder, output)
     params = Params(method=method, align=align, use_matrix=use_matrix)
     key = last_run.run_key(folder, params, calibration_file)
     # nothing changed since the last run: its record answers, before numpy or pyarrow is loaded
@@ -174,7 +220,7 @@ def process(folder: Path, output: Path, calibration_file: Path | None, noise_fil
     report = None if force or noise_file else last_run.unchanged_run(folder, output, key)
     if report is None:
         report = _run(folder, output, params, calibration_file, jobs or os.cpu_count() or 1, force,
-                      noise_file)  # fmt: skip
+                      noise_file, scheduler)  # fmt: skip
     _report(report, output, folder)
 
 
@@ -200,9 +246,23 @@ def _start_worker(parent_pid: int) -> None:
     exit_with_parent(parent_pid)
 
 
-def _run(folder: Path, output: Path, params: Params, calibration_file: Path | None, jobs: int,
-         force: bool, noise_file: Path | None = None) -> RunReport:  # fmt: skip
-    """The run itself, with ``jobs`` worker processes (none for one job)."""
+def _run(folder: Path | str, output: Path | str, params: Params, calibration_file: Path | None,
+         jobs: int, force: bool, noise_file: Path | None = None,
+         scheduler: str | None = None) -> RunReport:  # fmt: skip
+    """The run itself, with ``jobs`` worker processes (none for one job), or on the Dask cluster
+    at ``scheduler``."""
+    if scheduler is not None:
+        from imulog.pipeline.cluster import dask_executor
+        from imulog.pipeline.runner import process_folder
+
+        progress = _Progress()
+        try:
+            with dask_executor(scheduler) as executor:
+                return process_folder(folder, output, params, calibration=calibration_file,
+                                      executor=executor, force=force, progress=progress,
+                                      noise=noise_file)  # fmt: skip
+        finally:
+            progress.close()
     executor = worker_pool(jobs) if jobs > 1 else None
     from imulog.pipeline.runner import process_folder
 
@@ -217,10 +277,11 @@ def _run(folder: Path, output: Path, params: Params, calibration_file: Path | No
             executor.shutdown(cancel_futures=True)
 
 
-def _report(report: RunReport, output: Path, folder: Path) -> None:
+def _report(report: RunReport, output: Path | str, folder: Path | str) -> None:
     drives = report.drives
     if drives:
-        for line in summary_lines(report, folder if folder.is_dir() else folder.parent):
+        shown = folder if isinstance(folder, str) else folder if folder.is_dir() else folder.parent
+        for line in summary_lines(report, shown):
             click.echo(one_line(line))
     for res in report.results:
         if res.status != FAILED:

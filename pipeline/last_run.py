@@ -10,7 +10,8 @@ alone, reading no session and no Parquet file, and loading neither numpy nor pya
 line checks it before it imports the pipeline). Anything else - a session added, removed or
 touched, an output deleted or rewritten, other parameters, another version - and the runner does
 its usual work, deciding file by file from the provenance in each Parquet file's metadata (the
-authority; this record is only a shortcut to "all of it is up to date").
+authority; this record is only a shortcut to "all of it is up to date"). A run whose sessions or
+outputs are at a URL (:mod:`imulog.pipeline.storage`) keeps no record: it decides file by file.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
+from imulog.pipeline import storage
 from imulog.pipeline.discover import discover, file_stat
 from imulog.pipeline.errors import PipelineError
 from imulog.pipeline.params import Params
@@ -33,7 +35,10 @@ FORMAT = "imulog.last-run/1"
 
 def run_key(input_path: str | Path, params: Params, calibration: str | Path | None) -> str | None:
     """What a run depends on besides its sessions, as canonical JSON; ``None`` when the
-    calibration file given cannot be looked at (the run reports it)."""
+    calibration file given cannot be looked at (the run reports it), or the sessions are at a URL
+    (no record)."""
+    if storage.is_url(input_path):
+        return None
     cal = None
     if calibration is not None:
         try:
@@ -81,9 +86,9 @@ def encode(key: str, sessions: list[list[str]], report: RunReport, outputs: Iter
 def unchanged_run(input_path: str | Path, out_dir: str | Path, key: str | None) -> RunReport | None:
     """The report of a run with nothing to do (every result ``skipped``) when the last run's record
     says everything is as that run left it; ``None`` otherwise (the run must look)."""
-    out = Path(out_dir)
-    if key is None:
+    if key is None or storage.is_url(out_dir):
         return None
+    out = Path(out_dir)
     try:
         data = json.loads((out / FILE_NAME).read_bytes())
         if data["key"] != key or session_stats(discover(input_path, out)) != data["sessions"]:

@@ -3,6 +3,8 @@
 A file is written to a temporary name in the same folder (``.<name>.<pid>.tmp``, which no
 ``*.parquet`` glob matches), flushed to disk, then renamed over the target with ``os.replace``: a
 reader, or a run killed at any instant, sees either the old complete file or the new complete file.
+A URL (``s3://``, ``gs://``, ``file://``) instead of a local path goes to
+:mod:`imulog.pipeline.storage`, which does the same through fsspec.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import BinaryIO
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from imulog.pipeline import storage
 from imulog.pipeline.errors import OutputError
 
 #: Key-value metadata keys of every output file.
@@ -31,7 +34,9 @@ TMP_SUFFIX = ".tmp"
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
-    """Hex SHA-256 of a file, read in chunks."""
+    """Hex SHA-256 of a file (or an object at a URL), read in chunks."""
+    if storage.is_url(path):
+        return storage.sha256(str(path))
     h = hashlib.sha256()
     with open(path, "rb") as f:
         while block := f.read(chunk):
@@ -60,8 +65,12 @@ def ensure_folder(folder: str | Path) -> None:
     """Make ``folder`` (and its parents) unless it exists.
 
     Raises:
-        OutputError: ``folder`` or one of its parents is a file, or the folder cannot be made.
+        OutputError: ``folder`` or one of its parents is a file, or the folder cannot be made
+            (a URL: nothing can be written below it).
     """
+    if storage.is_url(folder):
+        storage.check_writable(folder)
+        return
     folder = Path(folder)
     for p in (folder, *folder.parents):
         if p.exists():
@@ -82,6 +91,9 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
     Raises:
         OutputError: ``path`` cannot be written (the message names ``path``, not the temporary).
     """
+    if storage.is_url(path):
+        storage.atomic_write(path, write)
+        return
     path = Path(path)
     ensure_folder(path.parent)
     tmp = _tmp_path(path)
@@ -139,6 +151,8 @@ def read_table(path: str | Path) -> pa.Table:
     Raises:
         OutputError: it is missing or not readable Parquet.
     """
+    if storage.is_url(path):
+        return storage.read_table(path)
     try:
         return pq.read_table(path)
     except (OSError, pa.ArrowException) as err:
@@ -148,6 +162,8 @@ def read_table(path: str | Path) -> pa.Table:
 def read_metadata(path: str | Path) -> dict[str, str] | None:
     """The key-value metadata of a Parquet file (its footer only), or ``None`` when the file is
     missing or not readable Parquet."""
+    if storage.is_url(path):
+        return storage.read_metadata(path)
     try:
         schema = pq.read_schema(path)
     except (OSError, pa.ArrowException):
@@ -157,7 +173,10 @@ def read_metadata(path: str | Path) -> dict[str, str] | None:
 
 def remove_stale_temporaries(folder: str | Path) -> None:
     """Delete temporary files that a killed run left in ``folder`` (those whose writer process,
-    named in the file name, is gone)."""
+    named in the file name, is gone; in a store at a URL: every one, see :mod:`storage`)."""
+    if storage.is_url(folder):
+        storage.remove_temporaries(folder)
+        return
     folder = Path(folder)
     if not folder.is_dir():
         return

@@ -13,7 +13,12 @@ at once that nothing changed (the command line asks it before importing this mod
 
 Layout: ``OUT/<drive_id>/{calibration,static_intervals,corrected,integrated,comparison}.parquet``
 for a drive, ``OUT/<calibration_id>/{calibration_repetitions,static_intervals,calibration}.parquet``
-for a calibration session, ``OUT/summary.parquet``.
+for a calibration session, ``OUT/summary.parquet``, and each drive's row of the fleet dataset,
+``OUT/fleet/vehicle=<v>/sensor=<s>/part-<drive>.parquet`` (:mod:`imulog.pipeline.fleet`).
+
+The folder and ``OUT`` may be URLs of an object store (``s3://``, ``gs://``, ``file://``): each job
+then downloads its one session to a temporary file and writes its outputs to the store, each
+atomically (:mod:`imulog.pipeline.storage`); a local path takes exactly the path it always did.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline import last_run
+from imulog.pipeline import fleet, last_run, storage
 from imulog.pipeline import parquet_io as pio
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.discover import discover, file_stat
@@ -57,13 +62,14 @@ KEY_KIND = "imulog.session_kind"
 KEY_START_NS = "imulog.start_ns"
 KEY_INPUT_STAT = "imulog.input_stat"
 KEY_SENSOR = "imulog.sensor"
+KEY_VEHICLE = "imulog.vehicle"
 
 
 # ---- files and jobs ------------------------------------------------------------------------------
 @dataclass
 class FileInfo:
-    """A session found in the folder: its id, hash, kind, start time and the sensor its metadata
-    names ("" when it does not say)."""
+    """A session found in the folder: its id, hash, kind, start time and the sensor and vehicle
+    its metadata names ("" when it does not say)."""
 
     path: str
     drive_id: str
@@ -72,6 +78,7 @@ class FileInfo:
     start_ns: int
     sensor: str = ""
     stat: str = ""  # "size:mtime_ns" of the file when it was hashed
+    vehicle: str = ""
 
 
 def _start_ns(session: Session) -> int:
@@ -90,7 +97,7 @@ def cached_info(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
     from this very file, unchanged since (same size and modification time: as make and rsync
     judge it); ``None`` otherwise."""
     stat = file_stat(path)
-    folder = Path(out_dir) / drive_id
+    folder = storage.as_path(out_dir) / drive_id
     for spec in (cols.COMPARISON, cols.CALIBRATION):
         meta = pio.read_metadata(folder / spec.file_name)
         if (
@@ -100,9 +107,11 @@ def cached_info(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
             and KEY_KIND in meta
             and meta.get(KEY_START_NS)
             and KEY_SENSOR in meta
+            and KEY_VEHICLE in meta
         ):
             return FileInfo(path, drive_id, meta[pio.KEY_INPUT_SHA256], meta[KEY_KIND],
-                            int(meta[KEY_START_NS]), meta[KEY_SENSOR], stat)  # fmt: skip
+                            int(meta[KEY_START_NS]), meta[KEY_SENSOR], stat,
+                            meta[KEY_VEHICLE])  # fmt: skip
     return None
 
 
@@ -115,29 +124,41 @@ def _cached_or_none(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
 
 def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
     """Hash a session file and find its kind and start time: from the provenance of its outputs
-    when they are for this very file (no need to read it), else by reading its head.
+    when they are for this very file (no need to read it), else by reading its head. A session
+    at a URL is downloaded once for both.
 
     Raises:
         SessionFileError: the file cannot be read as a session.
     """
     stat = file_stat(path)
-    sha = pio.sha256_file(path)
-    folder = Path(out_dir) / drive_id
-    for spec in (cols.COMPARISON, cols.CALIBRATION):
-        meta = pio.read_metadata(folder / spec.file_name)
-        if (
-            meta
-            and meta.get(pio.KEY_INPUT_SHA256) == sha
-            and KEY_KIND in meta
-            and meta.get(KEY_START_NS)
-            and KEY_SENSOR in meta
-        ):
-            return FileInfo(path, drive_id, sha, meta[KEY_KIND], int(meta[KEY_START_NS]),
-                            meta[KEY_SENSOR], stat)  # fmt: skip
-    session = read_session(path, head_only=True)  # the kind and start: no need for the rest
+    with storage.local_copy(path) as local:
+        sha = pio.sha256_file(local)
+        folder = storage.as_path(out_dir) / drive_id
+        for spec in (cols.COMPARISON, cols.CALIBRATION):
+            meta = pio.read_metadata(folder / spec.file_name)
+            if (
+                meta
+                and meta.get(pio.KEY_INPUT_SHA256) == sha
+                and KEY_KIND in meta
+                and meta.get(KEY_START_NS)
+                and KEY_SENSOR in meta
+                and KEY_VEHICLE in meta
+            ):
+                return FileInfo(path, drive_id, sha, meta[KEY_KIND], int(meta[KEY_START_NS]),
+                                meta[KEY_SENSOR], stat, meta[KEY_VEHICLE])  # fmt: skip
+        session = read_session(local, head_only=True)  # the kind and start: not the rest
     kind = session.metadata.kind or DRIVE
     return FileInfo(path, drive_id, sha, kind, _start_ns(session), session.metadata.sensor or "",
-                    stat)  # fmt: skip
+                    stat, session.metadata.vehicle or "")  # fmt: skip
+
+
+def _read_whole(path: str) -> Session:
+    """The session at ``path`` (a URL: through a temporary local copy, and named by its URL)."""
+    with storage.local_copy(path) as local:
+        session = read_session(local)
+    if local != path:
+        session.path = storage.StorePath(path)  # type: ignore[assignment]  # str() is the URL
+    return session
 
 
 def _provenance(
@@ -146,7 +167,7 @@ def _provenance(
     return {pio.KEY_INPUT_FILE: info.path, pio.KEY_INPUT_SHA256: info.sha256,
             pio.KEY_PARAMETERS: parameters, pio.KEY_VERSION: imulog_version(),
             KEY_KIND: info.kind, KEY_START_NS: str(info.start_ns), KEY_SENSOR: info.sensor,
-            KEY_INPUT_STAT: info.stat,
+            KEY_INPUT_STAT: info.stat, KEY_VEHICLE: info.vehicle,
             **(extra or {})}  # fmt: skip
 
 
@@ -179,15 +200,15 @@ def calibration_job(info: FileInfo, out_dir: str, params: Params,
     Raises:
         ImulogError: the file cannot be read or gives no calibration.
     """
-    folder = Path(out_dir) / info.drive_id
+    folder = storage.as_path(out_dir) / info.drive_id
     parameters = calibration_parameters(params)
     if not force and _up_to_date(folder, cols.CALIBRATION_OUTPUTS, info, parameters) is not None:
-        cal = Calibration.load_file(folder / cols.CALIBRATION.file_name)
+        cal = _load_calibration_output(folder / cols.CALIBRATION.file_name)
         cal.start_ns = info.start_ns
         cal.repetition_table = pio.read_table(folder / cols.REPETITION_TABLE.file_name)
         cal.holds = pio.read_table(folder / cols.STATIC_INTERVALS.file_name)
         return cal, True
-    session = read_session(info.path)
+    session = _read_whole(info.path)
     cal = calibrate_session(session, params.static, source=info.path)
     cal.source_sha256 = info.sha256
     cal.start_ns = info.start_ns
@@ -245,15 +266,15 @@ def drive_job(
     noise: NoiseModel | None = None,
 ) -> FileResult:
     """Process one drive file and write its outputs (``cols.DRIVE_OUTPUTS``, each atomically,
-    ``comparison`` last).
+    ``comparison`` last), then its row of the fleet dataset (:mod:`imulog.pipeline.fleet`).
     ``notes``: what the run knows about the drive (e.g. why it has no calibration); ``noise``:
     the sensor's noise model (from its calibration session, or ``--noise``), for ``ins``.
 
     Raises:
         ImulogError: the file cannot be read or processed, or an output cannot be written.
     """
-    folder = Path(out_dir) / info.drive_id
-    session = read_session(info.path)
+    folder = storage.as_path(out_dir) / info.drive_id
+    session = _read_whole(info.path)
     out = process_drive(session, calibration, params, info.drive_id, info.sha256, notes,
                         noise=noise)  # fmt: skip
     out.summary[cols.SOURCE_FILE] = info.path
@@ -265,6 +286,7 @@ def drive_job(
         if spec is cols.COMPARISON:
             extra[pio.KEY_SUMMARY] = json.dumps(jsonable(out.summary))
         pio.write_table(folder / spec.file_name, out.tables[spec.name], {**prov, **extra})
+    fleet.write_part(storage.as_path(out_dir), info.vehicle, info.sensor, out.summary, prov)
     return FileResult(info.path, info.drive_id, DRIVE, DONE, summary=out.summary, notes=out.notes)
 
 
@@ -396,14 +418,16 @@ def process_folder(
         unusable; NoiseModelError: the noise model file given is unusable; OutputError: the
         summary cannot be written.
     """
-    out = Path(out_dir)
+    out = storage.as_path(out_dir)
+    remote = storage.is_url(out) or storage.is_url(input_path)  # a store: no record of the run
     found = discover(input_path, out)
-    key = None if isinstance(calibration, Calibration) else \
+    key = None if isinstance(calibration, Calibration) or remote else \
         last_run.run_key(input_path, params, calibration)  # fmt: skip
     if noise is not None:  # the record of the run does not know the noise model: leave none
         key = None
         noise = noise if isinstance(noise, NoiseModel) else NoiseModel.load(noise)
-    stats = last_run.session_stats(found)  # before anything is read: a later change shows
+    # before anything is read: a later change shows (only the record of the run needs them)
+    stats = last_run.session_stats(found) if key is not None else None
     given_notes: list[str] = []
     given: set[Path] = set()  # the calibration given, and the session it was estimated from
     if calibration is not None and not isinstance(calibration, Calibration):
@@ -421,9 +445,12 @@ def process_folder(
         given_noise, more = _calibration_noise(calibration)
         given_notes += more
     pio.ensure_folder(out)
-    pio.remove_stale_temporaries(out)  # a run killed while writing the summary left one
-    for _path, drive_id in found:
-        pio.remove_stale_temporaries(out / drive_id)
+    if storage.is_url(out):  # one listing of the store, not one per drive
+        storage.remove_temporaries(out, recursive=True)
+    else:
+        pio.remove_stale_temporaries(out)  # a run killed while writing the summary left one
+        for _path, drive_id in found:
+            pio.remove_stale_temporaries(out / drive_id)
     results: list[FileResult] = []
     report_notes: list[str] = []
 
@@ -434,8 +461,10 @@ def process_folder(
     # 1. what is each file?
     infos: list[FileInfo] = []
     jobs = []
-    for p, i in found:  # unchanged files are known from their outputs; the rest are hashed
-        known = None if force else _cached_or_none(p, i, str(out))
+    # unchanged files are known from their outputs; the rest are hashed
+    cached = [None] * len(found) if force else \
+        _each(_cached_or_none, [(p, i, str(out)) for p, i in found], remote)  # fmt: skip
+    for (p, i), known in zip(found, cached, strict=True):
         if known is not None:
             infos.append(known)
         else:
@@ -472,7 +501,8 @@ def process_folder(
     if calibration is None and noise is None:
         from imulog.pipeline.noise_session import load_noise_model
 
-        noises = {i.drive_id: load_noise_model(out / i.drive_id) for i, _ in calibrations}
+        load = _noise_in_store if storage.is_url(out) else load_noise_model
+        noises = {i.drive_id: load(out / i.drive_id) for i, _ in calibrations}
     elif unused := [i for i in cal_infos if Path(i.path).resolve() not in given]:
         report_notes.append(f"--calibration given: {len(unused)} other calibration session(s) in "
                             f"the folder not used")  # fmt: skip
@@ -480,13 +510,17 @@ def process_folder(
     # 3. drives
     jobs = []
     done_count = 0
+    chosen = []
     for info in drive_infos:
         cal, pair_notes = (calibration, given_notes) if calibration is not None else \
             pair_calibration(info, calibrations)  # fmt: skip
         model = given_noise if given_noise is not None or calibration is not None else \
             next((noises.get(i.drive_id) for i, c in calibrations if c is cal), None)  # fmt: skip
-        meta = None if force else _up_to_date(out / info.drive_id, cols.DRIVE_OUTPUTS, info,
-                                              drive_parameters(params, cal, model))  # fmt: skip
+        chosen.append((info, cal, pair_notes, model))
+    metas = [None] * len(chosen) if force else _each(_up_to_date, [
+        (out / info.drive_id, cols.DRIVE_OUTPUTS, info, drive_parameters(params, cal, model))
+        for info, cal, _, model in chosen], remote)  # fmt: skip
+    for (info, cal, pair_notes, model), meta in zip(chosen, metas, strict=True):
         if meta is not None and pio.KEY_SUMMARY in meta:
             res = FileResult(info.path, info.drive_id, DRIVE, SKIPPED,
                              summary=json.loads(meta[pio.KEY_SUMMARY]),
@@ -503,21 +537,67 @@ def process_folder(
         done_count += 1
         tick("process", done_count, len(drive_infos), res)
 
-    # 4. summary, and the record of this run
+    # 4. summary, the fleet dataset, and the record of this run
     results.sort(key=lambda r: r.drive_id)
     report = RunReport(results, out / cols.SUMMARY.file_name, report_notes)
-    pio.write_table(report.summary_path, summary_table(report.summary_rows), {
-        pio.KEY_VERSION: imulog_version(),
-        pio.KEY_PARAMETERS: pio.parameters_json(params.to_dict()),
-    })  # fmt: skip
-    _record(out, key, stats, report)
+    provenance = {pio.KEY_VERSION: imulog_version(),
+                  pio.KEY_PARAMETERS: pio.parameters_json(params.to_dict())}  # fmt: skip
+    pio.write_table(report.summary_path, summary_table(report.summary_rows), provenance)
+    where = {i.drive_id: (i.vehicle, i.sensor) for i in infos}
+    fleet.complete(out, results, where, provenance, lambda fn, calls: _each(fn, calls, remote))
+    _record(out, key, stats, report, where)
     return report
 
 
-def _record(out: Path, key: str | None, stats: list[list[str]] | None, report: RunReport) -> None:
+#: Threads that read the footers of outputs in a store at once (each read waits on the network).
+STORE_READERS = 32
+
+
+def _each(fn: Callable[..., Any], calls: list[tuple], parallel: bool) -> list[Any]:
+    """``[fn(*args) for args in calls]``; with ``parallel`` (outputs in a store, where each call
+    waits on a request) on :data:`STORE_READERS` threads, in the same order."""
+    if not parallel or len(calls) < 2:
+        return [fn(*args) for args in calls]
+    with cf.ThreadPoolExecutor(min(STORE_READERS, len(calls))) as pool:
+        return list(pool.map(lambda args: fn(*args), calls))
+
+
+def _load_calibration_output(path: Path | storage.StorePath) -> Calibration:
+    """The ``calibration.parquet`` of an up-to-date calibration session, checked (at a URL: read
+    through the store).
+
+    Raises:
+        CalibrationError, OutputError: it is unreadable or holds no calibration.
+    """
+    if not storage.is_url(path):
+        return Calibration.load_file(path)  # type: ignore[arg-type]
+    cal = Calibration.from_table(pio.read_table(path), str(path))
+    cal.check(str(path))
+    return cal
+
+
+def _noise_in_store(folder: storage.StorePath) -> NoiseModel | None:
+    """The noise model in ``folder/allan.parquet``'s metadata, in a store (as
+    :func:`imulog.pipeline.noise_session.load_noise_model` reads a local one); ``None`` when it is
+    not there or not readable."""
+    from imulog.pipeline import noise as nz
+    from imulog.pipeline.noise_session import ALLAN_FILE
+
+    meta = pio.read_metadata(folder / ALLAN_FILE)
+    try:
+        doc = json.loads(meta[nz.KEY_NOISE]) if meta else None
+        return NoiseModel.from_dict(doc, str(folder / ALLAN_FILE)) if doc is not None else None
+    except (ValueError, ImulogError):
+        return None
+
+
+def _record(out: Path, key: str | None, stats: list[list[str]] | None, report: RunReport,
+            where: dict[str, tuple[str, str]] | None = None) -> None:  # fmt: skip
     """Write the record of this run (:mod:`imulog.pipeline.last_run`) when no file failed. It is
     only a shortcut: when it cannot be written (or an output has gone meanwhile), there is none,
     and the next run looks at every file."""
+    if storage.is_url(out):  # a store keeps no record (see last_run)
+        return
     record = out / last_run.FILE_NAME
     with contextlib.suppress(OSError, OutputError):
         record.unlink(missing_ok=True)
@@ -526,4 +606,6 @@ def _record(out: Path, key: str | None, stats: list[list[str]] | None, report: R
             outputs = [out / r.drive_id / spec.file_name for r in report.results
                        for spec in kinds[r.kind]]  # fmt: skip
             outputs.append(report.summary_path)
+            outputs += [fleet.part_path(out, *(where or {}).get(r.drive_id, ("", "")), r.drive_id)
+                        for r in report.results if r.kind == DRIVE]  # fmt: skip
             pio.atomic_write_bytes(record, last_run.encode(key, stats, report, outputs, out))

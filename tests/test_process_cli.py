@@ -135,8 +135,9 @@ def test_every_output_matches_the_documentation(sessions, tmp_path):
     out = tmp_path / "out"
     result = _run("process", str(sessions), "-o", str(out), "-j", "2")
     assert result.exit_code == 0, result.output
-    files = sorted(out.rglob("*.parquet"))
-    # summary, two drives, two calibration sessions
+    # summary, two drives, two calibration sessions (OUT/fleet/: the fleet dataset, its parts are
+    # summary rows: tests/test_fleet_dataset.py)
+    files = sorted(p for p in out.rglob("*.parquet") if p.relative_to(out).parts[0] != "fleet")
     assert len(files) == 1 + 2 * len(cols.DRIVE_OUTPUTS) + 2 * len(cols.CALIBRATION_OUTPUTS)
     for path in files:
         _check_documented(path)
