@@ -156,15 +156,19 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     starts_at_rest = first_rest_ns is not None and (
         first_rest_ns - int(imu.stamp_ns[0]) <= params.static.window_s * 1e9
     )
-    if uncalibrated:
+    if uncalibrated and params.method == INS:
+        notes.append("no calibration: the biases are the filter's estimates from the drive "
+                     "itself (scale factor not corrected)")  # fmt: skip
+    elif uncalibrated:
         notes.append("no calibration: in-run bias from the drive's first static interval only "
                      "(scale factor not corrected)" if intervals.num_rows else
                      "no calibration and no static interval: no bias removed")  # fmt: skip
     if not intervals.num_rows:
-        notes.append(
-            "no static interval found: no alignment, no in-run bias"
-            + (", no zero-velocity update" if params.method in (ZUPT, INS) else "")
-        )
+        if params.method != INS:  # ins says itself what a drive without a stop means
+            notes.append(
+                "no static interval found: no alignment, no in-run bias"
+                + (", no zero-velocity update" if params.method == ZUPT else "")
+            )
     elif not starts_at_rest:
         notes.append(
             f"drive does not start at rest: first static interval at "
@@ -397,7 +401,9 @@ def _ins_notes(res: InsResult, stamp_ns: np.ndarray) -> list[str]:
     """What a user should know about an ``ins`` estimate."""
     notes = []
     if res.noise is not None:
-        notes.append(f"ins: noise levels {res.noise.source} (accelerometer "
+        source = res.noise.source
+        source = source if source.startswith("measured") else f"from {source}"
+        notes.append(f"ins: noise levels {source} (accelerometer "
                      f"{res.noise.accelerometer:.2g} m/s^2/sqrt(Hz), gyro "
                      f"{res.noise.gyroscope:.2g} rad/s/sqrt(Hz))")  # fmt: skip
     if res.alignment is not None:
