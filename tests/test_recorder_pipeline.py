@@ -40,7 +40,14 @@ def test_recorded_drive_processes_like_the_simulated_one(tmp_path):
     for name in ("sim", "rec"):
         runs[name] = subprocess.run(
             imulog_command(
-                "process", str(tmp_path / name), "-o", str(tmp_path / f"out_{name}"), "-j", "1"
+                "process",
+                str(tmp_path / name),
+                "-o",
+                str(tmp_path / f"out_{name}"),
+                "-j",
+                "1",
+                "--method",
+                "zupt",
             ),
             capture_output=True,
             text=True,
@@ -49,7 +56,7 @@ def test_recorded_drive_processes_like_the_simulated_one(tmp_path):
     for name, run in runs.items():
         assert "Traceback" not in run.stderr, f"imulog process ({name}): {run.stderr[-400:]}"
     # Both against the simulated truth, not one against the other. With no calibration session
-    # in the folder the drive is corrected by its in-run bias only, so its distance is off by
+    # in the folder the zupt drive is corrected by its in-run bias only, so its distance is off by
     # about the uncorrected scale factor of the forward axis, plus noise and the bias's walk
     # over the short drive (0.3 %; the budget of test_no_calibration_falls_back_to_in_run_bias).
     true_distance = sim.truth["distance"].to_numpy()[-1]
