@@ -42,6 +42,7 @@ from imulog.recorder.status import Console, Snapshot, format_status, format_summ
 from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError, ImulogError, InputError, SessionFileError
 from imulog.schemas.session import SessionMetadata
+from imulog.schemas.summary import gap_counts
 from imulog.schemas.version import imulog_version
 from imulog.schemas.writer import SessionWriter
 
@@ -193,12 +194,16 @@ class Recorder:
         self.last_speed: tuple[float, str] | None = None
         self.start_ns = 0
         self._start_mono = 0.0
-        self._raw: dict[str, tuple[int, bytearray]] = {}
+        self._raw: dict[str, list] = {}  # port -> [first read ns, last read ns, bytes]
         self._imu_batch: list[tuple[Any, int]] = []  # parsed and stamped, not yet written
         self.imu_bytes = 0  # read from the IMU port
         self.imu_samples = 0  # parsed from them (with or without specific force)
         self._first_imu_byte_ns: int | None = None
         self._warned_no_frames = False
+        #: The IMU stamps written (ns), for the gap count at the end: 8 bytes a frame (a 10 h
+        #: drive at 200 Hz: 58 MB), counted by the same function as ``imulog info``.
+        self._written_stamps: list[np.ndarray] = []
+        self.imu_gaps: tuple[int, int] | None = None
 
     # -- public -----------------------------------------------------------------------------------
     def request_stop(self, reason: str) -> None:
@@ -234,6 +239,7 @@ class Recorder:
             last_speed_source=source,
             disconnected=tuple(self.lost),
             gaps=len(self.gaps),
+            imu_gaps=self.imu_gaps,
             guide=self.guide.status() if self.guide else "",
             typing=typing,
         )
@@ -273,6 +279,9 @@ class Recorder:
         self._close()
         if self.failure is not None:
             raise self.failure
+        self.imu_gaps = gap_counts(
+            np.concatenate(self._written_stamps) if self._written_stamps else np.empty(0, np.int64)
+        )
         if self.imu_bytes and not self.imu_samples:
             raise DeviceError(
                 f"--device {cfg.device}",
@@ -509,6 +518,7 @@ class Recorder:
             stamp_ns = np.array([st for _, st in imu], dtype=np.int64)
             log_ns = np.array([s.host_ns for s, _ in imu], dtype=np.int64)
             self.writer.write_imu(stamp_ns, sf, gyro, log_ns=log_ns)
+            self._written_stamps.append(stamp_ns)
             self.frames += len(imu)
             if self.config.frame_observer is not None:
                 self.config.frame_observer(stamp_ns, sf, gyro)
@@ -593,19 +603,23 @@ class Recorder:
     def _raw_bytes(self, chunk: Chunk) -> None:
         entry = self._raw.get(chunk.port)
         if entry is None:  # a block's stamp is its first read's host time
-            entry = self._raw[chunk.port] = (chunk.host_ns, bytearray())
-        first_ns, buf = entry
+            entry = self._raw[chunk.port] = [chunk.host_ns, chunk.host_ns, bytearray()]
+        first_ns, _, buf = entry
+        entry[1] = chunk.host_ns  # its log time the last read's: the block's bytes came between
         buf += chunk.data
         # raw_batch_s=0: one block per read, so imulog reparse sees each read's own host time.
         if chunk.host_ns - first_ns >= self.config.raw_batch_s * 1e9 or len(buf) >= 65536:
             self._flush_raw(chunk.port)
 
     def _flush_raw(self, port: str | None = None) -> None:
+        """Write the block of ``port`` (or of every port): ``header.stamp`` the host time of its
+        first read, ``log_time`` that of its last (``imulog reparse`` spreads its bytes over the
+        two)."""
         assert self.writer is not None
         for name in [port] if port else list(self._raw):
             entry = self._raw.pop(name, None)
-            if entry and entry[1]:
-                self.writer.write_raw_bytes(entry[0], name, bytes(entry[1]), log_ns=entry[0])
+            if entry and entry[2]:
+                self.writer.write_raw_bytes(entry[0], name, bytes(entry[2]), log_ns=entry[1])
 
     def _flush(self) -> None:
         assert self.writer is not None

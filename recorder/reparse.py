@@ -9,11 +9,18 @@ gap of the port in ``/events`` starts a new parser, as the recorder does when th
 Every other topic (speeds, distances, events, raw bytes) and the metadata are kept; the metadata
 gets the new ``protocol`` and a note.
 
-The recorder batches the reads of a port into blocks of ``raw_batch_s``, so a block's stamp is
-the host time of its first read: the samples completed by later reads of a block get that time.
-Sample values are exactly what the parser makes of the bytes; stamps equal the recorded ones only
-where blocks are single reads (``raw_batch_s=0``) or the stamps come from a device clock that
-does not depend on the host time of each read.
+The recorder batches the reads of a port into blocks of ``raw_batch_s``: a block's stamp is the
+host time of its first read, its log time that of its last. Its samples were read in between: the
+first by the first read, one a period after it, the last by the last read; so they are spread
+back by the period from the first read plus their count less one periods, or from the last read
+if that is sooner (a backlog), as the recorder spreads the samples of one read back from it
+(:func:`_read_time`; in a recording made before log times were kept, both are the first read's
+time and the next block's first read ends the block). The stamper knows the rate from the first
+block on (the session's nominal rate, else the rate its blocks hold). Sample values are exactly
+what the parser makes of the bytes; stamps equal the recorded ones where blocks are single reads
+(``raw_batch_s=0``) or the stamps come from a device clock, and are within about a period of
+them otherwise. Gaps are counted as
+``imulog info`` and the recorder count them (:func:`imulog.schemas.summary.gap_counts`).
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from imulog.schemas import topics
 from imulog.schemas.errors import InputError, SessionFileError
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import ImuFrames, MagFrames, Session
+from imulog.schemas.summary import gap_counts
 from imulog.schemas.version import imulog_version
 from imulog.schemas.writer import write_session
 
@@ -49,13 +57,19 @@ class ReparseResult:
     stats: dict[str, int] = field(default_factory=dict)  # parser counters, summed
     replaced: int = 0  # IMU frames the input held
     output: Path | None = None
+    #: (gaps, frames missing) in the new IMU stamps and in the input's, as ``imulog info``
+    #: counts them (:func:`imulog.schemas.summary.gap_counts`).
+    imu_gaps: tuple[int, int] = (0, 0)
+    input_gaps: tuple[int, int] = (0, 0)
 
     def describe(self) -> str:
         where = f"wrote {self.output}: " if self.output else ""
         return (
             f"{where}{self.frames} IMU frames and {self.mag_frames} magnetometer frames from "
             f"{self.bytes} bytes of {self.port} ({self.protocol}; the input had {self.replaced} "
-            f"IMU frames); rejected {self.stats.get('rejected_frames', 0)}, checksum errors "
+            f"IMU frames, imu gaps {self.input_gaps[0]} ({self.input_gaps[1]} frames missing)); "
+            f"imu gaps {self.imu_gaps[0]} ({self.imu_gaps[1]} frames missing), rejected "
+            f"{self.stats.get('rejected_frames', 0)}, checksum errors "
             f"{self.stats.get('checksum_errors', 0)}, skipped {self.stats.get('skipped_bytes', 0)} "
             "bytes"
         )
@@ -91,6 +105,64 @@ def _disconnects(session: Session, port: str) -> list[int]:
     )
 
 
+@dataclass(frozen=True)
+class _PortRates:
+    """What a port's blocks hold: ``samples`` per second (Hz); ``span_ns`` the usual time from
+    one block to the next; ``batched_without_ends``: the blocks are batches of reads written
+    before their last read's time was kept (every log time equals its stamp, yet a block holds
+    several samples and follows the one before by 50 ms or more: ``raw_batch_s`` blocks)."""
+
+    samples: float | None
+    span_ns: float
+    batched_without_ends: bool = False
+
+
+def _port_rates(raw: Any, blocks: np.ndarray, protocol: str, options: dict[str, Any]) -> _PortRates:
+    """The samples per second of the port's blocks (a first pass of a throwaway parser), over
+    the blocks that follow one another (not across a disconnect)."""
+    if len(blocks) < 3:
+        return _PortRates(None, 0.0)
+    parser = make_parser(protocol, options)
+    counts = np.array(
+        [len(parser.feed(raw.data[i], int(raw.stamp_ns[i]))) for i in blocks.tolist()]
+    )
+    spans = np.diff(raw.stamp_ns[blocks]).astype(np.float64)  # block to block (ns)
+    usual = float(np.median(spans))
+    kept = spans <= 3 * usual
+    total_s = float(spans[kept].sum()) / 1e9
+    samples = float(counts[:-1][kept].sum()) / total_s if total_s > 0 else 0.0
+    old = bool(
+        np.array_equal(raw.log_ns[blocks], raw.stamp_ns[blocks])
+        and np.median(counts) >= 2
+        and usual >= 50e6
+    )
+    return _PortRates(samples or None, usual, old)
+
+
+def _block_end(raw: Any, blocks: np.ndarray, k: int, rates: _PortRates) -> int:
+    """The host time (ns) of the last read of block ``blocks[k]``: its log time; in batches
+    written before that was kept (:class:`_PortRates`), the next block's first read when it
+    follows at the usual pace (the block's reads came before it)."""
+    i = int(blocks[k])
+    first, last = int(raw.stamp_ns[i]), int(raw.log_ns[i])
+    if last > first or not rates.batched_without_ends or k + 1 >= len(blocks):
+        return max(last, first)
+    following = int(raw.stamp_ns[blocks[k + 1]])
+    return following if following - first <= 3 * rates.span_ns else first
+
+
+def _read_time(first_ns: int, end_ns: int, count: int, period_ns: float | None) -> int:
+    """The host time (ns) the recorder's stamper would spread a block's ``count`` samples back
+    from: they were read between its first read (``first_ns``, which completed the first) and its
+    last (``end_ns``). Arriving one a period, the last came ``(count - 1)`` periods after the
+    first, or by ``end_ns`` if that is sooner (a backlog that the first read took at once)."""
+    if period_ns is None or count < 1:
+        return end_ns
+    return min(
+        end_ns, first_ns + int((count - 1) * period_ns)
+    )  # int: ns since 1970 in a float lose digits
+
+
 def reparse_session(
     session: Session,
     protocol: str,
@@ -117,13 +189,16 @@ def reparse_session(
     options = dict(parser_options or {})
     parser = make_parser(protocol, options)
     retired: list[Any] = []
-    stamper = Stamper(session.metadata.rate_hz, device_clock=device_clock)
     gaps = _disconnects(session, name)
     mine = np.flatnonzero(raw.port == name)  # blocks are sorted by stamp
+    rates = _port_rates(raw, mine, protocol, options)
+    rate_hz = session.metadata.rate_hz or rates.samples
+    period_ns = 1e9 / rate_hz if rate_hz else None
+    stamper = Stamper(rate_hz, device_clock=device_clock)
     stamps: list[int] = []
     samples: list[Any] = []
     n_bytes = 0
-    for i in mine.tolist():
+    for k, i in enumerate(mine.tolist()):
         host_ns, data = int(raw.stamp_ns[i]), raw.data[i]
         if gaps and host_ns > gaps[0]:  # the port came back: a new stream, a new parser
             while gaps and host_ns > gaps[0]:
@@ -132,8 +207,11 @@ def reparse_session(
             parser = make_parser(protocol, options)
         n_bytes += len(data)
         batch = parser.feed(data, host_ns)
-        stamps.extend(stamper.stamp_batch(batch))
-        samples.extend(batch)
+        read_ns = _read_time(host_ns, _block_end(raw, mine, k, rates), len(batch), period_ns)
+        stamps.extend(stamper.stamp_batch([replace(s, host_ns=read_ns) for s in batch]))
+        # log time: the block's last read, which the recording holds (the samples' own is not)
+        last_ns = max(int(raw.log_ns[i]), host_ns)
+        samples.extend(replace(s, host_ns=last_ns) for s in batch)
     stats: dict[str, int] = {}
     for st in [*retired, parser.stats]:
         for key, value in vars(st).items():
@@ -181,6 +259,8 @@ def reparse_session(
         incomplete=len(samples) - len(imu),
         stats=stats,
         replaced=len(session.imu),
+        imu_gaps=gap_counts(new_imu.stamp_ns),
+        input_gaps=gap_counts(session.imu.stamp_ns),
     )
     return replace(session, metadata=metadata, imu=new_imu, mag=new_mag, loss=None), result
 

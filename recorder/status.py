@@ -31,7 +31,11 @@ class Snapshot:
     last_speed_mps: float | None = None
     last_speed_source: str = ""
     disconnected: tuple[str, ...] = ()
-    gaps: int = 0
+    gaps: int = 0  # disconnects of a port (each marked in /events)
+    #: Gaps in the IMU stamps written and the samples they miss
+    #: (:func:`imulog.schemas.summary.gap_counts`, as ``imulog info`` counts them); ``None``
+    #: until the recording ends.
+    imu_gaps: tuple[int, int] | None = None
     guide: str = ""  # calibration guide state
     typing: str = ""  # what the operator has typed so far
 
@@ -79,10 +83,13 @@ def format_status(snap: Snapshot) -> str:
 def format_summary(path: str, snap: Snapshot) -> str:
     """The closing summary: what was recorded where."""
     rate = "" if snap.rate_hz is None else f" at {snap.rate_hz:.1f} Hz"
+    gaps = ""
+    if snap.imu_gaps is not None:
+        gaps = f"imu gaps {snap.imu_gaps[0]} ({snap.imu_gaps[1]} frames missing), "
     return (
         f"recorded {path}: {snap.frames} frames{rate} in {_clock(snap.elapsed_s)}, "
         f"{snap.dropped} dropped, {snap.rejected} rejected, {snap.skipped_bytes} bytes skipped, "
-        f"{snap.gaps} gaps, {_size(snap.file_bytes)}"
+        f"{gaps}{snap.gaps} disconnects, {_size(snap.file_bytes)}"
     )
 
 

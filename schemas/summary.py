@@ -10,8 +10,19 @@ import numpy as np
 from imulog.schemas import topics
 from imulog.schemas.session import Session
 
-#: A step in the IMU stamps longer than this many nominal periods counts as a gap.
-GAP_FACTOR = 1.5
+#: The window (s) on each side of a step over which the stamps' lower envelope is taken: long
+#: enough to hold a least-delayed sample whatever the host's jitter, short enough that a slowly
+#: running clock moves the envelope by much less than half a period.
+GAP_WINDOW_S = 1.0
+#: The window in samples is kept between these.
+GAP_WINDOW_MIN, GAP_WINDOW_MAX = 16, 4096
+#: The residuals are averaged over runs of this many samples before their floor is taken: an
+#: early outlier (a stamp spread over a block by :mod:`imulog.recorder.reparse`) then does not
+#: set the floor alone.
+GAP_SMOOTH = 8
+#: A step this much longer than a period (s) is a gap even within a window of either end of the
+#: stream, where the floor after (or before) it is not seen whole.
+GAP_EDGE_S = 0.25
 
 
 def iso_utc(stamp_ns: int) -> str:
@@ -20,25 +31,142 @@ def iso_utc(stamp_ns: int) -> str:
     return dt.isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
-def imu_gaps(stamp_ns: np.ndarray, rate_hz: float | None = None) -> list[dict[str, float]]:
-    """Gaps in a stream of stamps (int64 ns): steps longer than ``GAP_FACTOR`` nominal periods.
+def _window_min(x: np.ndarray, w: int) -> np.ndarray:
+    """``m[i] = min(x[i : i + w])`` for every ``i`` of ``x`` padded with ``w - 1`` ``+inf`` on
+    both sides (van Herk / Gil-Werman: a prefix and a suffix minimum per block of ``w``; O(n)).
+    ``m[i]`` is then the minimum of ``x[i - w + 1 .. i]`` (indices of ``x``) and ``m[i + w - 1]``
+    that of ``x[i .. i + w - 1]``."""
+    pad = np.full(w - 1, np.inf)
+    y = np.concatenate([pad, x, pad])
+    k = -(-len(y) // w)
+    blocks = np.concatenate([y, np.full(k * w - len(y), np.inf)]).reshape(k, w)
+    prefix = np.minimum.accumulate(blocks, axis=1).reshape(-1)
+    suffix = np.minimum.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].reshape(-1)
+    m = len(y) - w + 1
+    return np.minimum(suffix[:m], prefix[w - 1 : w - 1 + m])
 
-    The nominal period is ``1/rate_hz``, or the median step when the rate is not given. Each gap is
-    ``{"at_s": seconds since the first stamp, "length_s": step length, "missing": frames}``.
-    """
-    if len(stamp_ns) < 2:
+
+def _window(period_ns: float) -> int:
+    """The floor's window (samples) for a period (ns): :data:`GAP_WINDOW_S`, within bounds."""
+    return int(np.clip(round(GAP_WINDOW_S * 1e9 / period_ns), GAP_WINDOW_MIN, GAP_WINDOW_MAX))
+
+
+def _period(t: np.ndarray, index: np.ndarray) -> float:
+    """The sample period (ns) of stamps ``t`` (int64, n >= 3), sample ``j`` being the
+    ``index[j]``-th the device sent (the missing ones found so far counted).
+
+    Jittered stamps make single steps useless (a late sample, then the next clamped 1 ns after
+    it), and a long lag spans gaps not found yet. So: the median of ``(t[j + k] - t[j]) /
+    (index[j + k] - index[j])`` over short lags (``k`` = :data:`GAP_WINDOW_MIN`), then refined
+    by the slope of the stamps' floor: the median change per sample, from one block of a quarter
+    of the window to the next, of the smallest residual in each (the least-delayed samples: a
+    precise line whatever the jitter; a block with a gap is one outlier of the median)."""
+    n = len(t)
+    k = min(GAP_WINDOW_MIN, n - 1)
+    period = float(np.median((t[k:] - t[:-k]) / (index[k:] - index[:-k])))
+    if period <= 0:
+        return 0.0
+    for _ in range(4):
+        size = max(_window(period) // 4, GAP_WINDOW_MIN)
+        blocks = n // size
+        if blocks < 3:
+            break
+        r = (t[: blocks * size] - t[0]).astype(np.float64) - period * index[: blocks * size]
+        rows = r.reshape(blocks, size)
+        at = rows.argmin(axis=1)
+        floors = rows[np.arange(blocks), at]
+        where = index[: blocks * size].reshape(blocks, size)[np.arange(blocks), at]
+        period += float(np.median(np.diff(floors) / np.maximum(np.diff(where), 1.0)))
+    return period
+
+
+def _find_gaps(t: np.ndarray, period: float) -> list[tuple[int, int]]:
+    """``(step, missing)`` for each gap of stamps ``t`` at ``period`` ns (see :func:`imu_gaps`)."""
+    n = len(t)
+    w = _window(period)
+    steps = np.diff(t)
+    r = (t - t[0]).astype(np.float64) - period * np.arange(n)
+    k = min(GAP_SMOOTH, w // 4)
+    c = np.concatenate([[0.0], np.cumsum(r)])
+    mean = (c[k:] - c[:-k]) / k  # mean[j] = mean of r[j .. j+k-1], j = 0 .. n-k
+    m = _window_min(mean, w - k + 1)  # m[j]: min of mean[j-(w-k) .. j]; m[j+w-k]: of mean[j ..]
+    at = np.arange(n - 1)
+    # before step i: runs ending at i at the latest (mean[j], j <= i-k+1); after: starting at i+1
+    before = np.where(at - k + 1 >= 0, m[np.clip(at - k + 1, 0, len(mean) - 1)], np.inf)
+    after = np.where(at + 1 <= n - k, m[np.clip(at + 1 + (w - k), 0, len(m) - 1)], np.inf)
+    jump = np.nan_to_num((after - before) / period, nan=0.0, posinf=0.0, neginf=0.0)
+    missing = np.rint(jump).astype(np.int64)
+    # Within w samples of either end one floor is not seen whole: only a step longer than
+    # GAP_EDGE_S (no read is that late) counts there, by its own length.
+    edge = (at < w - 1) | (at > n - 1 - w)
+    long = steps - period > GAP_EDGE_S * 1e9
+    by_step = np.rint(steps / period).astype(np.int64) - 1
+    missing = np.where(edge, np.where(long, by_step, 0), missing)
+    hit = missing >= 1
+    if not hit.any():
         return []
-    steps = np.diff(stamp_ns)
-    period = 1e9 / rate_hz if rate_hz else float(np.median(steps))
-    at = np.flatnonzero(steps > GAP_FACTOR * period)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], hit.astype(np.int8), [0]])))
+    return [
+        (a + int(np.argmax(steps[a:b])), int(missing[a:b].max()))
+        for a, b in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True)
+    ]
+
+
+def imu_gaps(stamp_ns: np.ndarray, rate_hz: float | None = None) -> list[dict[str, float]]:
+    """The gaps in a stream of sample stamps (int64 ns, sorted): where samples are missing.
+
+    A stamp is the sample's time plus a delay: none where the device has a clock (its time or
+    its sequence count spaces the stamps), the host's jitter where it has none (USB latency, a
+    late read: milliseconds, several periods of a fast stream). So a step longer than a period is
+    not by itself a gap. With ``P`` the period, the residual ``r_i = t_i - t_0 - i P`` of an
+    unbroken stream stays in a band whose floor is the least-delayed samples; each missing
+    sample lifts the floor by ``P`` for good, while a delay only lifts one sample. The step after
+    sample ``i`` misses ``round((floor after - floor before) / P)`` samples, each floor the
+    smallest mean of :data:`GAP_SMOOTH` residuals within ``W`` samples (:data:`GAP_WINDOW_S`)
+    on its side; consecutive steps that miss samples (the floor seen before a gap, from each of
+    the next ``W`` steps) are one gap, placed at its longest step. Two gaps less than ``W``
+    samples apart are one. Within ``W`` samples of either end, a step is a gap only when it is
+    :data:`GAP_EDGE_S` longer than a period. ``P`` is measured (:func:`_period`), again once the
+    gaps are known, until they do not change; ``rate_hz`` (the nominal rate) is not used: a
+    replay or an emulator at another speed runs at another rate.
+
+    Each gap is ``{"at_s": seconds from the first stamp to the sample before it, "length_s": the
+    step, "missing": samples missing}``.
+    """
+    del rate_hz  # kept for callers; see the docstring
+    t = np.asarray(stamp_ns, dtype=np.int64)
+    n = len(t)
+    if n < 3:
+        return []
+    index = np.arange(n, dtype=np.float64)
+    found: list[tuple[int, int]] = []
+    for _ in range(4):
+        period = _period(t, index)
+        if period <= 0:
+            return []
+        again = _find_gaps(t, period)
+        if again == found:
+            break
+        found = again
+        shift = np.zeros(n)
+        for step, missing in found:
+            shift[step + 1] += missing
+        index = np.arange(n) + np.cumsum(shift)
     return [
         {
-            "at_s": float((stamp_ns[i] - stamp_ns[0]) / 1e9),
-            "length_s": float(steps[i] / 1e9),
-            "missing": int(round(steps[i] / period)) - 1,
+            "at_s": float((t[step] - t[0]) / 1e9),
+            "length_s": float((t[step + 1] - t[step]) / 1e9),
+            "missing": missing,
         }
-        for i in at.tolist()
+        for step, missing in found
     ]
+
+
+def gap_counts(stamp_ns: np.ndarray) -> tuple[int, int]:
+    """``(gaps, samples missing)`` in a stream of stamps (int64 ns), as :func:`imu_gaps` finds
+    them: what ``imulog info``, ``imulog reparse`` and the recorder's summary say."""
+    gaps = imu_gaps(stamp_ns)
+    return len(gaps), sum(int(g["missing"]) for g in gaps)
 
 
 def _topic_row(stamp_ns: np.ndarray) -> dict[str, Any]:
