@@ -157,8 +157,8 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         first_rest_ns - int(imu.stamp_ns[0]) <= params.static.window_s * 1e9
     )
     if uncalibrated and params.method == INS:
-        notes.append("no calibration: the biases are the filter's estimates from the drive "
-                     "itself (scale factor not corrected)")  # fmt: skip
+        notes.append("no calibration: in-run bias, the filter's estimate from the drive itself "
+                     "(scale factor not corrected)")  # fmt: skip
     elif uncalibrated:
         notes.append("no calibration: in-run bias from the drive's first static interval only "
                      "(scale factor not corrected)" if intervals.num_rows else
