@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import json
 import math
 import multiprocessing
 import multiprocessing.forkserver
@@ -16,7 +17,14 @@ from imulog.cli.common import EXIT_PARTIAL, check_output_folder, reports_errors
 from imulog.pipeline import last_run, storage
 from imulog.pipeline import names as cols  # the column names alone: no pyarrow
 from imulog.pipeline.params import ALIGN_CHOICES, ALIGN_LEVEL, INS, METHODS, Params
-from imulog.pipeline.report import CALIBRATION_KIND, FAILED, SKIPPED, FileResult, RunReport
+from imulog.pipeline.report import (
+    CALIBRATION_KIND,
+    FAILED,
+    SKIPPED,
+    FileResult,
+    RunReport,
+    jsonable,
+)
 from imulog.schemas.errors import InputError, one_line
 
 #: What a worker process needs; the fork server imports it once and forks the workers from it.
@@ -70,7 +78,7 @@ def summary_lines(report: RunReport, folder: Path | str | None = None) -> list[s
     """The summary as a text table: one line per drive; a calibration inside the input
     ``folder`` is shown by its path relative to it, any other as it was given."""
     header = ("drive", "calibration", "method", "distance m", "odometer m", "error m", "error %",
-              "rmse spd m/s", "max km/h", "")  # fmt: skip
+              "rmse spd m/s", "max km/h", "quality", "")  # fmt: skip
     rows = [header]
     by_id = {r.drive_id: r for r in report.results}
     for row in report.summary_rows:
@@ -89,12 +97,51 @@ def summary_lines(report: RunReport, folder: Path | str | None = None) -> list[s
             _num(row.get(cols.DISTANCE_ERROR), "+.1f"),
             _num(row.get(cols.DISTANCE_ERROR_PERCENT), "+.2f"), _num(rmse, ".2f"),
             _num(max_speed * 3.6 if _known(max_speed) else None, ".1f"),
+            row.get(cols.QUALITY) or "-",  # "-": an output written before the column existed
             "(up to date)" if res is not None and res.status == SKIPPED else "",
         ))  # fmt: skip
     widths = [max(len(str(r[i])) for r in rows) for i in range(len(header))]
     return [
         "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows
     ]
+
+
+def quality_lines(report: RunReport) -> list[str]:
+    """``quality: DRIVE: doubtful: why`` for each drive whose ``quality`` is not ``ok`` (a row
+    written before the column existed has none and is not listed)."""
+    out = []
+    for row in report.summary_rows:
+        flag = row.get(cols.QUALITY)
+        if flag and flag != "ok":
+            why = row.get(cols.QUALITY_REASON) or ""
+            out.append(f"quality: {row.get(cols.DRIVE_ID)}: {flag}" + (f": {why}" if why else ""))
+    return out
+
+
+def report_json(report: RunReport) -> dict[str, object]:
+    """What ``imulog process --json`` prints: the summary file, each drive's summary row with
+    its status and notes, each calibration session, the failed files with why, the run's notes
+    (NaN as ``null``; SI units, as in ``summary.parquet``)."""
+    by_id = {r.drive_id: r for r in report.results}
+    drives = []
+    for row in report.summary_rows:
+        res = by_id.get(row.get(cols.DRIVE_ID))
+        drives.append({
+            **jsonable(row),
+            "status": res.status if res is not None else None,
+            "notes": list(dict.fromkeys(res.notes)) if res is not None else [],
+        })  # fmt: skip
+    return {
+        "summary": str(report.summary_path),
+        "drives": drives,
+        "calibrations": [
+            {"file": r.path, "id": r.drive_id, "status": r.status, "notes": r.notes}
+            for r in report.results
+            if r.kind == CALIBRATION_KIND and r.status != FAILED
+        ],
+        "failed": [{"file": r.path, "reason": r.reason} for r in report.failed],
+        "notes": report.notes,
+    }
 
 
 class _Location(click.ParamType):
@@ -198,10 +245,17 @@ def _check_locations(folder: Path | str, output: Path | str) -> None:
     "this machine, started and stopped here). Needs pip install 'imulog[fleet]'.",
 )
 @click.option("--force", is_flag=True, help="Redo drives whose outputs are up to date.")
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print the run as one JSON object (each drive's summary row in SI units, its status "
+    "and notes; calibration sessions; failed files) instead of the table.",
+)
 @reports_errors
 def process(folder: Path | str, output: Path | str, calibration_file: Path | None,
             noise_file: Path | None, method: str, align: str, use_matrix: bool, jobs: int | None,
-            force: bool, scheduler: str | None) -> None:  # fmt: skip
+            force: bool, scheduler: str | None, as_json: bool = False) -> None:  # fmt: skip
     """Process every session (*.mcap) below FOLDER into Parquet under OUTPUT.
 
     Writes OUTPUT/<drive>/{calibration,static_intervals,corrected,integrated,comparison}.parquet,
@@ -212,6 +266,9 @@ def process(folder: Path | str, output: Path | str, calibration_file: Path | Non
     if scheduler is not None and jobs is not None:
         raise InputError("-j", "give -j N (processes here) or --scheduler (a Dask cluster), "
                                "not both")  # fmt: skip
+    if isinstance(folder, Path) and folder.is_file() and folder.suffix != ".mcap":
+        raise InputError(str(folder), "is a file, not a folder of sessions (or an .mcap "
+                                      "session): give the folder that holds the .mcap files")  # fmt: skip
     _check_locations(folder, output)
     params = Params(method=method, align=align, use_matrix=use_matrix)
     key = last_run.run_key(folder, params, calibration_file)
@@ -221,6 +278,13 @@ def process(folder: Path | str, output: Path | str, calibration_file: Path | Non
     if report is None:
         report = _run(folder, output, params, calibration_file, jobs or os.cpu_count() or 1, force,
                       noise_file, scheduler)  # fmt: skip
+    if as_json:
+        click.echo(json.dumps(report_json(report)))
+        for res in report.failed:
+            click.echo(f"imulog: error: {one_line(res.reason)}", err=True)
+        if report.failed:
+            sys.exit(EXIT_PARTIAL)
+        return
     _report(report, output, folder)
 
 
@@ -287,6 +351,8 @@ def _report(report: RunReport, output: Path | str, folder: Path | str) -> None:
         if res.status != FAILED:
             for note in dict.fromkeys(res.notes):
                 click.echo(one_line(f"note: {res.drive_id}: {note}"))
+    for line in quality_lines(report):
+        click.echo(one_line(line))
     for note in report.notes:
         click.echo(one_line(f"note: {note}"))
     done = sum(r.status != FAILED and r.status != SKIPPED for r in drives)
@@ -296,9 +362,5 @@ def _report(report: RunReport, output: Path | str, folder: Path | str) -> None:
                f"to date), {cals} calibration session(s), {len(report.failed)} failed")  # fmt: skip
     for res in report.failed:
         click.echo(f"imulog: error: {one_line(res.reason)}", err=True)
-    if not report.results:
-        click.echo(
-            f"no *.mcap sessions found below the input folder; {output} has an empty summary"
-        )
     if report.failed:
         sys.exit(EXIT_PARTIAL)

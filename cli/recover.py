@@ -17,7 +17,9 @@ from imulog.recorder.recovery import recover as recover_file
     "--output",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="Where to write the copy (default: FILE.recovered.mcap beside it).",
+    help="Where to write the copy (default: beside FILE, its name with .recovered before "
+    ".mcap: drive.mcap -> drive.recovered.mcap; imulog process then reads the copy and leaves "
+    "drive.mcap out).",
 )
 @click.option("--force", is_flag=True, help="Overwrite OUTPUT if it exists.")
 @reports_errors

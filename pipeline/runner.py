@@ -39,7 +39,7 @@ from imulog.pipeline import parquet_io as pio
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.discover import discover, file_stat
 from imulog.pipeline.drive import process_drive, summary_table
-from imulog.pipeline.errors import CalibrationError, JobError, OutputError
+from imulog.pipeline.errors import CalibrationError, JobError, OutputError, PipelineError
 from imulog.pipeline.estimate import calibrate_session
 from imulog.pipeline.noise_model import NoiseModel
 from imulog.pipeline.params import Params
@@ -390,6 +390,20 @@ def load_calibration(path: str | Path, params: Params = Params()) -> Calibration
     return cal
 
 
+def _without_recovered_originals(
+    found: list[tuple[str, str]],
+) -> tuple[list[tuple[str, str]], list[str]]:
+    """``found`` less each session that ``imulog recover`` copied beside itself
+    (``drive.mcap`` when ``drive.recovered.mcap`` is there: the same drive, complete), and a
+    note for each one left out."""
+    ids = {drive_id for _, drive_id in found}
+    suffix = ".recovered"
+    gone = {i[: -len(suffix)] for i in ids if i.endswith(suffix)} & ids
+    notes = [f"{path}: not processed, {drive_id}{suffix}.mcap (imulog recover) replaces it"
+             for path, drive_id in found if drive_id in gone]  # fmt: skip
+    return [f for f in found if f[1] not in gone], notes
+
+
 def process_folder(
     input_path: str | Path,
     out_dir: str | Path,
@@ -414,13 +428,16 @@ def process_folder(
     drive that is done or up to date.
 
     Raises:
-        PipelineError: ``input_path`` does not exist; CalibrationError: the calibration given is
-        unusable; NoiseModelError: the noise model file given is unusable; OutputError: the
+        PipelineError: ``input_path`` does not exist or holds no session; CalibrationError:
+        the calibration given is unusable; NoiseModelError: the noise model file given is unusable; OutputError: the
         summary cannot be written.
     """
     out = storage.as_path(out_dir)
     remote = storage.is_url(out) or storage.is_url(input_path)  # a store: no record of the run
-    found = discover(input_path, out)
+    found, replaced_notes = _without_recovered_originals(discover(input_path, out))
+    if not found:  # before anything is written: a mistyped folder leaves no empty OUT behind
+        raise PipelineError(str(input_path), "no *.mcap sessions below it: nothing to process "
+                            "(nothing written)")  # fmt: skip
     key = None if isinstance(calibration, Calibration) or remote else \
         last_run.run_key(input_path, params, calibration)  # fmt: skip
     if noise is not None:  # the record of the run does not know the noise model: leave none
@@ -452,7 +469,7 @@ def process_folder(
         for _path, drive_id in found:
             pio.remove_stale_temporaries(out / drive_id)
     results: list[FileResult] = []
-    report_notes: list[str] = []
+    report_notes: list[str] = list(replaced_notes)
 
     def tick(phase: str, done: int, total: int, result: FileResult | None) -> None:
         if progress is not None:
