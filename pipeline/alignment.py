@@ -43,8 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from imulog.pipeline.integrate import integrate
-from imulog.pipeline.params import ZUPT
+from imulog.pipeline.integrate import cumulative, zupt_velocity
 from imulog.pipeline.static import (
     StaticParams,
     detect_static,
@@ -288,8 +287,9 @@ def forward_from_principal_direction(
     h = vec[:, 1] @ basis
     share = float(w[1] / max(w.sum(), 1e-300))
     # sense: the distance driven between stops, integrated along h, should be positive
-    dist = integrate(stamp_ns, f @ h, static, method=ZUPT)["distance"].to_numpy()
-    return (h if dist[-1] >= 0 else -h), share
+    t = (stamp_ns - stamp_ns[0]) / 1e9
+    v, _ = zupt_velocity(t, f @ h, static)
+    return (h if cumulative(v, t)[-1] >= 0 else -h), share
 
 
 def estimate_alignment(

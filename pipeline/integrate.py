@@ -50,6 +50,21 @@ def zero_velocity_drift(t: np.ndarray, velocity: np.ndarray, zero: np.ndarray,
     return np.interp(t, anchor_t, anchor_c)
 
 
+def zupt_velocity(t: np.ndarray, acceleration: np.ndarray, static: np.ndarray,
+                  initial_velocity: float | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The ``zupt`` velocity (n,) m/s and the plain integral it corrects (n,) m/s of the forward
+    ``acceleration`` (n,) m/s^2 at times ``t`` (n,) s, zero at the ``static`` (n,) samples (see
+    the module docstring); ``initial_velocity`` (m/s) as for :func:`integrate`."""
+    known = initial_velocity is not None
+    v_raw = cumulative(np.asarray(acceleration, dtype=np.float64), t) + (
+        float(initial_velocity) if known else 0.0  # type: ignore[arg-type]
+    )
+    zero = np.asarray(static, dtype=bool)
+    v = v_raw - zero_velocity_drift(t, v_raw, zero, known)
+    v[zero] = 0.0
+    return v, v_raw
+
+
 def integrate(
     stamp_ns: np.ndarray,
     acceleration: np.ndarray,
@@ -68,15 +83,12 @@ def integrate(
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     a = np.asarray(acceleration, dtype=np.float64)
     t = (stamp_ns - stamp_ns[0]) / 1e9 if len(stamp_ns) else np.zeros(0)
-    known = initial_velocity is not None
-    v_raw = cumulative(a, t) + (float(initial_velocity) if known else 0.0)  # type: ignore[arg-type]
     if method == ZUPT:
         zero = np.asarray(static, dtype=bool)
-        v = v_raw - zero_velocity_drift(t, v_raw, zero, known)
-        v[zero] = 0.0
+        v, v_raw = zupt_velocity(t, a, zero, initial_velocity)
     else:
         zero = np.zeros(len(a), dtype=bool)
-        v = v_raw
+        v = v_raw = cumulative(a, t) + (initial_velocity or 0.0)
     unknown = np.full(len(a), np.nan)  # the trapezoid methods give no uncertainty, no road
     return cols.INTEGRATED.table({
         cols.STAMP_NS: stamp_ns, cols.TIME_S: t, cols.ACCELERATION: a, cols.VELOCITY: v,
