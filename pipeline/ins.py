@@ -676,7 +676,8 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
         if p.road_state:
             h, innovation = road_pitch_row(axes, road + body)
             _scalar_update(P, dx, h, innovation, body_r * scale)
-        P = 0.5 * (P + P.T)
+        P += P.T
+        P *= 0.5
         v = v + dx[V]
         C = exp_so3(dx[PHI]) @ C
         ba, bg, ks = ba + dx[BA], bg + dx[BG], ks + float(dx[GS])
