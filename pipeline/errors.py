@@ -23,6 +23,11 @@ class CalibrationError(PipelineError):
     """A calibration session or file that gives no usable estimate (too few holds, missing axis)."""
 
 
+class CalibrationSkippedError(CalibrationError):
+    """A calibration session that no method in ``imulog process`` can estimate by itself (too few
+    positions and poses): the run leaves it out with this note instead of failing on it."""
+
+
 class OutputError(PipelineError):
     """An output that cannot be written or an existing output that cannot be read."""
 

@@ -41,8 +41,8 @@ import pyarrow as pa
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import Calibration
-from imulog.pipeline.errors import CalibrationError
-from imulog.pipeline.estimate import not_a_calibration, site_gravity
+from imulog.pipeline.errors import CalibrationError, CalibrationSkippedError
+from imulog.pipeline.estimate import calibrate_session, not_a_calibration, site_gravity
 from imulog.pipeline.params import StaticParams
 from imulog.pipeline.static import detect_static, interval_table
 from imulog.schemas.session import Session
@@ -293,3 +293,42 @@ def calibrate_session_multiposition(
         raise not_a_calibration(session, where) or CalibrationError(where, str(err)) from err
     result.notes[:0] = notes
     return result
+
+
+def calibrate_session_any(
+    session: Session,
+    params: StaticParams = StaticParams(),  # noqa: B008 - frozen dataclass
+    source: str | None = None,
+) -> Calibration:
+    """The calibration ``imulog process`` takes from a calibration session: the six-position
+    estimate (:func:`imulog.pipeline.estimate.calibrate_session`) when the session holds each axis
+    up and down; otherwise (hand-held poses, an IMU-TK style session) the multi-position one
+    (:func:`calibrate_session_multiposition`, with a note saying why), its poses as the holds.
+
+    Raises:
+        CalibrationError: the session is not a calibration session (its metadata says so).
+        CalibrationSkippedError: neither method gives an estimate; the reason names both, and how to
+            calibrate it by hand and give the result with ``--calibration``.
+    """
+    where = source if source is not None else str(session.path or "calibration session")
+    try:
+        return calibrate_session(session, params, source=where)
+    except CalibrationError as six:
+        if not_a_calibration(session, where) is not None:
+            raise
+        six_reason = getattr(six, "reason", str(six))
+    try:
+        result = calibrate_session_multiposition(session, source=where)
+    except CalibrationError as multi:
+        raise CalibrationSkippedError(where, (
+            f"not calibrated: six-position: {six_reason}; multi-position: "
+            f"{getattr(multi, 'reason', multi)}; calibrate it by hand (imulog calibrate {where} "
+            f"--method multiposition -o cal.json, with --gravity if need be) and give "
+            f"--calibration cal.json"
+        )) from multi  # fmt: skip
+    start = int(session.imu.stamp_ns[0]) if len(session.imu) else None
+    cal = result.calibration(where, start)
+    cal.holds = result.intervals
+    cal.notes.insert(0, f"not a six-position session ({six_reason}): calibrated with the "
+                        f"multi-position method")  # fmt: skip
+    return cal

@@ -39,8 +39,14 @@ from imulog.pipeline import parquet_io as pio
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.discover import discover, file_stat
 from imulog.pipeline.drive import process_drive, summary_table
-from imulog.pipeline.errors import CalibrationError, JobError, OutputError, PipelineError
-from imulog.pipeline.estimate import calibrate_session
+from imulog.pipeline.errors import (
+    CalibrationError,
+    CalibrationSkippedError,
+    JobError,
+    OutputError,
+    PipelineError,
+)
+from imulog.pipeline.multiposition import calibrate_session_any
 from imulog.pipeline.noise_model import NoiseModel
 from imulog.pipeline.params import Params
 from imulog.pipeline.report import (
@@ -209,7 +215,7 @@ def calibration_job(info: FileInfo, out_dir: str, params: Params,
         cal.holds = pio.read_table(folder / cols.STATIC_INTERVALS.file_name)
         return cal, True
     session = _read_whole(info.path)
-    cal = calibrate_session(session, params.static, source=info.path)
+    cal = calibrate_session_any(session, params.static, source=info.path)
     cal.source_sha256 = info.sha256
     cal.start_ns = info.start_ns
     tables = {
@@ -311,6 +317,8 @@ def _guarded(fn: Callable[..., Any], *args: Any) -> Any:
     whatever the original error's constructor takes)."""
     try:
         return fn(*args)
+    except CalibrationSkippedError:
+        raise  # picklable as it is: the run tells it from a failure
     except ImulogError as err:
         raise JobError(str(err)) from None
 
@@ -381,13 +389,24 @@ def load_calibration(path: str | Path, params: Params = Params()) -> Calibration
     if not path.is_file():
         raise CalibrationError(path, "no such calibration file")
     if path.suffix == ".mcap":
-        cal = calibrate_session(read_session(path), params.static, source=str(path))
+        cal = calibrate_session_any(read_session(path), params.static, source=str(path))
         cal.source_sha256 = pio.sha256_file(path)
         return cal
     cal = Calibration.load_file(path)
     cal.source = cal.source or str(path)
     cal.source_sha256 = pio.sha256_file(path)
     return cal
+
+
+def _calibration_sensor(path: Path, calibration: Calibration) -> str:
+    """The sensor a calibration given with ``--calibration`` is of: what the metadata of its
+    session says (the .mcap given, or the one a calibration file was estimated from, when it is
+    still there); "" when nothing says."""
+    for candidate in (path, Path(calibration.source) if calibration.source else None):
+        if candidate is not None and candidate.suffix == ".mcap" and candidate.is_file():
+            with contextlib.suppress(ImulogError):
+                return read_session(candidate).metadata.sensor or ""
+    return ""
 
 
 def _without_recovered_originals(
@@ -447,9 +466,11 @@ def process_folder(
     stats = last_run.session_stats(found) if key is not None else None
     given_notes: list[str] = []
     given: set[Path] = set()  # the calibration given, and the session it was estimated from
+    given_sensor = ""  # the sensor the calibration given is of, when its session says
     if calibration is not None and not isinstance(calibration, Calibration):
         path = Path(calibration)
         calibration = load_calibration(path, params)
+        given_sensor = _calibration_sensor(path, calibration)
         given = {path.resolve()}
         if calibration.source and calibration.source != str(path):
             given.add(Path(calibration.source).resolve())
@@ -503,7 +524,10 @@ def process_folder(
     if calibration is None:
         jobs = [(i, (i, str(out), params, force)) for i in cal_infos]
         for k, (info, got, err) in enumerate(_run(executor, calibration_job, jobs), 1):
-            if err is not None:
+            if isinstance(err, CalibrationSkippedError):  # not a failed file: left out, with why
+                res = FileResult(info.path, info.drive_id, CALIBRATION_KIND, SKIPPED,
+                                 notes=[err.reason])  # fmt: skip
+            elif err is not None:
                 res = FileResult(
                     info.path, info.drive_id, CALIBRATION_KIND, FAILED, _reason(err, info.path)
                 )
@@ -531,6 +555,10 @@ def process_folder(
     for info in drive_infos:
         cal, pair_notes = (calibration, given_notes) if calibration is not None else \
             pair_calibration(info, calibrations)  # fmt: skip
+        if calibration is not None and given_sensor and info.sensor and \
+                not _same_sensor(given_sensor, info.sensor):  # fmt: skip
+            pair_notes = [*pair_notes, f"warning: --calibration is of sensor {given_sensor!r}, "
+                          f"this drive's sensor is {info.sensor!r}: applied as given"]  # fmt: skip
         model = given_noise if given_noise is not None or calibration is not None else \
             next((noises.get(i.drive_id) for i, c in calibrations if c is cal), None)  # fmt: skip
         chosen.append((info, cal, pair_notes, model))
