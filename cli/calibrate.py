@@ -3,6 +3,7 @@ or ``--method multiposition``: the multi-position calibration of Tedaldi et al. 
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -88,9 +89,13 @@ def multiposition_lines(result: MultipositionResult, source: str) -> list[str]:
                    "session's latitude and height).")  # fmt: skip
 @click.option("-v", "--verbose", is_flag=True, help="Also print every repetition.")
 @click.option("--force", is_flag=True, help="Replace the --output file if it exists.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the calibration as one JSON object (the document -o writes as .json, "
+                   "SI units; a multi-position fit adds its RMS of |a| - g before and after) "
+                   "instead of the table.")  # fmt: skip
 @reports_errors
 def calibrate(session: Path, output: Path | None, method: str, gravity: float | None,
-              verbose: bool, force: bool) -> None:  # fmt: skip
+              verbose: bool, force: bool, as_json: bool = False) -> None:  # fmt: skip
     """Estimate the accelerometer calibration from a calibration SESSION.
 
     six-position: the session holds each axis up and down (marked by /events, or found from
@@ -99,13 +104,18 @@ def calibrate(session: Path, output: Path | None, method: str, gravity: float | 
     found by the detector and the nine parameters of a = T K (f - b) fitted. g from the
     International Gravity Formula at the session's site unless --gravity.
     """
-    if output is not None:
+    if output is not None:  # all of -o is checked before anything is computed or printed
         if output.suffix not in (".json", ".parquet"):
             fail(f"{output}: the calibration file must end in .json or .parquet")
+        folder = output.parent
+        if not folder.is_dir():
+            why = f"{folder} is a file, not a folder" if folder.exists() else f"no folder {folder}"
+            fail(f"{output}: cannot write there: {why}")
         if output.exists() and output.resolve() == session.resolve():
             fail(f"{output}: is the input; write the calibration to another file")
         if output.exists() and not force:
             fail(f"{output}: exists; give --force to replace it")
+    result: MultipositionResult | None = None
     if session.suffix in (".json", ".parquet") and method == SIX_POSITION and gravity is None:
         cal = load_calibration(session)  # a calibration file: show it (and convert it with -o)
         lines = calibration_lines(cal, verbose)
@@ -120,10 +130,18 @@ def calibrate(session: Path, output: Path | None, method: str, gravity: float | 
         cal = calibrate_session(read_session(session), source=str(session), gravity=gravity)
         cal.source_sha256 = sha256_file(session)
         lines = calibration_lines(cal, verbose)
+    if output is not None:
+        cal.save(output)
+    if as_json:
+        doc = json.loads(cal.to_json())
+        if result is not None:
+            doc["rms_before"], doc["rms_after"] = result.rms_before, result.rms_after
+        doc["output"] = str(output) if output is not None else None
+        click.echo(json.dumps(doc))
+        return
     for line in lines:
         click.echo(line)
     for note in cal.notes:
         click.echo(f"note: {note}")
     if output is not None:
-        cal.save(output)
         click.echo(f"wrote {output}")

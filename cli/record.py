@@ -196,7 +196,13 @@ def _live_view(
     is not needed to record)."""
     if view is None and view_save is None:
         return None
+    from imulog.viewers.errors import RECORD_ALTERNATIVES, NoDisplayError
     from imulog.viewers.live import LiveView
     from imulog.viewers.spawn import Target
 
-    return LiveView(output.stem, Target.save(view_save, overwrite=force) if view_save else Target())
+    try:
+        return LiveView(
+            output.stem, Target.save(view_save, overwrite=force) if view_save else Target()
+        )
+    except NoDisplayError as err:  # record has --view-save, not view's --save / --serve-web
+        raise NoDisplayError(err.bare_reason, RECORD_ALTERNATIVES) from None

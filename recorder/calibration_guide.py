@@ -65,7 +65,8 @@ class CalibrationGuide:
 
     ``hold_s`` is the hold per position (the paper: one minute), ``still_std`` the per-axis standard
     deviation (m/s^2) below which the sensor counts as still, ``window_s`` the window it is taken
-    over. ``nag_s``: how often a wrong orientation is pointed out.
+    over. ``nag_s``: how often a wrong orientation that has not changed is pointed out again
+    (default: never; each new orientation seen is pointed out once).
     """
 
     def __init__(
@@ -74,7 +75,7 @@ class CalibrationGuide:
         hold_s: float = 60.0,
         still_std: float = 0.1,
         window_s: float = 1.0,
-        nag_s: float = 5.0,
+        nag_s: float | None = None,
     ) -> None:
         if repetitions < 1:
             raise ValueError(f"repetitions must be >= 1, got {repetitions}")
@@ -85,7 +86,10 @@ class CalibrationGuide:
         self.hold_ns = int(hold_s * 1e9)
         self.still_std = still_std
         self.window_ns = int(window_s * 1e9)
-        self.nag_ns = int(nag_s * 1e9)
+        #: The wrong-orientation warning is said once per orientation seen (a new one, or after
+        #: a hold); ``nag_s`` repeats it that often while nothing changes (None: never).
+        self.nag_ns = None if nag_s is None else int(nag_s * 1e9)
+        self._said: str | None = None  # the orientation the last warning named
         self.step = 0
         self.holding = False
         self.hold_start_ns = 0
@@ -180,6 +184,7 @@ class CalibrationGuide:
         if norm > 0 and sign * mean[axis] >= 0.8 * norm:
             self.holding = True
             self.hold_start_ns = stamp
+            self._said = None
             out.append(GuideEvent(stamp, "position", pos, f"rep={rep}"))
             out.append(
                 GuideMessage(
@@ -187,9 +192,11 @@ class CalibrationGuide:
                     f"{pos} rep {rep}: still, counting {self.hold_ns / 1e9:.0f} s - do not touch",
                 )
             )
-        elif stamp - self._last_nag >= self.nag_ns:
+        elif (seen := _orientation(mean)) != self._said or (
+            self.nag_ns is not None and stamp - self._last_nag >= self.nag_ns
+        ):
             self._last_nag = stamp
-            seen = _orientation(mean)
+            self._said = seen
             out.append(
                 GuideMessage(
                     stamp,

@@ -600,7 +600,8 @@ def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | 
     as int64 when ``time_int``). Returns the table (columns keyed by str) and the keys in order."""
     path = stream.file
     if not path.is_file():
-        raise InputError(str(path), f"CSV file not found (named in [{stream.label}] file)")
+        raise _CsvFileMissingError(str(path), f"CSV file not found (named in [{stream.label}] "
+                                              f"file; looked in {path.parent})")  # fmt: skip
     invalid: list[pcsv.InvalidRow] = []
 
     def on_invalid(row: pcsv.InvalidRow) -> str:
@@ -903,6 +904,23 @@ def import_mapping(mapping: Mapping) -> Session:
     return Session(metadata, imu, mag, speed, distance)
 
 
+class _CsvFileMissingError(InputError):
+    """A CSV file the mapping names is not where its paths say (see :func:`import_csv`)."""
+
+
 def import_csv(mapping_path: str | Path, data_dir: str | Path | None = None) -> Session:
-    """Read the mapping file ``mapping_path`` and the CSV files it names into a session."""
-    return import_mapping(load_mapping(mapping_path, data_dir))
+    """Read the mapping file ``mapping_path`` and the CSV files it names into a session.
+
+    Raises:
+        InputError: the mapping or a CSV file is bad; a CSV file not found says where it was
+            looked for and, without ``data_dir``, that ``--data-dir`` says where they are.
+    """
+    mapping = load_mapping(mapping_path, data_dir)
+    try:
+        return import_mapping(mapping)
+    except _CsvFileMissingError as err:
+        if data_dir is not None:
+            raise
+        raise InputError(err.where, f"{err.reason}: the mapping's paths are relative to its own "
+                                    f"folder; give --data-dir FOLDER if the CSV files are "
+                                    f"elsewhere") from None  # fmt: skip

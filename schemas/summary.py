@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from datetime import UTC, datetime
 from typing import Any
 
@@ -175,48 +176,81 @@ def _topic_row(stamp_ns: np.ndarray) -> dict[str, Any]:
     return {"count": n, "rate_hz": round((n - 1) / span, 3) if span > 0 else None}
 
 
+#: ``end=<ns since the Unix epoch>`` in an event's text (a calibration hold's last sample).
+_END_NS = re.compile(r"\bend=(\d{16,20})\b")
+
+
+def _stamps(session: Session) -> list[np.ndarray]:
+    """The stamps of every topic of ``session`` that has any (ns)."""
+    out = [session.imu.stamp_ns, session.mag.stamp_ns, session.events.stamp_ns,
+           session.raw_bytes.stamp_ns]  # fmt: skip
+    out += [r.stamp_ns for r in (*session.speed.values(), *session.distance.values())]
+    return [s for s in out if len(s)]
+
+
+def _event_row(stamp: int, kind: str, label: str, text: str, start_ns: int) -> dict[str, Any]:
+    """One event for ``describe``: its time in s from the start and as ISO UTC; an ``end=<ns>``
+    in its text also as ``end_s`` (s from the start) and ``end`` (ISO)."""
+    row: dict[str, Any] = {"at_s": round((stamp - start_ns) / 1e9, 3), "at": iso_utc(stamp),
+                           "kind": kind, "label": label, "text": text}  # fmt: skip
+    found = _END_NS.search(text)
+    if found:
+        end = int(found.group(1))
+        row["end_s"], row["end"] = round((end - start_ns) / 1e9, 3), iso_utc(end)
+    return row
+
+
+def event_text(row: dict[str, Any]) -> str:
+    """An event's text for people: an ``end=<ns>`` written as ``end=<s> s`` from the start."""
+    if "end_s" not in row:
+        return str(row["text"])
+    return _END_NS.sub(f"end={row['end_s']:.3f} s", str(row["text"]))
+
+
 def describe(session: Session) -> dict[str, Any]:
     """A JSON-ready description of ``session``: metadata, start, duration, topics, IMU gaps, loss.
 
     Each topic row is ``{"count", "rate_hz"}``; ``/imu/raw_bytes`` (when the session was read
-    with ``raw_bytes=True``) also has ``"bytes"``, the total of its blocks.
+    with ``raw_bytes=True``) also has ``"bytes"``, the total of its blocks. Events have their
+    time in s from the start and in ISO UTC (:func:`_event_row`). Metadata numbers are numbers
+    (``null`` when unknown). A session without IMU frames but with raw bytes (recorded with the
+    wrong ``--protocol``; read with ``require_imu=False``) has ``"raw_bytes_only": true``, and
+    its start is its first stamp of any topic.
     """
-    rows = {topics.IMU: _topic_row(session.imu.stamp_ns)}
+    imu = session.imu
+    raw = session.raw_bytes
+    stamps = _stamps(session)
+    start_ns = session.start_ns if len(imu) else min((int(s[0]) for s in stamps), default=0)
+    end_ns = max((int(s[-1]) for s in stamps), default=start_ns)
+    rows = {topics.IMU: _topic_row(imu.stamp_ns)}
     if len(session.mag):
         rows[topics.MAG] = _topic_row(session.mag.stamp_ns)
     for topic, readings in {**session.speed, **session.distance}.items():
         rows[topic] = _topic_row(readings.stamp_ns)
     if len(session.events):
         rows[topics.EVENTS] = _topic_row(session.events.stamp_ns)
-    raw = session.raw_bytes
     if len(raw):  # read only with read_session(..., raw_bytes=True)
         rows[topics.RAW_BYTES] = {
             **_topic_row(raw.stamp_ns),
             "bytes": sum(len(d) for d in raw.data),
         }
     meta = session.metadata
+    record: dict[str, Any] = meta.to_record()
+    for key in ("rate_hz", "latitude_deg", "height_m"):
+        record[key] = getattr(meta, key)
+    ev = session.events
     return {
         "file": str(session.path) if session.path else None,
         "kind": meta.kind,
-        "start": iso_utc(session.start_ns),
-        "duration_s": round(session.duration_s, 3),
+        "start": iso_utc(start_ns),
+        "duration_s": round(session.duration_s if len(imu) else (end_ns - start_ns) / 1e9, 3),
         "topics": rows,
-        "imu_gaps": imu_gaps(session.imu.stamp_ns, meta.rate_hz),
+        "imu_gaps": imu_gaps(imu.stamp_ns, meta.rate_hz),
         "events": [
-            {
-                "at_s": round((int(s) - session.start_ns) / 1e9, 3),
-                "kind": k,
-                "label": lab,
-                "text": t,
-            }
-            for s, k, lab, t in zip(
-                session.events.stamp_ns,
-                session.events.kind,
-                session.events.label,
-                session.events.text,
-                strict=True,
-            )
-        ],  # fmt: skip
-        "metadata": meta.to_record(),
+            _event_row(int(s), k, lab, t, start_ns)
+            for s, k, lab, t in zip(ev.stamp_ns, ev.kind, ev.label, ev.text, strict=True)
+        ],
+        "metadata": record,
         "loss": session.loss.describe() if session.loss else None,
+        "raw_bytes_only": bool(len(raw) and not len(imu)),
     }

@@ -27,5 +27,15 @@ class NoDisplayError(ViewerError):
     """The rerun viewer cannot be opened here (no display, or it failed to start). The message
     names the ``--save`` and ``--serve-web`` alternatives."""
 
-    def __init__(self, reason: str) -> None:
-        super().__init__("rerun viewer", f"{reason}; {ALTERNATIVES}")
+    def __init__(self, reason: str, alternatives: str = ALTERNATIVES) -> None:
+        self.bare_reason = reason
+        super().__init__("rerun viewer", f"{reason}; {alternatives}")
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.bare_reason, self.reason.removeprefix(f"{self.bare_reason}; "))
+
+
+#: What ``imulog record`` offers instead of a viewer window (its option is ``--view-save``).
+RECORD_ALTERNATIVES = (
+    "use --view-save FILE.rrd (and open it with `rerun FILE.rrd` where there is a display)"
+)
