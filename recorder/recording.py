@@ -204,6 +204,8 @@ class Recorder:
         #: drive at 200 Hz: 58 MB), counted by the same function as ``imulog info``.
         self._written_stamps: list[np.ndarray] = []
         self.imu_gaps: tuple[int, int] | None = None
+        #: The clock the IMU stamps are on, once the first samples came: "device" or "host".
+        self.clock_used: str | None = None
 
     # -- public -----------------------------------------------------------------------------------
     def request_stop(self, reason: str) -> None:
@@ -457,7 +459,7 @@ class Recorder:
                 for reading in self.gps_parser.feed(item.data, item.host_ns):
                     self._speed(
                         topics.GPS_SPEED,
-                        _reference_stamp(reading),
+                        self.on_sample_clock(_reference_stamp(reading)),
                         reading.speed_mps,
                         reading.resolution_mps,
                         reading.source or "gps",
@@ -490,9 +492,41 @@ class Recorder:
                 self.console.message(f"! {self._no_frames(from_port=True)}")
             return
         stamps = self.stamper.stamp_batch(samples)
+        if self.clock_used is None:
+            self._say_clock(samples[0])
         self._imu_batch.extend(zip(samples, stamps, strict=True))
         if chunk.host_ns - self._imu_batch[0][0].host_ns >= self.config.raw_batch_s * 1e9:
             self._write_imu_batch()
+
+    def _say_clock(self, sample: Any) -> None:
+        """Once, at the first samples: which clock the stamps are on. ``--clock device`` on a
+        stream without device time (a WitMotion without 0x50 time frames, VectorNav ASCII) cannot
+        keep the device's spacing: warn, and say the host clock is used."""
+        has_time = sample.device_time_ns is not None
+        self.clock_used = "device" if has_time else "host"
+        if not self.config.device_clock:
+            return
+        if has_time:
+            self.console.message(
+                "  --clock device: stamps are the device's time plus a fixed offset; typed "
+                "readings and events are put on the same clock"
+            )
+        else:
+            self.console.message(
+                f"! --clock device: {self.config.protocol} from {self.config.device} sends no "
+                "device time; stamping with the host clock (as --clock anchored)"
+            )
+
+    def on_sample_clock(self, host_ns: int) -> int:
+        """A host time (ns) on the clock of the IMU stamps: itself, unless the stamps keep the
+        device's time (``--clock device`` on a device with a clock), whose offset from the host
+        may grow (an emulator at 8x, a device clock that drifts); then the last sample's stamp
+        plus the host time since it came. Typed readings and events, OBD readings and gap marks
+        are stamped this way, so they line up with the samples."""
+        st = self.stamper
+        if self.clock_used != "device" or st.last_stamp_ns is None or st.last_host_ns is None:
+            return host_ns
+        return st.last_stamp_ns + (host_ns - st.last_host_ns)
 
     def _no_frames(self, from_port: bool = False) -> str:
         """``no witmotion frames in N bytes [from PORT]: wrong --protocol or --baud?``"""
@@ -564,7 +598,7 @@ class Recorder:
         elif isinstance(item, SpeedSample):
             self._speed(
                 topics.OBD_SPEED,
-                _reference_stamp(item),
+                self.on_sample_clock(_reference_stamp(item)),
                 item.speed_mps,
                 item.resolution_mps,
                 item.source or "obd",
@@ -573,7 +607,7 @@ class Recorder:
         elif isinstance(item, DistanceSample):
             self.writer.write_distance(
                 topics.ODOMETER,
-                item.host_ns,
+                self.on_sample_clock(item.host_ns),
                 item.distance_m,
                 item.resolution_m,
                 item.source or "obd",
@@ -583,21 +617,15 @@ class Recorder:
     def _annotation(self, item: ann.Annotation) -> None:
         assert self.writer is not None
         now = self.clock.now()
+        stamp = self.on_sample_clock(item.stamp_ns)  # typed on the host clock
         if isinstance(item, ann.SpeedometerReading):
-            self._speed(
-                topics.SPEEDOMETER, item.stamp_ns, item.speed, item.resolution, item.source, now
-            )
+            self._speed(topics.SPEEDOMETER, stamp, item.speed, item.resolution, item.source, now)
         elif isinstance(item, ann.OdometerReading):
             self.writer.write_distance(
-                topics.ODOMETER,
-                item.stamp_ns,
-                item.distance,
-                item.resolution,
-                item.source,
-                log_ns=now,
+                topics.ODOMETER, stamp, item.distance, item.resolution, item.source, log_ns=now
             )
         elif isinstance(item, ann.EventMark):
-            self.writer.write_event(item.stamp_ns, item.kind, item.label, item.text, log_ns=now)
+            self.writer.write_event(stamp, item.kind, item.label, item.text, log_ns=now)
         self.console.message(f"  {_hms(item.stamp_ns)} {item.describe()}")
 
     def _raw_bytes(self, chunk: Chunk) -> None:
@@ -647,7 +675,11 @@ class Recorder:
         lost_ns = self.lost.pop(chunk.port)
         gap = (chunk.host_ns - lost_ns) / 1e9
         self.writer.write_event(
-            lost_ns, "gap", "disconnect", f"port={chunk.port} gap={gap:.3f} s", log_ns=chunk.host_ns
+            self.on_sample_clock(lost_ns),
+            "gap",
+            "disconnect",
+            f"port={chunk.port} gap={gap:.3f} s",
+            log_ns=chunk.host_ns,
         )
         self.gaps.append((chunk.port, lost_ns, chunk.host_ns))
         self.console.message(f"  {chunk.port} back after {gap:.1f} s (gap marked in /events)")
