@@ -269,9 +269,22 @@ def reference_rest_mask(
     """Boolean (n,): False where a speed reference says the car moves, True elsewhere (at rest,
     or nothing known). The reference (:func:`reference_speed_at`, readings within
     ``params.reference_gap_s``) moves when it reads more than ``params.max_rest_speed`` m/s, or
-    more than its own ``resolution`` (m/s, scalar or (k,)) if that is coarser."""
-    value = reference_speed_at(stamp_ns, speed_stamp_ns, speed, params.reference_gap_s)
+    more than its own ``resolution`` (m/s, scalar or (k,)) if that is coarser.
+
+    A reading counts from its own stamp: a sample before it (with no reading at or before it
+    within the gap) is not ruled out by it. And a reading that says the car moves rules rest out
+    only when another one within ``params.reference_gap_s`` before the sample says so too: one
+    reading alone (a speedometer typed while the car stood, a wrong key) does not veto a rest the
+    IMU sees on its own; a reference that streams (OBD, GPS) always has two."""
+    t = np.asarray(stamp_ns, dtype=np.int64)
+    ts = np.asarray(speed_stamp_ns, dtype=np.int64)
+    v = np.asarray(speed, dtype=np.float64)
+    value = reference_speed_at(t, ts, v, params.reference_gap_s)
     res = np.asarray(resolution, dtype=np.float64)
     res_max = float(np.nanmax(res)) if res.size and np.isfinite(res).any() else 0.0
     threshold = max(params.max_rest_speed, res_max)
-    return ~(value > threshold)
+    gap = np.int64(round(params.reference_gap_s * 1e9))
+    moving_at = np.sort(ts[np.isfinite(v) & (v > threshold)])
+    # readings that say it moves, at or before each sample and within the gap of it
+    saying = np.searchsorted(moving_at, t, side="right") - np.searchsorted(moving_at, t - gap)
+    return ~((value > threshold) & (saying >= 2))

@@ -177,16 +177,26 @@ def test_static_detector_honours_allowed():
 def test_reference_rest_mask_uses_the_coarser_of_threshold_and_resolution():
     """A speedometer read in 5 km/h steps (1.39 m/s): a reading of one step cannot tell a car
     creeping from one at rest, so it does not rule rest out; two steps do. A GPS speed of 0.1
-    m/s resolution rules rest out above max_rest_speed (0.5 m/s)."""
+    m/s resolution rules rest out above max_rest_speed (0.5 m/s). Readings come in pairs 1 s
+    apart (two must say the car moves): a pair speaks from its second reading for as long as
+    both are within 3 s (issue 13, item 5: a reading counts from its own stamp)."""
     t = stamps(int(60 * RATE))
-    marks = t[[0, 1200, 2400]]  # readings 20 s apart; each speaks for 3 s around it
+    first = np.array([0, 1200, 2400])  # pairs 20 s apart
+    marks = t[np.sort(np.concatenate([first, first + int(RATE)]))]
     step = 5 / 3.6
-    coarse = reference_rest_mask(t, marks, [0.0, step, 2 * step], step)
-    near = lambda k: np.abs(t - marks[k]) <= 3e9  # noqa: E731
-    assert coarse[near(0)].all() and coarse[near(1)].all() and not coarse[near(2)].any()
+
+    def said(k):  # from the pair's second reading while its first is within 3 s
+        return (t >= marks[2 * k + 1]) & (t - marks[2 * k] <= 3e9)
+
+    def near(k):  # anywhere around the pair
+        return (t >= marks[2 * k] - 3e9) & (t <= marks[2 * k + 1] + 3e9)
+
+    coarse = reference_rest_mask(t, marks, np.repeat([0.0, step, 2 * step], 2), step)
+    assert coarse[near(0)].all() and coarse[near(1)].all() and not coarse[said(2)].any()
+    assert coarse[near(2) & ~said(2)].all()  # before the pair says it twice: rest allowed
     assert coarse[~(near(0) | near(1) | near(2))].all()  # nothing known: rest allowed
-    fine = reference_rest_mask(t, marks, [0.0, 0.6, 0.4], 0.1)
-    assert fine[near(0)].all() and not fine[near(1)].any() and fine[near(2)].all()
+    fine = reference_rest_mask(t, marks, np.repeat([0.0, 0.6, 0.4], 2), 0.1)
+    assert fine[near(0)].all() and not fine[said(1)].any() and fine[near(2)].all()
 
 
 def test_phase_mask():

@@ -137,10 +137,12 @@ def test_no_rest_while_the_reference_says_the_car_moves(sample_calibration) -> N
     out = process_drive(session, sample_calibration, Params())
     assert out.summary[cols.STATIC_COUNT] == 0
     assert any("not taken as rest" in n for n in out.notes)
-    # the mask itself: rest allowed exactly where the reference is at or below 0.5 m/s
+    # the mask itself: rest allowed exactly where the reference is at or below 0.5 m/s, from
+    # its second reading on (one reading alone does not veto rest: issue 13, item 5)
     obd = session.speed[topics.OBD_SPEED]
     ok = reference_rest_mask(obd.stamp_ns, obd.stamp_ns, obd.speed, obd.resolution)
-    np.testing.assert_array_equal(ok, obd.speed <= 0.5)
+    np.testing.assert_array_equal(ok[1:], obd.speed[1:] <= 0.5)
+    assert ok[0]
 
 
 def test_drive_starting_on_the_move_starts_from_the_reference_speed(sample_calibration) -> None:
