@@ -9,7 +9,7 @@ view. One function builds each blueprint: :func:`drive_blueprint`,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import rerun as rr
@@ -50,6 +50,12 @@ DRIVE_COLORS: tuple[Rgb, ...] = ((31, 119, 180), (255, 127, 14), (44, 160, 44), 
 
 ESTIMATE_WIDTH = 2.0
 REFERENCE_MARKER_SIZE = 5.0
+#: The odometer readings: squares big enough to see beside the curve, and their +- resolution
+#: as a stroke of that width in the odometer's colour.
+ODOMETER_MARKER_SIZE = 10.0
+ODOMETER_RANGE_WIDTH = 3.0
+#: Room above the highest value of a plot (a share of its span), where the legend sits.
+LEGEND_HEADROOM = 0.45
 #: A reference with more readings than this (OBD at 10-80 Hz, GPS at 1-10 Hz on a long drive) is
 #: drawn as a thin line in its colour: points that dense would hide the estimate.
 DENSE_READINGS = 300
@@ -77,6 +83,12 @@ class DriveLayout:
     road_pitch: bool = False
     segments: bool = False
     window_s: tuple[float, float] | None = None
+    #: The span of the values (low, high) of the velocity (km/h) and distance (m) plots, the
+    #: band and the references included; ``None``: unknown (the viewer fits the data).
+    velocity_range: tuple[float, float] | None = None
+    distance_range: tuple[float, float] | None = None
+    #: Whether the odometer readings have their +- resolution strokes (``ent.ODOMETER_RANGE``).
+    odometer_range: bool = False
 
 
 def reference_color(topic: str) -> Rgb:
@@ -90,8 +102,12 @@ def mark_colors(marks: Sequence[str]) -> dict[str, Rgb]:
     return {m: MARK_COLORS.get(m) or cycled[m] for m in marks}
 
 
-def _line(color: Rgb, name: str | list[str], width: float = ESTIMATE_WIDTH) -> rrb.Visualizer:
-    return rr.SeriesLines(colors=color, names=name, widths=width).visualizer()
+def _line(color: Rgb, name: str | list[str], width: float = ESTIMATE_WIDTH,
+          aggregation: str | None = None) -> rrb.Visualizer:  # fmt: skip
+    """A line; ``aggregation`` ``"off"``: every point drawn even when zoomed out (rerun averages
+    the points of one pixel column by default, which would fold a vertical stroke to a dot)."""
+    return rr.SeriesLines(colors=color, names=name, widths=width,
+                          aggregation_policy=aggregation).visualizer()  # fmt: skip
 
 
 def _points(color: Rgb, name: str, marker: str = "circle",
@@ -120,11 +136,32 @@ def _whole_drive(
     return rrb.TimeAxis(view_range=whole)
 
 
-def _last_minute() -> rrb.TimeAxis:
-    """The time axis of the live plots: the minute before the newest sample."""
-    return rrb.TimeAxis(view_range=rr.TimeRange(
-        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-60.0),
-        end=rrb.TimeRangeBoundary.cursor_relative()))  # fmt: skip
+#: The live plots show this much of the newest data (s).
+LIVE_WINDOW_S = 60.0
+
+
+def _last_minute(from_start: bool = False) -> rrb.TimeAxis:
+    """The time axis of the live plots: the minute before the newest sample; ``from_start``:
+    from the first sample to the newest (the first minute, which a window of a minute before
+    the newest would show mostly empty)."""
+    start = (rrb.TimeRangeBoundary.absolute(seconds=0.0) if from_start
+             else rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S))  # fmt: skip
+    return rrb.TimeAxis(view_range=rr.TimeRange(start=start,
+                                                end=rrb.TimeRangeBoundary.cursor_relative()))  # fmt: skip
+
+
+def _with_headroom(span: tuple[float, float] | None) -> rrb.ScalarAxis | None:
+    """A value axis from ``span``'s low (or 0, whichever is lower) to its high plus
+    :data:`LEGEND_HEADROOM` of the span: the legend in the top corner then covers no curve."""
+    if span is None or not all(map(_finite, span)):
+        return None
+    low, high = min(span[0], 0.0), max(span[1], 0.0)
+    room = (high - low) or 1.0
+    return rrb.ScalarAxis(range=(low - 0.05 * room, high + LEGEND_HEADROOM * room))
+
+
+def _finite(value: float) -> bool:
+    return value == value and abs(value) != float("inf")
 
 
 def _reference(topic: str, dense: bool = False) -> rrb.Visualizer:
@@ -168,29 +205,34 @@ def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
                 colors=list(AXIS_COLORS), names=["raw x", "raw y", "raw z"], widths=1.0,
             ).visualizer()},
         ))  # fmt: skip
+    axis = _whole_drive(layout.duration_s, layout.window_s)
     plots.append(rrb.TimeSeriesView(
-        origin=ent.FORWARD, name="Forward acceleration, corrected (m/s²)", axis_x=_whole_drive(layout.duration_s, layout.window_s),
+        origin=ent.FORWARD, name="Forward acceleration, corrected (m/s²)",
+        axis_x=axis,
         overrides={ent.FORWARD_CORRECTED: _line(ESTIMATE_COLOR, "corrected x", 1.0),
                    **_mark_overrides(ent.FORWARD, layout.marks)},
     ))  # fmt: skip
     plots.append(rrb.TimeSeriesView(
-        origin=ent.VELOCITY, name="Velocity (km/h)", axis_x=_whole_drive(layout.duration_s, layout.window_s),
-        plot_legend=rrb.Corner2D.LeftTop,
+        origin=ent.VELOCITY, name="Velocity (km/h)", axis_x=axis,
+        axis_y=_with_headroom(layout.velocity_range), plot_legend=rrb.Corner2D.LeftTop,
         overrides={ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
                    **({ent.VELOCITY_BAND: _band()} if layout.velocity_band else {}),
                    **{ent.reference(ent.VELOCITY, t): _reference(t, t in layout.dense_topics)
-                      for t in layout.speed_topics},
-                   **_mark_overrides(ent.VELOCITY, layout.marks)},
+                      for t in layout.speed_topics}},
     ))  # fmt: skip
+    odometer = reference_color(topics.ODOMETER)
     plots.append(rrb.TimeSeriesView(
-        origin=ent.DISTANCE, name="Distance (m)", axis_x=_whole_drive(layout.duration_s, layout.window_s),
-        plot_legend=rrb.Corner2D.LeftTop,
+        origin=ent.DISTANCE, name="Distance (m)", axis_x=axis,
+        axis_y=_with_headroom(layout.distance_range), plot_legend=rrb.Corner2D.LeftTop,
         overrides={ent.DISTANCE_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
                    **({ent.DISTANCE_BAND: _band()} if layout.distance_band else {}),
                    **{ent.reference(ent.DISTANCE, t): _points(reference_color(t),
-                                                              ent.reference_name(t), "square", 7.0)
+                                                              ent.reference_name(t), "square",
+                                                              ODOMETER_MARKER_SIZE)
                       for t in layout.distance_topics},
-                   **_mark_overrides(ent.DISTANCE, layout.marks)},
+                   **({ent.ODOMETER_RANGE: _line(odometer, "odometer ± resolution",
+                                                 ODOMETER_RANGE_WIDTH, "off")}
+                      if layout.odometer_range else {})},
     ))  # fmt: skip
     if layout.road_pitch:
         plots.append(rrb.TimeSeriesView(
@@ -199,37 +241,39 @@ def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
             plot_legend=rrb.PlotLegend(visible=False),  # one curve, named by the title
             overrides={ent.ROAD_PITCH_ESTIMATE: _line(ESTIMATE_COLOR, "road pitch", 1.5)},
         ))  # fmt: skip
-    shares = ([2, 2] if layout.raw else [2]) + [3, 3] + ([2] if layout.road_pitch else [])
+    # the forward plot tall enough for its legend of the marks
+    shares = ([2, 3] if layout.raw else [3]) + [3, 3] + ([2] if layout.road_pitch else [])
     summary = rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary")
     calibration = rrb.TextDocumentView(origin=ent.CALIBRATION, name="Calibration applied")
-    events = rrb.TextLogView(origin=ent.EVENTS, name="Events")
-    if layout.segments:  # wider, for the segments table; calibration and events share a tab
-        segments = rrb.TextDocumentView(origin=ent.SEGMENTS, name="Segments (between stops)")
-        texts = rrb.Vertical(summary, segments, rrb.Tabs(calibration, events),
-                             row_shares=[5, 3, 3])  # fmt: skip
-        columns = [3, 2]
-    else:
-        texts = rrb.Vertical(summary, calibration, events, row_shares=[5, 3, 2])
-        columns = [5, 2]
+    events = rrb.TextDocumentView(origin=ent.EVENTS_TABLE, name="Events")
+    lower: list[rrb.View] = [events, calibration]
+    if layout.segments:
+        lower.insert(1, rrb.TextDocumentView(origin=ent.SEGMENTS, name="Segments (between stops)"))
+    # the summary with all its notes, and the events, in view; segments and calibration a tab away
+    texts = rrb.Vertical(summary, rrb.Tabs(*lower, active_tab=0), row_shares=[7, 3])
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*plots, row_shares=shares), texts, column_shares=columns),
+        rrb.Horizontal(rrb.Vertical(*plots, row_shares=shares), texts, column_shares=[11, 9]),
         *_panels(),
     )
 
 
 def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
-                     segment_drives: Sequence[str] = (), segments: bool = False) -> rrb.Blueprint:  # fmt: skip
+                     segment_drives: Sequence[str] = (), segments: bool = False,
+                     flags: Mapping[str, str] | None = None) -> rrb.Blueprint:  # fmt: skip
     """Every drive of a results folder: velocity and distance overlaid (one colour per drive, the
     same in every plot, time since each drive's start) above the summary table. ``duration_s``:
     the longest drive (s). ``segment_drives``: the drives whose segment errors over sigma are
     plotted (points at each segment's middle, beside the other two plots); ``segments``: whether
-    there is a table of segment errors (beside the summary)."""
+    there is a table of segment errors (beside the summary). ``flags``: drive id -> its quality
+    flag when it is not ``ok``: its legend entries say it (``drive (doubtful)``)."""
     colors = {d: DRIVE_COLORS[i % len(DRIVE_COLORS)] for i, d in enumerate(drive_ids)}
+    flags = flags or {}
+    names = {d: f"{d} ({flags[d]})" if d in flags else d for d in drive_ids}
 
     def plot(origin: str, name: str) -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(
             origin=origin, name=name, axis_x=_whole_drive(duration_s),
-            overrides={ent.drive(origin, d): _line(colors[d], d) for d in drive_ids},
+            overrides={ent.drive(origin, d): _line(colors[d], names[d]) for d in drive_ids},
         )  # fmt: skip
 
     plots: list[rrb.View] = [plot(ent.VELOCITY, "Velocity (km/h)"),
@@ -238,7 +282,8 @@ def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
         plots.append(rrb.TimeSeriesView(
             origin=ent.SEGMENT_ERRORS, name="Segment error / σ, against the best reference",
             axis_x=_whole_drive(duration_s),
-            overrides={ent.drive(ent.SEGMENT_ERRORS, d): _points(colors[d], d, "diamond", 8.0)
+            overrides={ent.drive(ent.SEGMENT_ERRORS, d): _points(colors[d], names[d], "diamond",
+                                                                 8.0)
                        for d in segment_drives if d in colors},
         ))  # fmt: skip
     summary = rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary")
@@ -255,29 +300,34 @@ def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
     )
 
 
-def live_blueprint(speed_topics: Sequence[str] = topics.SPEED_TOPICS) -> rrb.Blueprint:
+def live_blueprint(speed_topics: Sequence[str] = topics.SPEED_TOPICS, *,
+                   first_minute: bool = True, velocity_note: str = "") -> rrb.Blueprint:  # fmt: skip
     """A recording in progress: raw specific force, angular rate and the running velocity
     estimate (with any speed reference typed or read meanwhile), the events beside them. The
-    plots follow the newest minute."""
+    plots show the newest minute; ``first_minute``: from the first sample on (until the recording
+    is a minute long). ``velocity_note``: said in the velocity plot's title (why it is empty, or
+    where its bias came from)."""
+    axis = _last_minute(from_start=first_minute)
+    velocity = "Velocity, running estimate (km/h)" + (f": {velocity_note}" if velocity_note else "")
     plots = rrb.Vertical(
         rrb.TimeSeriesView(
-            origin=ent.RAW_ACCELERATION, name="Raw specific force (m/s²)", axis_x=_last_minute(),
+            origin=ent.RAW_ACCELERATION, name="Raw specific force (m/s²)", axis_x=axis,
             overrides={ent.RAW_ACCELERATION: rr.SeriesLines(
                 colors=list(AXIS_COLORS), names=["x", "y", "z"], widths=1.0).visualizer()},
         ),
         rrb.TimeSeriesView(
-            origin=ent.ANGULAR_RATE, name="Angular rate (rad/s)", axis_x=_last_minute(),
+            origin=ent.ANGULAR_RATE, name="Angular rate (rad/s)", axis_x=axis,
             overrides={ent.ANGULAR_RATE: rr.SeriesLines(
                 colors=list(AXIS_COLORS), names=["x", "y", "z"], widths=1.0).visualizer()},
         ),
         rrb.TimeSeriesView(
-            origin=ent.VELOCITY, name="Velocity, running estimate (km/h)", axis_x=_last_minute(),
+            origin=ent.VELOCITY, name=velocity, axis_x=axis,
             overrides={ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
                        **{ent.reference(ent.VELOCITY, t): _reference(t) for t in speed_topics}},
         ),
     )  # fmt: skip
+    events = rrb.TextDocumentView(origin=ent.EVENTS_TABLE, name="Events")
     return rrb.Blueprint(
-        rrb.Horizontal(plots, rrb.TextLogView(origin=ent.EVENTS, name="Events"),
-                       column_shares=[4, 1]),
+        rrb.Horizontal(plots, events, column_shares=[3, 1]),
         *_panels(),
     )  # fmt: skip

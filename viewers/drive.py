@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -191,12 +192,67 @@ class DriveData:
         stamps = self.table(cols.INTEGRATED)[cols.STAMP_NS]
         duration = (stamps[-1].as_py() - stamps[0].as_py()) / 1e9 if len(stamps) > 1 else None
         integrated = self.table(cols.INTEGRATED)
-        return DriveLayout(speed_topics=speed, dense_topics=dense, distance_topics=distance, marks=self.marks(),
-                           raw=self.raw is not None and len(self.raw) > 0, duration_s=duration,
+        velocity, distance_values, strokes = self._plotted()
+        return DriveLayout(speed_topics=speed, dense_topics=dense, distance_topics=distance,
+                           marks=self.marks(), raw=self.raw is not None and len(self.raw) > 0,
+                           duration_s=duration,
                            velocity_band=_finite_any(integrated, cols.VELOCITY_STD),
                            distance_band=_finite_any(integrated, cols.DISTANCE_STD),
                            road_pitch=_finite_any(integrated, cols.ROAD_PITCH),
-                           segments=self.segments is not None)  # fmt: skip
+                           segments=self.segments is not None,
+                           velocity_range=_span(velocity), distance_range=_span(distance_values),
+                           odometer_range=bool(strokes))  # fmt: skip
+
+    def _plotted(self) -> tuple[list[np.ndarray], list[np.ndarray], int]:
+        """The values the velocity (km/h) and distance (m) plots draw (estimate, band,
+        references as placed by :func:`log_drive`), and how many odometer readings get a
+        +- resolution stroke."""
+        integrated, comparison = self.table(cols.INTEGRATED), self.table(cols.COMPARISON)
+        v = _column(integrated, cols.VELOCITY).astype(np.float64)
+        d = _column(integrated, cols.DISTANCE).astype(np.float64)
+        velocity, distance = [v * KMH_PER_MPS], [d]
+        for std, values, out, scale in ((cols.VELOCITY_STD, v, velocity, KMH_PER_MPS),
+                                        (cols.DISTANCE_STD, d, distance, 1.0)):  # fmt: skip
+            if std in integrated.schema.names:
+                sigma = BAND_SIGMAS * _column(integrated, std).astype(np.float64)
+                out += [(values + sigma) * scale, (values - sigma) * scale]
+        strokes = 0
+        for name, stamp, value, resolution, speed in _references(comparison):
+            if speed:
+                velocity.append(value * KMH_PER_MPS)
+            else:
+                at = value + _odometer_offset(stamp, integrated)
+                distance.append(at)
+                ok = np.isfinite(resolution) & (resolution > 0)
+                distance += [at[ok] + resolution[ok], at[ok] - resolution[ok]]
+                strokes += int(ok.sum()) if name == topics.ODOMETER else 0
+        return velocity, distance, strokes
+
+
+def _span(parts: Sequence[np.ndarray]) -> tuple[float, float] | None:
+    """(lowest, highest) finite value of ``parts``; ``None`` when none is finite."""
+    values = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts]) \
+        if parts else np.empty(0)  # fmt: skip
+    values = values[np.isfinite(values)]
+    return (float(values.min()), float(values.max())) if len(values) else None
+
+
+def _references(
+    comparison: pa.Table,
+) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray, bool]]:
+    """Each reference of the ``comparison`` table: ``(topic, stamp_ns, reference, resolution,
+    is_speed)``, the readings with a finite value (SI units)."""
+    topic = np.array(comparison[cols.TOPIC].to_pylist(), dtype=object)
+    quantity = np.array(comparison[cols.QUANTITY].to_pylist(), dtype=object)
+    stamp = _column(comparison, cols.STAMP_NS)
+    reference = _column(comparison, cols.REFERENCE).astype(np.float64)
+    resolution = _column(comparison, cols.RESOLUTION).astype(np.float64)
+    out = []
+    for name in dict.fromkeys(topic.tolist()):
+        sel = (topic == name) & np.isfinite(reference)
+        out.append((str(name), stamp[sel], reference[sel], resolution[sel],
+                    bool((quantity[sel] == cols.SPEED_QUANTITY).all())))  # fmt: skip
+    return out
 
 
 def _finite_any(table: pa.Table, name: str) -> bool:
@@ -381,6 +437,22 @@ def send_band(rec: rr.RecordingStream, entity: str, table: pa.Table, value: str,
                  np.column_stack((centre + half, centre - half)) * scale, start_ns)  # fmt: skip
 
 
+def send_odometer_range(rec: rr.RecordingStream, stamp_ns: np.ndarray, at: np.ndarray,
+                        resolution: np.ndarray, start_ns: int) -> None:  # fmt: skip
+    """Each odometer reading's +- resolution (m) as a vertical stroke from ``at - resolution``
+    to ``at + resolution`` at its time, all on ``ent.ODOMETER_RANGE``: two values at the
+    reading's stamp, then a NaN 1 ns later that ends the stroke (rerun draws no line through
+    NaN). Readings without a resolution get none."""
+    ok = np.isfinite(resolution) & (resolution > 0) & np.isfinite(at)
+    if not ok.any():
+        return
+    t = np.asarray(stamp_ns, dtype=np.int64)[ok]
+    stamps = np.column_stack([t, t, t + 1]).reshape(-1)
+    values = np.column_stack([at[ok] - resolution[ok], at[ok] + resolution[ok],
+                              np.full(ok.sum(), np.nan)]).reshape(-1)  # fmt: skip
+    send_scalars(rec, ent.ODOMETER_RANGE, stamps, values, start_ns)
+
+
 def _odometer_offset(comparison_ns: np.ndarray, integrated: pa.Table) -> float:
     """The estimated distance at the first odometer reading: added to the readings (which count
     from that first reading) to put them on the estimated curve."""
@@ -420,22 +492,18 @@ def log_drive(rec: rr.RecordingStream, data: DriveData) -> None:
     if data.segments is not None:
         rec.log(ent.SEGMENTS, rr.TextDocument(segments_markdown(data.segments),
                                               media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
-    topic = np.array(comparison[cols.TOPIC].to_pylist(), dtype=object)
-    quantity = np.array(comparison[cols.QUANTITY].to_pylist(), dtype=object)
-    ref_ns = _column(comparison, cols.STAMP_NS)
-    reference = _column(comparison, cols.REFERENCE).astype(np.float64)
-    for name in dict.fromkeys(topic.tolist()):
-        sel = (topic == name) & np.isfinite(reference)
-        if (quantity[sel] == cols.SPEED_QUANTITY).all():
-            send_scalars(rec, ent.reference(ent.VELOCITY, name), ref_ns[sel],
-                         reference[sel] * KMH_PER_MPS, start)  # fmt: skip
-        else:
-            offset = _odometer_offset(ref_ns[sel], integrated)
-            send_scalars(rec, ent.reference(ent.DISTANCE, name), ref_ns[sel],
-                         reference[sel] + offset, start)  # fmt: skip
-    send_events(rec, data.events, start, {
-        ent.FORWARD: (c_ns, forward), ent.VELOCITY: (i_ns, velocity_kmh),
-        ent.DISTANCE: (i_ns, distance)})  # fmt: skip
+    for name, ref_ns, reference, resolution, speed in _references(comparison):
+        if speed:
+            send_scalars(rec, ent.reference(ent.VELOCITY, name), ref_ns,
+                         reference * KMH_PER_MPS, start)  # fmt: skip
+            continue
+        at = reference + _odometer_offset(ref_ns, integrated)
+        send_scalars(rec, ent.reference(ent.DISTANCE, name), ref_ns, at, start)
+        if name == topics.ODOMETER:
+            send_odometer_range(rec, ref_ns, at, resolution, start)
+    send_events(rec, data.events, start, {ent.FORWARD: (c_ns, forward)})
+    rec.log(ent.EVENTS_TABLE, rr.TextDocument(events_markdown(data.events, start),
+                                              media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
 
 
 # ---- the text panels -------------------------------------------------------------------------
@@ -518,15 +586,54 @@ def summary_markdown(data: DriveData) -> str:
     for topic, column in cols.RMSE_COLUMNS:
         value = s.get(column)
         if value is not None and math.isfinite(value):
-            rows.append(
-                [f"velocity RMSE vs {ent.reference_name(topic)}", fmt(_kmh(value), 2, "km/h")]
-            )
+            rows.append([f"velocity RMSE vs {ent.reference_name(topic)}", fmt(value, 2, "m/s")])
     rows += _ins_rows(s)
     notes = [n for n in str(s.get(cols.NOTES) or "").split("; ") if n] + data.notes
-    text = "## Summary\n\n" + markdown_table(["figure", "value"], rows) + "\n"
+    text = "## Summary\n\n" + quality_markdown(s) + markdown_table(["figure", "value"], rows) + "\n"
     if notes:
         text += "\n**Notes**\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"
     return text
+
+
+#: How each quality flag is shown (``summary.parquet``'s ``quality``).
+QUALITY_SHOWN = {"ok": "ok", "doubtful": "⚠ DOUBTFUL", "unusable": "⛔ UNUSABLE"}
+
+
+def quality_markdown(summary: dict[str, Any]) -> str:
+    """The drive's ``quality`` flag and its reason as a line above the summary table (``""``
+    for outputs written before the column existed)."""
+    flag = summary.get(cols.QUALITY)
+    if not flag:
+        return ""
+    why = summary.get(cols.QUALITY_REASON) or ""
+    shown = QUALITY_SHOWN.get(str(flag), str(flag))
+    return f"**quality: {shown}**" + (f": {why}" if why else "") + "\n\n"
+
+
+def events_markdown(events: Events, start_ns: int) -> str:
+    """The events as a markdown table: time from the drive's start (``m:ss.s``), kind, label,
+    text (an ``end=<ns>`` there as the time from the start too)."""
+    if len(events) == 0:
+        return "## Events\n\nNo events in the session.\n"
+    rows = []
+    for stamp, kind, label, text in zip(events.stamp_ns.tolist(), events.kind, events.label,
+                                        events.text, strict=True):  # fmt: skip
+        body = _END_NS.sub(lambda m: f"end={clock(int(m.group(1)) - start_ns)}", str(text))
+        rows.append([clock(int(stamp) - start_ns), str(kind), str(label), body])
+    return "## Events\n\n" + markdown_table(["time", "kind", "label", "text"], rows) + "\n"
+
+
+_END_NS = re.compile(r"\bend=(\d{16,20})\b")
+
+
+def clock(ns: int) -> str:
+    """A duration (ns) as ``m:ss.s`` (``h:mm:ss.s`` from an hour; ``-`` before the start)."""
+    sign = "-" if ns < 0 else ""
+    tenths = round(abs(ns) / 1e8)
+    s, t = divmod(tenths, 10)
+    m, s = divmod(s, 60)
+    h, m = divmod(m, 60)
+    return f"{sign}{h}:{m:02d}:{s:02d}.{t}" if h else f"{sign}{m}:{s:02d}.{t}"
 
 
 def calibration_markdown(data: DriveData) -> str:

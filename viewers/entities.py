@@ -61,6 +61,10 @@ DISTANCE_BAND = f"{DISTANCE_ESTIMATE}/band"
 ROAD_PITCH = "/road_pitch"
 ROAD_PITCH_ESTIMATE = f"{ROAD_PITCH}/estimate"
 EVENTS = "/events"
+#: The events as a table (time from the start, kind, label, text), beside a drive's plots.
+EVENTS_TABLE = "/events_table"
+#: The odometer readings' +- resolution: a vertical stroke at each reading, one entity.
+ODOMETER_RANGE = f"{DISTANCE}/odometer_resolution"
 CALIBRATION = "/calibration"
 SUMMARY = "/summary"
 #: The segments table (a drive), or every drive's segment errors (a folder).
@@ -68,8 +72,8 @@ SEGMENTS = "/segments"
 #: A folder's plot of each segment's error over its sigma, one entity per drive below it.
 SEGMENT_ERRORS = "/segment_errors"
 
-#: The plots that carry the event marks.
-MARKED_PLOTS = (FORWARD, VELOCITY, DISTANCE)
+#: The plots that carry the event marks (one, so the phases are listed in one legend).
+MARKED_PLOTS = (FORWARD,)
 
 #: Reference topic -> (entity path part, name shown in the legend).
 REFERENCES = {

@@ -22,6 +22,7 @@ from imulog.pipeline import parquet_io as pio
 from imulog.viewers import entities as ent
 from imulog.viewers.drive import (
     KMH_PER_MPS,
+    QUALITY_SHOWN,
     SegmentFigures,
     SegmentReference,
     best_reference,
@@ -169,32 +170,46 @@ def summary_markdown(data: FolderData) -> str:
     maximum speed and the velocity RMSE against each speed reference any drive has."""
     rmse = [(topic, name) for topic, name in cols.RMSE_COLUMNS
             if any(_finite(r.get(name)) for r in data.summary)]  # fmt: skip
-    header = ["drive", "started", "duration (s)", "method", "calibration", "distance (m)",
-              "odometer (m)", "error (m)", "error (%)", "max (km/h)",
-              *(f"RMSE {ent.reference_name(t)} (km/h)" for t, _ in rmse)]  # fmt: skip
+    quality = any(r.get(cols.QUALITY) for r in data.summary)  # older outputs have none
+    header = ["drive", *(["quality"] if quality else []), "started", "duration (s)", "method",
+              "calibration", "distance (m)", "odometer (m)", "error (m)", "error (%)",
+              "max (km/h)", *(f"RMSE {ent.reference_name(t)} (m/s)" for t, _ in rmse)]  # fmt: skip
     rows = []
     for r in data.summary:
         calibration = str(r.get(cols.CALIBRATION_SOURCE) or "-")
         max_speed = r.get(cols.MAX_SPEED)
+        flag = [QUALITY_SHOWN.get(str(r.get(cols.QUALITY)), str(r.get(cols.QUALITY) or "-"))]
         rows.append([
-            str(r.get(cols.DRIVE_ID)), iso(r.get(cols.STARTED_AT)), fmt(r.get(cols.DURATION_S), 1),
+            str(r.get(cols.DRIVE_ID)), *(flag if quality else []), iso(r.get(cols.STARTED_AT)),
+            fmt(r.get(cols.DURATION_S), 1),
             str(r.get(cols.METHOD) or "-"), Path(calibration).name or calibration,
             fmt(r.get(cols.DISTANCE), 1), fmt(r.get(cols.ODOMETER_DELTA), 0),
             fmt(r.get(cols.DISTANCE_ERROR), 1, signed=True),
             fmt(r.get(cols.DISTANCE_ERROR_PERCENT), 1, signed=True),
             fmt(max_speed * KMH_PER_MPS if _finite(max_speed) else None, 1),
-            *(fmt(r[n] * KMH_PER_MPS if _finite(r.get(n)) else None, 2) for _, n in rmse),
+            *(fmt(r[n] if _finite(r.get(n)) else None, 2) for _, n in rmse),
         ])  # fmt: skip
     text = (
         f"## {len(data.drives)} drive(s) in `{data.root.resolve().name}`\n\n"
         + markdown_table(header, rows)
         + "\n"
     )
+    flagged = [r for r in data.summary if r.get(cols.QUALITY) not in (None, "", "ok")]
+    for r in flagged:
+        text += (f"\n**{r.get(cols.DRIVE_ID)}: {QUALITY_SHOWN.get(str(r[cols.QUALITY]), r[cols.QUALITY])}"
+                 f"**: {r.get(cols.QUALITY_REASON) or ''}\n")  # fmt: skip
     if data.segments:
         text += "\n" + within_sigma_line(segment_errors(data)) + "\n"
     if data.notes:
         text += "\n" + "\n".join(f"- {n}" for n in data.notes) + "\n"
     return text
+
+
+def quality_flags(data: FolderData) -> dict[str, str]:
+    """Drive id -> its ``quality`` flag, for the drives whose flag is not ``ok`` (their legend
+    entries say it)."""
+    return {str(r.get(cols.DRIVE_ID)): str(r[cols.QUALITY]) for r in data.summary
+            if r.get(cols.QUALITY) not in (None, "", "ok")}  # fmt: skip
 
 
 def longest_s(data: FolderData) -> float | None:

@@ -3,7 +3,9 @@ the recording down.
 
 :class:`LiveView` only appends what it is given to a list (under a lock); a background thread
 sends whatever has gathered every ``period_s`` as whole columns (``rr.send_columns``), so the
-recording loop never waits for rerun. Once a static bias is known - given with
+recording loop never waits for rerun. The plots show the recording from its first sample until
+it is a minute long, then its newest minute; until a bias is known the velocity plot's title
+(and a note in the events) says what it waits for. Once a static bias is known - given with
 :meth:`LiveView.set_bias`, or found by the view itself in the first ``auto_bias_s`` seconds in
 which the sensor is at rest - it also integrates the forward axis (cumulative trapezoid, the
 paper's eq. 6) into a running velocity estimate. That estimate is for watching only: nothing is
@@ -22,14 +24,16 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import rerun as rr
 
 from imulog.schemas import topics
+from imulog.schemas.session import Events
 from imulog.viewers import entities as ent
-from imulog.viewers.blueprint import live_blueprint
-from imulog.viewers.drive import KMH_PER_MPS, send_scalars, time_columns
+from imulog.viewers.blueprint import LIVE_WINDOW_S, live_blueprint
+from imulog.viewers.drive import KMH_PER_MPS, events_markdown, send_scalars, time_columns
 from imulog.viewers.spawn import Output, Target
 
 APPLICATION_ID = "imulog_live"
@@ -60,17 +64,22 @@ class LiveView:
                  speed_topics: Sequence[str] = topics.SPEED_TOPICS) -> None:  # fmt: skip
         if forward_axis not in (0, 1, 2):
             raise ValueError(f"forward_axis must be 0, 1 or 2, got {forward_axis!r}")
+        self.speed_topics = tuple(speed_topics)
+        self.auto_bias_s = auto_bias_s
+        self._first_minute = True  # the plots show the recording from its first sample
+        self._velocity_note = self._waiting_note()
+        self._layout_changed = False
         self._out = Output(target or Target(), APPLICATION_ID, recording_name,
-                           live_blueprint(speed_topics))  # fmt: skip
+                           self._blueprint())  # fmt: skip
         self.rec = self._out.rec
         self.period_s = period_s
         self.forward_axis = forward_axis
-        self.auto_bias_s = auto_bias_s
         self.rest_std = rest_std
         self._lock = threading.Lock()
         self._frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._speeds: list[tuple[str, np.ndarray, np.ndarray]] = []
         self._events: list[tuple[int, str, str, str]] = []
+        self._all_events: list[tuple[int, str, str, str]] = []  # sent so far (the table)
         self._bias: np.ndarray | None = None
         self._bias_note = ""
         # owned by the sending thread
@@ -128,6 +137,30 @@ class LiveView:
         with self._lock:
             return None if self._bias is None else self._bias.copy()
 
+    # ---- the layout --------------------------------------------------------------------------
+    def _waiting_note(self) -> str:
+        """When the velocity plot starts (its title: why it is empty until then)."""
+        if self.auto_bias_s is None:
+            return "starts once a bias is given"
+        return f"starts after the first {self.auto_bias_s:g} s at rest (keep the car still)"
+
+    def _blueprint(self) -> Any:
+        return live_blueprint(self.speed_topics, first_minute=self._first_minute,
+                              velocity_note=self._velocity_note)  # fmt: skip
+
+    def _relayout(self, newest_ns: int) -> None:
+        """Send the layout again once the recording is a minute long: the plots' window, from
+        the first sample until then, is the newest minute from then on. (A saved ``.rrd`` opens
+        with the first layout: the whole recording.)"""
+        assert self._start_ns is not None
+        if self._first_minute and newest_ns - self._start_ns > LIVE_WINDOW_S * 1e9:
+            self._first_minute = False
+            self._layout_changed = True
+        with self._lock:
+            changed, self._layout_changed = self._layout_changed, False
+        if changed:
+            self.rec.send_blueprint(self._blueprint(), make_active=True, make_default=False)
+
     # ---- the sending thread ------------------------------------------------------------------
     def _run(self) -> None:
         while not self._stop.wait(self.period_s):
@@ -145,10 +178,14 @@ class LiveView:
             rate = np.concatenate([f[2] for f in frames])
             if self._start_ns is None:
                 self._start_ns = int(stamp[0])
+                if self.bias is None:  # the velocity plot stays empty for now: say why
+                    events.insert(0, (self._start_ns, "note", "velocity",
+                                      self._waiting_note()))  # fmt: skip
             send_scalars(self.rec, ent.RAW_ACCELERATION, stamp, force, self._start_ns)
             send_scalars(self.rec, ent.ANGULAR_RATE, stamp, rate, self._start_ns)
             self.frames_sent += len(stamp)
             self._velocity_estimate(stamp, force)
+            self._relayout(int(stamp[-1]))
         start = self._start_ns
         for topic, stamp, value in speeds:
             send_scalars(self.rec, ent.reference(ent.VELOCITY, topic), stamp, value * KMH_PER_MPS,
@@ -157,11 +194,25 @@ class LiveView:
             self._send_events(events)
 
     def _send_events(self, events: list[tuple[int, str, str, str]]) -> None:
+        """The events as a text log on ``ent.EVENTS``, and every event so far as a table on
+        ``ent.EVENTS_TABLE`` (logged at the newest one's time: the view shows the table as of
+        the time cursor)."""
         stamp = np.array([e[0] for e in events], dtype=np.int64)
         text = [f"{k} {lab}".strip() + (f": {t}" if t else "") for _, k, lab, t in events]
         start = self._start_ns if self._start_ns is not None else int(stamp[0])
         self.rec.send_columns(ent.EVENTS, indexes=time_columns(stamp, start),
                               columns=rr.TextLog.columns(text=text, level=[rr.TextLogLevel.INFO] * len(text)))  # fmt: skip
+        self._all_events += events
+        table = Events(
+            np.array([e[0] for e in self._all_events], dtype=np.int64),
+            [e[1] for e in self._all_events], [e[2] for e in self._all_events],
+            [e[3] for e in self._all_events],
+        )  # fmt: skip
+        newest = int(table.stamp_ns.max())
+        self.rec.set_time(ent.TIME, duration=np.timedelta64(newest - start, "ns"))
+        self.rec.log(ent.EVENTS_TABLE, rr.TextDocument(events_markdown(table, start),
+                                                       media_type=rr.MediaType.MARKDOWN))  # fmt: skip
+        self.rec.reset_time()
 
     def _find_rest(self, stamp: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Look for the first ``auto_bias_s`` seconds at rest in the frames seen so far (a bounded

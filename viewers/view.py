@@ -44,7 +44,8 @@ def recording_for(path: str | Path, calibration: str | Path | None = None) -> Re
         results = folder.load_folder(path)
         return Recording(folder.APPLICATION_ID, f"{path.resolve().name} ({len(results.drives)} drives)",
                          folder_blueprint(list(results.drives), folder.longest_s(results),
-                                          folder.segment_drives(results), bool(results.segments)),
+                                          folder.segment_drives(results), bool(results.segments),
+                                          folder.quality_flags(results)),
                          lambda rec: folder.log_folder(rec, results))  # fmt: skip
     elif path.is_dir() and next(path.rglob("*.mcap"), None) is not None:
         raise ViewerError(path, "holds sessions, not results: run `imulog process "
