@@ -250,7 +250,7 @@ def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
     if layout.segments:
         lower.insert(1, rrb.TextDocumentView(origin=ent.SEGMENTS, name="Segments (between stops)"))
     # the summary with all its notes, and the events, in view; segments and calibration a tab away
-    texts = rrb.Vertical(summary, rrb.Tabs(*lower, active_tab=0), row_shares=[7, 3])
+    texts = rrb.Vertical(summary, rrb.Tabs(*lower, active_tab=0), row_shares=[3, 1])
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*plots, row_shares=shares), texts, column_shares=[11, 9]),
         *_panels(),
@@ -259,25 +259,29 @@ def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
 
 def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
                      segment_drives: Sequence[str] = (), segments: bool = False,
-                     flags: Mapping[str, str] | None = None) -> rrb.Blueprint:  # fmt: skip
+                     flags: Mapping[str, str] | None = None,
+                     spans: Sequence[tuple[float, float] | None] = (None, None)) -> rrb.Blueprint:  # fmt: skip
     """Every drive of a results folder: velocity and distance overlaid (one colour per drive, the
     same in every plot, time since each drive's start) above the summary table. ``duration_s``:
     the longest drive (s). ``segment_drives``: the drives whose segment errors over sigma are
     plotted (points at each segment's middle, beside the other two plots); ``segments``: whether
     there is a table of segment errors (beside the summary). ``flags``: drive id -> its quality
-    flag when it is not ``ok``: its legend entries say it (``drive (doubtful)``)."""
+    flag when it is not ``ok``: its legend entries say it (``drive (doubtful)``). ``spans``: the
+    (low, high) of the velocities (km/h) and distances (m) drawn: the value axes get room above
+    them for the legends (top left), which then cover no curve."""
     colors = {d: DRIVE_COLORS[i % len(DRIVE_COLORS)] for i, d in enumerate(drive_ids)}
     flags = flags or {}
     names = {d: f"{d} ({flags[d]})" if d in flags else d for d in drive_ids}
 
-    def plot(origin: str, name: str) -> rrb.TimeSeriesView:
+    def plot(origin: str, name: str, span: tuple[float, float] | None) -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(
             origin=origin, name=name, axis_x=_whole_drive(duration_s),
+            axis_y=_with_headroom(span), plot_legend=rrb.Corner2D.LeftTop,
             overrides={ent.drive(origin, d): _line(colors[d], names[d]) for d in drive_ids},
         )  # fmt: skip
 
-    plots: list[rrb.View] = [plot(ent.VELOCITY, "Velocity (km/h)"),
-                             plot(ent.DISTANCE, "Distance (m)")]  # fmt: skip
+    plots: list[rrb.View] = [plot(ent.VELOCITY, "Velocity (km/h)", spans[0]),
+                             plot(ent.DISTANCE, "Distance (m)", spans[1])]  # fmt: skip
     if segment_drives:
         plots.append(rrb.TimeSeriesView(
             origin=ent.SEGMENT_ERRORS, name="Segment error / σ, against the best reference",
@@ -292,7 +296,7 @@ def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
         texts = rrb.Horizontal(
             summary,
             rrb.TextDocumentView(origin=ent.SEGMENTS, name="Segment errors"),
-            column_shares=[2, 1],
+            column_shares=[8, 5],  # both tables whole
         )
     return rrb.Blueprint(
         rrb.Vertical(rrb.Horizontal(*plots), texts, row_shares=[3, 2]),

@@ -574,11 +574,13 @@ def summary_markdown(data: DriveData) -> str:
         ["integration", f"{s.get(cols.METHOD, '-')}; {s.get(cols.STATIC_COUNT, '-')} static "
                         f"interval(s), {fmt(s.get(cols.STATIC_S), 1, 's')}"],
         ["distance, estimate", _with_sigma(s.get(cols.DISTANCE), s.get(cols.DISTANCE_STD), 1, "m")],
-        ["odometer", f"{fmt(s.get(cols.ODOMETER_DELTA), 0, 'm')} "
-                     f"(± {fmt(s.get(cols.ODOMETER_RESOLUTION), 0, 'm')})"],
-        ["estimate over the odometer span", fmt(s.get(cols.DISTANCE_OVER_ODOMETER), 1, "m")],
-        ["distance error", f"{fmt(s.get(cols.DISTANCE_ERROR), 1, 'm', True)} "
-                           f"({fmt(s.get(cols.DISTANCE_ERROR_PERCENT), 1, '%', True)})"],
+        *([["odometer", f"{fmt(s.get(cols.ODOMETER_DELTA), 0, 'm')} "
+                        f"(± {fmt(s.get(cols.ODOMETER_RESOLUTION), 0, 'm')})"],
+           ["estimate over the odometer span", fmt(s.get(cols.DISTANCE_OVER_ODOMETER), 1, "m")],
+           ["distance error", f"{fmt(s.get(cols.DISTANCE_ERROR), 1, 'm', True)} "
+                              f"({fmt(s.get(cols.DISTANCE_ERROR_PERCENT), 1, '%', True)})"]]
+          if math.isfinite(_number(s.get(cols.ODOMETER_DELTA))) else
+          [["odometer", "none (no two readings)"]]),
         ["max speed, estimate", fmt(_kmh(s.get(cols.MAX_SPEED)), 1, "km/h")],
     ]  # fmt: skip
     if s.get(cols.SEGMENT_COUNT) is not None:

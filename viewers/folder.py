@@ -166,14 +166,15 @@ def _finite(value: Any) -> bool:
 
 
 def summary_markdown(data: FolderData) -> str:
-    """One row per drive: start, duration, method, calibration, distance against the odometer,
-    maximum speed and the velocity RMSE against each speed reference any drive has."""
-    rmse = [(topic, name) for topic, name in cols.RMSE_COLUMNS
-            if any(_finite(r.get(name)) for r in data.summary)]  # fmt: skip
+    """One row per drive: its quality flag, start, duration, method, calibration, distance
+    against the odometer, maximum speed and the velocity RMSE (m/s) against its first speed
+    reference (as ``imulog process`` prints it); a line for each drive whose quality is not
+    ``ok``, with the reason."""
+    rmse = any(_finite(r.get(name)) for r in data.summary for _, name in cols.RMSE_COLUMNS)
     quality = any(r.get(cols.QUALITY) for r in data.summary)  # older outputs have none
     header = ["drive", *(["quality"] if quality else []), "started", "duration (s)", "method",
               "calibration", "distance (m)", "odometer (m)", "error (m)", "error (%)",
-              "max (km/h)", *(f"RMSE {ent.reference_name(t)} (m/s)" for t, _ in rmse)]  # fmt: skip
+              "max (km/h)", *(["speed RMSE (m/s)"] if rmse else [])]  # fmt: skip
     rows = []
     for r in data.summary:
         calibration = str(r.get(cols.CALIBRATION_SOURCE) or "-")
@@ -187,7 +188,7 @@ def summary_markdown(data: FolderData) -> str:
             fmt(r.get(cols.DISTANCE_ERROR), 1, signed=True),
             fmt(r.get(cols.DISTANCE_ERROR_PERCENT), 1, signed=True),
             fmt(max_speed * KMH_PER_MPS if _finite(max_speed) else None, 1),
-            *(fmt(r[n] if _finite(r.get(n)) else None, 2) for _, n in rmse),
+            *([_first_rmse(r)] if rmse else []),
         ])  # fmt: skip
     text = (
         f"## {len(data.drives)} drive(s) in `{data.root.resolve().name}`\n\n"
@@ -205,11 +206,34 @@ def summary_markdown(data: FolderData) -> str:
     return text
 
 
+def _first_rmse(row: dict[str, Any]) -> str:
+    """The velocity RMSE (m/s) against the first speed reference the drive has (speedometer,
+    OBD, GPS: as ``imulog process`` prints it), with that reference's name."""
+    for topic, name in cols.RMSE_COLUMNS:
+        if _finite(row.get(name)):
+            return f"{fmt(row[name], 2)} ({ent.reference_name(topic)})"
+    return "-"
+
+
 def quality_flags(data: FolderData) -> dict[str, str]:
     """Drive id -> its ``quality`` flag, for the drives whose flag is not ``ok`` (their legend
     entries say it)."""
     return {str(r.get(cols.DRIVE_ID)): str(r[cols.QUALITY]) for r in data.summary
             if r.get(cols.QUALITY) not in (None, "", "ok")}  # fmt: skip
+
+
+def value_spans(data: FolderData) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+    """(lowest, highest) of every drive's velocity (km/h) and distance (m) as plotted; ``None``
+    when no value is finite (the plots then fit the data)."""
+
+    def span(name: str, scale: float) -> tuple[float, float] | None:
+        parts = [t[name].to_numpy(zero_copy_only=False).astype(np.float64) * scale
+                 for t in data.drives.values() if t.num_rows]  # fmt: skip
+        values = np.concatenate(parts) if parts else np.empty(0)
+        values = values[np.isfinite(values)]
+        return (float(values.min()), float(values.max())) if len(values) else None
+
+    return span(cols.VELOCITY, KMH_PER_MPS), span(cols.DISTANCE, 1.0)
 
 
 def longest_s(data: FolderData) -> float | None:

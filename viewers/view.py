@@ -45,7 +45,8 @@ def recording_for(path: str | Path, calibration: str | Path | None = None) -> Re
         return Recording(folder.APPLICATION_ID, f"{path.resolve().name} ({len(results.drives)} drives)",
                          folder_blueprint(list(results.drives), folder.longest_s(results),
                                           folder.segment_drives(results), bool(results.segments),
-                                          folder.quality_flags(results)),
+                                          folder.quality_flags(results),
+                                          folder.value_spans(results)),
                          lambda rec: folder.log_folder(rec, results))  # fmt: skip
     elif path.is_dir() and next(path.rglob("*.mcap"), None) is not None:
         raise ViewerError(path, "holds sessions, not results: run `imulog process "
