@@ -129,3 +129,15 @@ def test_make_parser_option_string() -> None:
         make_parser("csv", "colums=1")
     with pytest.raises(InputError):
         make_parser("nope")
+
+
+def test_plain_csv_rejects_what_no_sensor_reports() -> None:
+    """A plain CSV line has no checksum: a damaged digit that makes 98 m/s^2 into 9800 (beyond
+    any MEMS part's 32 g) or a sudden 50 g step from one sample to the next (beyond the 8 g a
+    sensor's own bandwidth allows) is rejected and counted, the samples around it are kept."""
+    p = CsvParser("ax=0,ay=1,az=2,gx=3,gy=4,gz=5")
+    lines = [b"0.1,0.2,9.8,0.01,0,0\n", b"0.1,0.2,9800,0.01,0,0\n", b"0.1,0.2,9.8,0.01,0,0\n",
+             b"500,0.2,9.8,0.01,0,0\n", b"0.1,0.2,9.8,0.01,0,0\n"]  # fmt: skip
+    out = p.feed(b"".join(lines), 0)
+    assert len(out) == 3 and all(s.specific_force[2] == pytest.approx(9.8) for s in out)
+    assert p.stats.implausible == 2 and p.stats.rejected_frames == 2

@@ -292,15 +292,24 @@ class CsvParser:
         self.scanner = LineScanner(self.stats, max_len=max_len)
         self.seq = SequenceUnwrapper(32)
         self.clock = ClockUnwrapper(32, 1000)
+        self.checks = (Plausibility(ACC_LIMITS), Plausibility(GYRO_LIMITS),
+                       Plausibility(MAG_LIMITS))  # fmt: skip
 
     def feed(self, data: bytes, host_ns: int) -> list[ImuSample]:
-        """Consume ``data`` received at ``host_ns``; return one sample per line that parses."""
+        """Consume ``data`` received at ``host_ns``; return one sample per line that parses and
+        holds what a sensor can report (a plain CSV line has no checksum: a damaged digit is
+        caught only by the full scale and the largest step between samples, as for ``$IMU``)."""
         out: list[ImuSample] = []
         for line in self.scanner.feed(data):
             try:
                 sample = self._decode(line, host_ns)
             except ValueError:
                 self.stats.rejected_frames += 1
+                continue
+            values = (sample.specific_force, sample.angular_rate, sample.magnetic_field)
+            if not all([c.accept(v) for c, v in zip(self.checks, values, strict=True)]):
+                self.stats.rejected_frames += 1
+                self.stats.implausible += 1
                 continue
             self.stats.frames += 1
             self.stats.samples += 1
