@@ -139,7 +139,7 @@ def task_overhead(tasks: int) -> tuple[float, float]:
 
 
 def bench_fleet(drives: int, hours: float, data: Path, fleet: int, workers: list[int],
-                tasks: int) -> list[Result]:  # fmt: skip
+                tasks: int, repeats: int = 1) -> list[Result]:  # fmt: skip
     folder = data / f"fleet_{drives}x{hours:g}h"
     print(f"sessions: {drives} drives of {hours:g} h in {folder} ...", file=sys.stderr)
     _generate(folder, drives, hours)
@@ -149,10 +149,13 @@ def bench_fleet(drives: int, hours: float, data: Path, fleet: int, workers: list
         tiny = work / "tiny"  # the fixed cost: a folder of one 1-minute sample drive
         tiny.mkdir()
         shutil.copy(HERE.parent / "samples" / "drive_40kmh.mcap", tiny / "drive.mcap")
-        print("imulog process -j 2 ...", file=sys.stderr)
-        j2 = run_process(folder, work / "j2", "-j", "2")
-        print("imulog process --scheduler local:2 ...", file=sys.stderr)
-        local2 = run_process(folder, work / "local2", "--scheduler", "local:2")
+        j2s, local2s = [], []
+        for k in range(repeats):  # in turn, so that a busy spell of the machine hits both
+            print(f"imulog process -j 2 ({k + 1}/{repeats}) ...", file=sys.stderr)
+            j2s.append(run_process(folder, work / "j2", "-j", "2"))
+            print(f"imulog process --scheduler local:2 ({k + 1}/{repeats}) ...", file=sys.stderr)
+            local2s.append(run_process(folder, work / "local2", "--scheduler", "local:2"))
+        j2, local2 = min(j2s), min(local2s)  # the least disturbed run of each
         same = same_tables(work / "j2", work / "local2")
         start_j2 = run_process(tiny, work / "t1", "-j", "2")
         start_local2 = run_process(tiny, work / "t2", "--scheduler", "local:2")
@@ -161,10 +164,13 @@ def bench_fleet(drives: int, hours: float, data: Path, fleet: int, workers: list
     print(f"scheduler overhead ({tasks} no-op tasks) ...", file=sys.stderr)
     ours, raw = task_overhead(tasks)
     per_drive = (j2 - start_j2) * 2 / drives  # worker-seconds of one drive (two workers)
-    sec = f"imulog process, {drives} drives x {hours:g} h ({size:.2f} GB), this machine"
+    sec = (f"imulog process, {drives} drives x {hours:g} h ({size:.2f} GB), this machine, "
+           f"best of {repeats}")  # fmt: skip
     results = [
         Result(sec, "-j 2 (process pool)", j2, "s"),
         Result(sec, "--scheduler local:2 (Dask LocalCluster)", local2, "s"),
+        Result(sec, "  the slowest run of -j 2", max(j2s), "s"),
+        Result(sec, "  the slowest run of local:2", max(local2s), "s"),
         Result(sec, "engine overhead, local:2 - (-j 2)", local2 - j2, "s"),
         Result(sec, "engine overhead, in % of the -j 2 run", 100 * (local2 - j2) / j2, "%"),
         Result(sec, "same tables from both", float(same), "bool", "== 1", same),
@@ -201,6 +207,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, nargs="+", default=[2, 8, 32, 128, 512, 2048],
                         help="worker counts of the estimate")  # fmt: skip
     parser.add_argument("--data", type=Path, default=HERE / "_data", help="session cache")
+    parser.add_argument("--repeats", type=int, default=None,
+                        help="runs of each (the best counts; default 2, --quick 1)")  # fmt: skip
     parser.add_argument("--demo", type=Path, metavar="DIR",
                         help="write the fleet of docs/fleet.md into DIR and stop")  # fmt: skip
     args = parser.parse_args(argv)
@@ -215,7 +223,8 @@ def main(argv: list[str] | None = None) -> None:
     drives = args.drives or (4 if args.quick else 64)
     hours = args.hours or (0.05 if args.quick else 1.0)
     results = bench_fleet(drives, hours, args.data, args.fleet, args.workers,
-                          tasks=200 if args.quick else 2000)  # fmt: skip
+                          tasks=200 if args.quick else 2000,
+                          repeats=args.repeats or (1 if args.quick else 2))  # fmt: skip
     print_table(results)
 
 

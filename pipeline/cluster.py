@@ -38,6 +38,7 @@ from imulog.pipeline.errors import PipelineError
 from imulog.schemas.errors import ImulogError
 
 try:
+    import dask
     from distributed import Client, LocalCluster, WorkerPlugin
     from distributed.scheduler import KilledWorker
 except ImportError:  # the fleet extra is not installed: dask_executor says so
@@ -50,6 +51,18 @@ RETRIES = 2
 #: Seconds to wait for a remote scheduler to answer.
 CONNECT_TIMEOUT_S = 30
 _LOCAL = re.compile(r"^local:(\d+)$")
+_SPAWN_ENVIRON = "distributed.nanny.pre-spawn-environ"
+
+
+def _worker_environ() -> dict[str, Any]:
+    """The environment of the ``local:N`` workers: Dask's, less ``MALLOC_TRIM_THRESHOLD_``. Dask
+    sets it so that workers holding many small results give memory back; it also turns off
+    glibc's adaptive mmap threshold, so that every large array of a drive is a fresh mmap (its
+    pages faulted in anew): measured on 16 one-hour drives, 4.5 s of system time instead of 2.2 s.
+    A drive job holds one drive and returns a few kB."""
+    environ = dict(dask.config.get(_SPAWN_ENVIRON, default={}) or {})
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return environ
 
 
 class ClusterError(PipelineError):
@@ -158,9 +171,10 @@ def dask_executor(address: str) -> Iterator[DaskExecutor]:
     m = _LOCAL.match(address)
     try:
         if m:
-            cluster = LocalCluster(n_workers=int(m.group(1)), threads_per_worker=1,
-                                   processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR)  # fmt: skip
+            with dask.config.set({_SPAWN_ENVIRON: _worker_environ()}):
+                cluster = LocalCluster(n_workers=int(m.group(1)), threads_per_worker=1,
+                                       processes=True, dashboard_address=None,
+                                       silence_logs=logging.ERROR)  # fmt: skip
             client = Client(cluster)
         else:
             client = Client(address, timeout=CONNECT_TIMEOUT_S)
