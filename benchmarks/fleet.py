@@ -46,13 +46,16 @@ TASKS_PER_DRIVE = 2
 #: The fleet of docs/fleet.md: (vehicle, sensor, drift of the sensor's z bias in m/s^2 per week).
 DEMO_VEHICLES = (("van-01", "MN-101", 0.0), ("van-02", "MN-102", 0.0), ("car-03", "MN-103", 0.004))
 DEMO_WEEKS = 8
+#: ... and a sensor swapped without a new calibration: (vehicle, from week, the new sensor).
+DEMO_SWAP = ("van-02", 6, "MN-104")
 
 
 def demo_fleet(folder: Path, weeks: int = DEMO_WEEKS) -> list[Path]:
     """The small fleet that docs/fleet.md queries: per vehicle of :data:`DEMO_VEHICLES` a
     calibration session of its sensor on 2024-03-01, then one drive a week for ``weeks`` weeks
     (4 km at 50 km/h, two stops, three turns), the sensor's bias as calibrated plus its drift
-    times the weeks since (no day-to-day turn-on offset: the drift is all there is to see)."""
+    times the weeks since (no day-to-day turn-on offset: the drift is all there is to see); in
+    :data:`DEMO_SWAP`'s vehicle another sensor from its week on, which no session calibrated."""
     import dataclasses
     from datetime import UTC, datetime, timedelta
 
@@ -65,7 +68,7 @@ def demo_fleet(folder: Path, weeks: int = DEMO_WEEKS) -> list[Path]:
     start = datetime(2024, 3, 4, 8, 0, tzinfo=UTC)
     for v, (vehicle, sensor, drift) in enumerate(DEMO_VEHICLES):
         base = SensorParameters(turn_on_bias_sigma=(0.0, 0.0, 0.0))
-        sims = [("calibration", simulate_calibration(CalibrationOptions(
+        sims = [("calibration", sensor, simulate_calibration(CalibrationOptions(
             seed=v, sensor=base, started_at="2024-03-01T08:00:00Z", repetitions=2,
             hold_s=20.0)))]  # fmt: skip
         for w in range(weeks):
@@ -74,10 +77,12 @@ def demo_fleet(folder: Path, weeks: int = DEMO_WEEKS) -> list[Path]:
             opts = DriveOptions(seed=100 * v + w, sensor=dataclasses.replace(base, bias=bias),
                                 started_at=when, speed_kmh=50.0, distance_m=4000.0,
                                 static_s=30.0, stops=2, turns=3, mag_rate_hz=None)  # fmt: skip
-            sims.append((f"{when[:10]}", simulate_drive(opts, name=vehicle)))
-        for name, sim in sims:
+            swapped = vehicle == DEMO_SWAP[0] and w >= DEMO_SWAP[1]
+            sims.append((f"{when[:10]}", DEMO_SWAP[2] if swapped else sensor,
+                         simulate_drive(opts, name=vehicle)))  # fmt: skip
+        for name, which, sim in sims:
             sim.session.metadata = dataclasses.replace(sim.session.metadata, vehicle=vehicle,
-                                                       sensor=sensor)  # fmt: skip
+                                                       sensor=which)  # fmt: skip
             path = folder / vehicle / f"{name}.mcap"
             write_simulation(sim, path)
             paths.append(path)
