@@ -434,15 +434,6 @@ def remove(url: str | StorePath) -> None:
         fs.rm_file(path)
 
 
-def exists(url: str | StorePath) -> bool:
-    """Whether anything is at ``url`` (an object, or keys below it)."""
-    fs, path = filesystem(url)
-    try:
-        return bool(fs.exists(path))
-    except _error_types():
-        return False
-
-
 def list_files(url: str | StorePath) -> list[str]:
     """The paths of every object below the folder ``url``, relative to it (none when there is
     nothing).
