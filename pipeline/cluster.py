@@ -164,9 +164,9 @@ def dask_executor(address: str) -> Iterator[DaskExecutor]:
             answers there.
     """
     where = f"--scheduler {address}"
+    check_address(address)
     if Client is None:
         raise ClusterError(where, "needs the distributed package: pip install 'imulog[fleet]'")
-    check_address(address)
     cluster = None
     m = _LOCAL.match(address)
     try:
