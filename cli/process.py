@@ -189,7 +189,7 @@ def _check_locations(folder: Path | str, output: Path | str) -> None:
 @click.option(
     "--calibration",
     "calibration_file",
-    type=click.Path(path_type=Path),
+    type=_Location(),
     help="Calibration for every drive: an MCAP calibration session, or the file "
     "'imulog calibrate -o' wrote (.json or .parquet). Default: pair each drive with "
     "the latest calibration session in FOLDER recorded before it.",
@@ -197,7 +197,7 @@ def _check_locations(folder: Path | str, output: Path | str) -> None:
 @click.option(
     "--noise",
     "noise_file",
-    type=click.Path(path_type=Path),
+    type=_Location(),
     help="Noise model for every drive (the JSON 'imulog noise -o' wrote), for --method ins. "
     "Default: the one measured on the static holds of each drive's calibration session.",
 )
@@ -270,6 +270,10 @@ def process(folder: Path | str, output: Path | str, calibration_file: Path | Non
         raise InputError(str(folder), "is a file, not a folder of sessions (or an .mcap "
                                       "session): give the folder that holds the .mcap files")  # fmt: skip
     _check_locations(folder, output)
+    for option, value in (("--calibration", calibration_file), ("--noise", noise_file)):
+        if isinstance(value, str):  # a URL
+            raise InputError(f"{option} {value}", "give a local file (the command reads it and "
+                                                  "sends it to the workers)")  # fmt: skip
     params = Params(method=method, align=align, use_matrix=use_matrix)
     key = last_run.run_key(folder, params, calibration_file)
     # nothing changed since the last run: its record answers, before numpy or pyarrow is loaded

@@ -97,6 +97,10 @@ def test_bad_scheduler_options(day: Path, tmp_path: Path) -> None:
         (("--scheduler", "somewhere"), "--scheduler somewhere: give tcp://HOST:PORT"),
         (("--scheduler", "local:0"), "--scheduler local:0: give tcp://HOST:PORT"),
         (("--scheduler", "local:2", "-j", "2"), "-j: give -j N (processes here) or --scheduler"),
+        (
+            ("--calibration", "s3://bucket/cal.mcap"),
+            "--calibration s3://bucket/cal.mcap: give a local file",
+        ),
     ):
         proc = _imulog("process", str(day), "-o", str(tmp_path / "o"), *args)
         assert proc.returncode == 2 and proc.stderr.startswith(f"imulog: error: {text}"), (
