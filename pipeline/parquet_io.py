@@ -33,7 +33,7 @@ KEY_NOTES = "imulog.notes"
 TMP_SUFFIX = ".tmp"
 
 
-def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+def sha256_file(path: str | Path | storage.StorePath, chunk: int = 1 << 20) -> str:
     """Hex SHA-256 of a file (or an object at a URL), read in chunks."""
     if storage.is_url(path):
         return storage.sha256(str(path))
@@ -61,7 +61,7 @@ def _why(err: OSError, tmp: Path | None = None, path: Path | None = None) -> str
     return text
 
 
-def ensure_folder(folder: str | Path) -> None:
+def ensure_folder(folder: str | Path | storage.StorePath) -> None:
     """Make ``folder`` (and its parents) unless it exists.
 
     Raises:
@@ -84,7 +84,7 @@ def ensure_folder(folder: str | Path) -> None:
         raise OutputError(folder, f"cannot create the folder ({_why(err)})") from err
 
 
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
+def atomic_write(path: str | Path | storage.StorePath, write: Callable[[BinaryIO], None]) -> None:
     """Call ``write(f)`` on a temporary file in ``path``'s folder, sync it, then rename it to
     ``path``: readers see the old file or the whole new one, never a part.
 
@@ -109,13 +109,13 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
         raise OutputError(path, f"cannot write ({_why(err, tmp, path)})") from err
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+def atomic_write_bytes(path: str | Path | storage.StorePath, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
     atomic_write(path, lambda f: f.write(data))
 
 
 def write_table(
-    path: str | Path, table: pa.Table, metadata: Mapping[str, str] | None = None
+    path: str | Path | storage.StorePath, table: pa.Table, metadata: Mapping[str, str] | None = None
 ) -> None:
     """Write ``table`` to ``path`` as Parquet (zstd), atomically, adding ``metadata`` to the
     schema's key-value metadata (the field metadata - units, descriptions - is kept).
@@ -145,7 +145,7 @@ def _encodings(schema: pa.Schema) -> dict[str, object]:
     return {"use_dictionary": strings or False, "use_byte_stream_split": floats or False}
 
 
-def read_table(path: str | Path) -> pa.Table:
+def read_table(path: str | Path | storage.StorePath) -> pa.Table:
     """An existing output, read back.
 
     Raises:
@@ -159,7 +159,7 @@ def read_table(path: str | Path) -> pa.Table:
         raise OutputError(path, f"cannot read the existing output ({err})") from err
 
 
-def read_metadata(path: str | Path) -> dict[str, str] | None:
+def read_metadata(path: str | Path | storage.StorePath) -> dict[str, str] | None:
     """The key-value metadata of a Parquet file (its footer only), or ``None`` when the file is
     missing or not readable Parquet."""
     if storage.is_url(path):
@@ -171,7 +171,7 @@ def read_metadata(path: str | Path) -> dict[str, str] | None:
     return {k.decode(): v.decode() for k, v in (schema.metadata or {}).items()}
 
 
-def remove_stale_temporaries(folder: str | Path) -> None:
+def remove_stale_temporaries(folder: str | Path | storage.StorePath) -> None:
     """Delete temporary files that a killed run left in ``folder`` (those whose writer process,
     named in the file name, is gone; in a store at a URL: every one, see :mod:`storage`)."""
     if storage.is_url(folder):

@@ -93,6 +93,7 @@ def test_missing_packages_are_one_line(day: Path, tmp_path: Path) -> None:
 
 
 def test_bad_scheduler_options(day: Path, tmp_path: Path) -> None:
+    """A malformed address, -j with --scheduler, a calibration at a URL: one line each."""
     for args, text in (
         (("--scheduler", "somewhere"), "--scheduler somewhere: give tcp://HOST:PORT"),
         (("--scheduler", "local:0"), "--scheduler local:0: give tcp://HOST:PORT"),
