@@ -190,6 +190,7 @@ def _check_locations(folder: Path | str, output: Path | str) -> None:
     "--calibration",
     "calibration_file",
     type=_Location(),
+    metavar="PATH",
     help="Calibration for every drive: an MCAP calibration session, or the file "
     "'imulog calibrate -o' wrote (.json or .parquet). Default: pair each drive with "
     "the latest calibration session in FOLDER recorded before it.",
@@ -198,6 +199,7 @@ def _check_locations(folder: Path | str, output: Path | str) -> None:
     "--noise",
     "noise_file",
     type=_Location(),
+    metavar="PATH",
     help="Noise model for every drive (the JSON 'imulog noise -o' wrote), for --method ins. "
     "Default: the one measured on the static holds of each drive's calibration session.",
 )
