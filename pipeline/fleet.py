@@ -129,6 +129,13 @@ def complete(out: Location, results: Iterable[FileResult], where: Mapping[str, t
         _remove(path)
 
 
+def remove_stale_temporaries(out: Path) -> None:
+    """Delete the temporaries that a killed run left in the partitions of a local ``OUT/fleet``
+    (a store's are swept with the rest of ``OUT`` when a run starts)."""
+    for folder in Path(out, FOLDER).glob("*/*/"):
+        pio.remove_stale_temporaries(folder)
+
+
 def _remove(path: Location) -> None:
     if isinstance(path, storage.StorePath):
         storage.remove(path)

@@ -489,6 +489,7 @@ def process_folder(
         pio.remove_stale_temporaries(out)  # a run killed while writing the summary left one
         for _path, drive_id in found:
             pio.remove_stale_temporaries(out / drive_id)
+        fleet.remove_stale_temporaries(out)
     results: list[FileResult] = []
     report_notes: list[str] = list(replaced_notes)
 

@@ -6,6 +6,7 @@ folders only: no extra needed."""
 from __future__ import annotations
 
 import shutil
+import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -141,3 +142,21 @@ def test_an_empty_vehicle_reads_as_null(tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert _process(day, out).exit_code == 0
     assert _query(out, "SELECT vehicle, drive_id FROM FLEET") == [(None, "drive")]
+
+
+def test_a_killed_run_leaves_no_temporary_in_the_dataset(tmp_path: Path) -> None:
+    """The temporary part of a process that is gone (a run killed while writing it) is removed
+    by the next run."""
+    import subprocess
+
+    out = tmp_path / "out"
+    day = _day(tmp_path / "in", "drive_40kmh.mcap")
+    assert _process(day, out).exit_code == 0
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()  # its PID names a process that is gone
+    dead = child.pid
+    part = out / "fleet" / "vehicle=simulated" / "sensor=simulated%20MotionNode"
+    stale = part / f".part-drive_40kmh.parquet.{dead}.tmp"
+    stale.write_bytes(b"PAR1 half a part")
+    assert _process(day, out, "--force").exit_code == 0
+    assert not stale.exists()
