@@ -274,6 +274,30 @@ def test_progress_as_each_future_completes(cluster: Any, folder: Path, tmp_path:
     assert BAD in report.failed[0].reason
 
 
+def test_a_job_that_kills_every_worker_is_reported(cluster: Any) -> None:
+    """A job whose workers all die (here: the scheduler allows no second try) comes back as a
+    worker that died, the runner's one line for it, not as Dask's exception."""
+    import concurrent.futures as cf
+
+    from imulog.pipeline.cluster import DaskExecutor
+    from imulog.pipeline.runner import _reason
+
+    allowed = cluster.run_on_scheduler(lambda dask_scheduler: dask_scheduler.allowed_failures)
+    cluster.run_on_scheduler(lambda dask_scheduler: setattr(dask_scheduler, "allowed_failures", 0))
+    try:
+        future = DaskExecutor(cluster).submit(os._exit, 13)
+        err = future.exception(timeout=120)
+    finally:
+        cluster.run_on_scheduler(
+            lambda dask_scheduler, n=allowed: setattr(dask_scheduler, "allowed_failures", n)
+        )
+    assert isinstance(err, cf.BrokenExecutor), err
+    assert _reason(err, "s3://b/x.mcap") == (
+        "s3://b/x.mcap: worker process died (out of memory or killed?)"
+    )
+    cluster.wait_for_workers(2, timeout=60)  # the nanny restarted it
+
+
 # ---- object storage ------------------------------------------------------------------------------
 def test_s3_in_and_out_on_the_cluster(cluster: Any, s3_env: dict[str, str] | None, folder: Path,
                                       reference: Path, tmp_path: Path) -> None:  # fmt: skip
