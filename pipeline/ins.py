@@ -224,12 +224,16 @@ def run_ins(
     def transitions(lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
         e = slice(lo, hi)
         yaw = np.einsum("kj,kj->k", inc.dtheta[e], rec.M[e, 2])
+        before = slice(lo - 1, hi - 1) if lo else slice(0, hi - 1)  # the rows the filter used
+        h0 = forward_speed_jacobians(rec.v_pred[before], rec.C_pred[before], rec.M[before])
+        if not lo:
+            h0 = np.vstack([forward_speed_jacobians(rec.v[:1], rec.C[:1], rec.M[:1]), h0])
         return propagation(rec.C[e], rec.C_pred[e], rec.v[e], rec.v_pred[e], rec.dvn[e],
                            inc.dv_by_rate_bias[e], yaw, rec.M[e], inc.duration[e], noise_q,
-                           q_road[e])  # fmt: skip
+                           q_road[e], h0)  # fmt: skip
 
     spans = [(int(a), int(b)) for a, b in zip(*runs(~rec.zupt), strict=True)]
-    smoothed = smooth(lambda k: unpack(rec.P_upper[k]), transitions, rec.dx,
+    smoothed = smooth(lambda k: rec.P[k], transitions, rec.dx,
                       forward_speed_jacobians(rec.v, rec.C, rec.M), spans, S)  # fmt: skip
     result = _per_sample(t, f, edges, g, rec, smoothed, spans)
     result.noise, result.alignment, result.body_pitch_gain = levels, coarse, body_gain
@@ -370,11 +374,11 @@ class FilterRecord:
     ``ba``, ``bg`` (K+1, 3), ``road``, ``s``, the gyro's scale factor about the vertical ``ks``
     (K+1,)), the predicted attitude and velocity at the end of each epoch and its velocity
     increment (``C_pred`` (K, 3, 3), ``v_pred``, ``dvn`` (K, 3)), the covariance after the update
-    (``P_upper`` (K+1, 136), its upper triangle) and the correction made there (``dx`` (K+1,
-    16)); per epoch the road-pitch rate ``q_road`` (K,) and whether a zero-velocity update was
+    (``P`` (K+1, 17, 17)) and the correction made there (``dx`` (K+1, 17)); per epoch the road-pitch rate ``q_road`` (K,) and whether a zero-velocity update was
     made (``zupt`` (K,)), the stop it belongs to (``stop_id`` (K,), -1 moving) and the stops
     refused (``refused``). The transition of each epoch is computed again from these by
-    :func:`propagation` (cheaper in memory than storing it: 1.5 kB per epoch in all)."""
+    :func:`propagation` (cheaper in memory than storing it: 2.7 kB per epoch in all, 200 MB
+    for a 10-hour drive)."""
 
     v: np.ndarray
     C: np.ndarray
@@ -383,7 +387,7 @@ class FilterRecord:
     bg: np.ndarray
     road: np.ndarray
     s: np.ndarray
-    P_upper: np.ndarray
+    P: np.ndarray
     dx: np.ndarray
     ks: np.ndarray
     C_pred: np.ndarray
@@ -446,10 +450,11 @@ def _skews(v: np.ndarray) -> np.ndarray:
 
 def propagation_one(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
                     dvn: np.ndarray, by_bias: np.ndarray, yaw: float, M: np.ndarray, T: float,
-                    noise: ProcessNoise, q_road: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+                    noise: ProcessNoise, q_road: float,
+                    h0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """:func:`propagation` of one epoch (the same formulas for single arrays: the forward
     filter's path, three times faster than the batch one for a single epoch; the tests hold the
-    two equal)."""
+    two equal), and the forward-speed row at the epoch's end (the next epoch's ``h0``)."""
     Cm = 0.5 * (C0 + C1)
     Sdv = skew(dvn)
     Phi = _I17.copy()
@@ -460,7 +465,7 @@ def propagation_one(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarr
     per_yaw = M[2] * (yaw / T)
     Phi[V, GS] = vb @ per_yaw
     Phi[PHI, GS] = pb @ per_yaw
-    h0, h1 = _speed_row(C0, v0, M), _speed_row(C1, v1, M)
+    h1 = _speed_row(C1, v1, M)
     Phi[S] += (0.5 * T) * (h0 + h1 @ Phi)
     Q = noise.white(T)
     qg = noise.gyro * T
@@ -469,7 +474,7 @@ def propagation_one(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarr
     Q[PHI, V] = Sdv * (0.5 * qg)
     Q[RD, RD] = q_road * T
     Q[V, S] = Q[S, V] = (0.5 * noise.acc * T * T) * (Cm @ M[0])
-    return Phi, Q
+    return Phi, Q, h1
 
 
 def _speed_row(C: np.ndarray, v: np.ndarray, M: np.ndarray) -> np.ndarray:
@@ -483,14 +488,17 @@ def _speed_row(C: np.ndarray, v: np.ndarray, M: np.ndarray) -> np.ndarray:
 
 def propagation(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
                 dvn: np.ndarray, by_bias: np.ndarray, yaw: np.ndarray, M: np.ndarray,
-                T: np.ndarray, noise: ProcessNoise,
-                q_road: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+                T: np.ndarray, noise: ProcessNoise, q_road: np.ndarray,
+                h0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The error-state transitions ``Phi`` (n, 17, 17) and process noises ``Q`` (n, 17, 17) of
     ``n`` epochs (see the module docstring), each of ``T`` (n,) s from attitude ``C0`` to ``C1``
     (n, 3, 3) and velocity ``v0`` to ``v1`` (n, 3): ``dvn`` (n, 3) their velocity increments,
     ``by_bias`` (n, 3) their ``dv_by_rate_bias``, ``yaw`` (n,) their rotation about the car's
-    vertical (rad), ``M`` (n, 3, 3) the mount, ``q_road`` (n,) the road's random-walk rate. The
-    forward filter calls it for one epoch, the smoother for many at once."""
+    vertical (rad), ``M`` (n, 3, 3) the mount, ``q_road`` (n,) the road's random-walk rate,
+    ``h0`` (n, 17) the forward speed's rows at the epochs' starts: the filter takes the one the
+    prediction ended the epoch before with (the update's correction changes it to second order
+    only), which saves computing it again. The forward filter calls :func:`propagation_one`, the
+    smoother this, for many epochs at once."""
     n = len(T)
     Tc = T[:, None, None]
     Cm = 0.5 * (C0 + C1)
@@ -505,7 +513,7 @@ def propagation(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
     Phi[:, V, GS] = _apply(Phi[:, V, BG], per_yaw)
     Phi[:, PHI, GS] = _apply(Phi[:, PHI, BG], per_yaw)
     # the distance: s1 = s0 + T/2 (u(C0, v0) + u(C1, v1)), u the forward speed
-    h0, h1 = forward_speed_jacobians(v0, C0, M), forward_speed_jacobians(v1, C1, M)
+    h1 = forward_speed_jacobians(v1, C1, M)
     Phi[:, S] += (0.5 * T)[:, None] * (h0 + (h1[:, None, :] @ Phi)[:, 0])
     Q = np.zeros((n, N_STATE, N_STATE))
     Q[:, _DIAG, _DIAG] = noise.walks * T[:, None]
@@ -519,17 +527,6 @@ def propagation(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
     Q[:, S, S] = noise.acc * T**3 / 3.0
     Q[:, V, S] = Q[:, S, V] = (0.5 * noise.acc * T**2)[:, None] * fm
     return Phi, Q
-
-
-_UPPER = np.triu_indices(N_STATE)
-
-
-def unpack(upper: np.ndarray) -> np.ndarray:
-    """The symmetric matrix (16, 16) of its upper triangle (136,)."""
-    P = np.empty((N_STATE, N_STATE))
-    P[_UPPER] = upper
-    P.T[_UPPER] = upper
-    return P
 
 
 def _scalar_update(P: np.ndarray, dx: np.ndarray, h: np.ndarray, z: float, r: float) -> None:
@@ -630,7 +627,7 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
     P = _initial_covariance(p, start)
     rec = FilterRecord(np.empty((K + 1, 3)), np.empty((K + 1, 3, 3)), np.empty((K + 1, 3, 3)),
                        np.empty((K + 1, 3)), np.empty((K + 1, 3)), np.empty(K + 1),
-                       np.empty(K + 1), np.empty((K + 1, len(_UPPER[0]))),
+                       np.empty(K + 1), np.empty((K + 1, N_STATE, N_STATE)),
                        np.zeros((K + 1, N_STATE)), np.empty(K + 1), np.empty((K, 3, 3)),
                        np.empty((K, 3)), np.empty((K, 3)), q_road, np.zeros(K, dtype=bool),
                        stop_id)  # fmt: skip
@@ -639,13 +636,14 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
     dtheta, by_bias, mean_rate, duration = (inc.dtheta, inc.dv_by_rate_bias, inc.mean_rate,
                                             inc.duration)  # fmt: skip
     rec.v[0], rec.C[0], rec.M[0], rec.ba[0], rec.bg[0], rec.ks[0] = v, C, M, ba, bg, ks
-    rec.road[0], rec.s[0], rec.P_upper[0] = road, s, P[_UPPER]
+    rec.road[0], rec.s[0], rec.P[0] = road, s, P
+    h_speed = _speed_row(C, v, M)  # the forward speed's row at the epoch's start
     for k in range(K):
         T = float(duration[k])
         fwd0 = C @ M[0]
         C1, v1, dvn = predict(C, v, ba, bg - bg0, ks, M[2], inc, k, gn)
-        Phi, Q = propagation_one(C, C1, v, v1, dvn, by_bias[k], float(dtheta[k] @ M[2]), M, T,
-                                 noise, float(q_road[k]))  # fmt: skip
+        Phi, Q, h_speed = propagation_one(C, C1, v, v1, dvn, by_bias[k], float(dtheta[k] @ M[2]),
+                                          M, T, noise, float(q_road[k]), h_speed)  # fmt: skip
         P = Phi @ P @ Phi.T + Q
         rec.C_pred[k], rec.v_pred[k], rec.dvn[k] = C1, v1, dvn
         axes = C1 @ M.T  # the car's forward, left and up (columns), navigation frame
@@ -687,6 +685,6 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
         i = k + 1
         rec.dx[i] = dx
         rec.v[i], rec.C[i], rec.M[i], rec.ba[i], rec.bg[i], rec.ks[i] = v, C, M, ba, bg, ks
-        rec.road[i], rec.s[i], rec.P_upper[i] = road, s, P[_UPPER]
+        rec.road[i], rec.s[i], rec.P[i] = road, s, P
     rec.refused = sorted(refused)
     return rec

@@ -110,8 +110,9 @@ def test_transition_is_the_derivative_of_the_prediction(state) -> None:
 
     C1, _, v1, _, _, _, _, _ = step(np.zeros(ins.N_STATE))
     dvn = C @ (inc.dv[0] - ba * T + np.cross(inc.dv_by_rate_bias[0], bg))
-    Phi, _ = ins.propagation_one(C, C1, v, v1, dvn, inc.dv_by_rate_bias[0],
-                                 float(inc.dtheta[0] @ M[2]), M, T, noise, 0.0)  # fmt: skip
+    h0 = ins.forward_speed_jacobians(v[None], C[None], M[None])[0]  # exact at the start here
+    Phi, _, _ = ins.propagation_one(C, C1, v, v1, dvn, inc.dv_by_rate_bias[0],
+                                    float(inc.dtheta[0] @ M[2]), M, T, noise, 0.0, h0)  # fmt: skip
 
     def error_after(x):
         Cx, Mx, vx, bax, bgx, ksx, road, s = step(x)
@@ -134,10 +135,12 @@ def test_one_epoch_and_batch_transitions_are_equal(state) -> None:
     v0, v1, dvn, by_bias = (RNG.normal(size=(n, 3)) * 5 for _ in range(4))
     yaw, T, q = RNG.normal(size=n) * 0.1, np.full(n, 0.5), np.full(n, 1e-9)
     noise = ins.ProcessNoise(3e-5, 2e-7, RNG.uniform(1e-12, 1e-8, ins.N_STATE))
-    Phi, Q = ins.propagation(C0, C1, v0, v1, dvn, by_bias, yaw, M, T, noise, q)
+    h0 = RNG.normal(size=(n, ins.N_STATE))
+    Phi, Q = ins.propagation(C0, C1, v0, v1, dvn, by_bias, yaw, M, T, noise, q, h0)
     for k in range(n):
-        Phi1, Q1 = ins.propagation_one(C0[k], C1[k], v0[k], v1[k], dvn[k], by_bias[k],
-                                       float(yaw[k]), M[k], float(T[k]), noise, float(q[k]))  # fmt: skip
+        Phi1, Q1, _ = ins.propagation_one(C0[k], C1[k], v0[k], v1[k], dvn[k], by_bias[k],
+                                          float(yaw[k]), M[k], float(T[k]), noise, float(q[k]),
+                                          h0[k])  # fmt: skip
         np.testing.assert_allclose(Phi1, Phi[k], rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(Q1, Q[k], rtol=1e-12, atol=1e-24)
 
