@@ -68,6 +68,8 @@ def exit_with_parent(parent_pid: int, period_s: float = 0.25) -> None:
     import threading
     import time
 
+    from imulog.pipeline.storage import process_alive
+
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             libc = ctypes.CDLL(None, use_errno=True)
@@ -77,7 +79,7 @@ def exit_with_parent(parent_pid: int, period_s: float = 0.25) -> None:
     def watch() -> None:
         while True:
             time.sleep(period_s)
-            if os.getppid() != first_ppid or not _alive(parent_pid):
+            if os.getppid() != first_ppid or not process_alive(parent_pid):
                 os._exit(EXIT_KILLED)
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
@@ -85,24 +87,3 @@ def exit_with_parent(parent_pid: int, period_s: float = 0.25) -> None:
 
 #: Exit code of a worker that ends because its command is gone.
 EXIT_KILLED = 137
-
-
-def _alive(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie, killed and not yet reaped, does not)."""
-    import os
-
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            state = f.read().rsplit(b")", 1)[-1].split()[0]
-        return state not in (b"Z", b"X")
-    except FileNotFoundError:
-        return False
-    except OSError:
-        pass
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

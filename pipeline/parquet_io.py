@@ -182,17 +182,7 @@ def remove_stale_temporaries(folder: str | Path | storage.StorePath) -> None:
         return
     for tmp in folder.glob(f".*{TMP_SUFFIX}"):
         pid = tmp.name[: -len(TMP_SUFFIX)].rsplit(".", 1)[-1]
-        if pid.isdigit() and _alive(int(pid)):
+        if pid.isdigit() and storage.process_alive(int(pid)):
             continue
         with contextlib.suppress(OSError):
             tmp.unlink()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
