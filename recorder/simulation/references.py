@@ -90,16 +90,7 @@ def odometer(
     """Odometer readings (m) at the first and last sample: ``floor(count / res) * res`` with
     ``count = start_count_m + odometer_gain * distance``."""
     index = np.array([0, len(stamp_ns) - 1])
-    count = start_count_m + params.odometer_gain * distance[index]
-    res = params.odometer_resolution_m
-    latency = np.rint(rng.uniform(*params.latency_s, size=2) * 1e9).astype(np.int64)
-    return DistanceReadings(
-        stamp_ns=stamp_ns[index],
-        distance=np.floor(count / res) * res,
-        resolution=res,
-        source=SOURCE,
-        log_ns=stamp_ns[index] + latency,
-    )
+    return odometer_at(rng, stamp_ns, distance, start_count_m, params, index)
 
 
 def odometer_at(
@@ -110,8 +101,8 @@ def odometer_at(
     params: ReferenceParameters,
     index: np.ndarray,
 ) -> DistanceReadings:
-    """Odometer readings (m) at the samples ``index`` (e.g. the first, every stop, the last), as
-    :func:`odometer` does at the first and last."""
+    """Odometer readings (m) at the samples ``index`` (e.g. the first, every stop, the last):
+    ``floor(count / res) * res`` with ``count = start_count_m + odometer_gain * distance``."""
     index = np.asarray(index, dtype=np.int64)
     count = start_count_m + params.odometer_gain * distance[index]
     res = params.odometer_resolution_m
