@@ -10,16 +10,17 @@ Every other topic (speeds, distances, events, raw bytes) and the metadata are ke
 gets the new ``protocol`` and a note.
 
 The recorder batches the reads of a port into blocks of ``raw_batch_s``: a block's stamp is the
-host time of its first read, its log time that of its last. Its samples were read in between: the
-first by the first read, one a period after it, the last by the last read; so they are spread
-back by the period from the first read plus their count less one periods, or from the last read
-if that is sooner (a backlog), as the recorder spreads the samples of one read back from it
+host time of its first read, its log time that of its last. Where the parser finds as many frames
+in a block as the recording holds there, each frame gets the read time the recorder logged for it
+and the stamps come out as recorded, bit for bit (:func:`_recorded_reads`). Otherwise (another
+protocol, a fixed parser, a file with raw bytes only) the samples were read in between: the first
+by the first read, one a period after it, the last by the last read; so they are spread back by
+the period from the first read plus their count less one periods, or from the last read if that
+is sooner (a backlog), as the recorder spreads the samples of one read back from it
 (:func:`_read_time`; in a recording made before log times were kept, both are the first read's
-time and the next block's first read ends the block). The stamper knows the rate from the first
-block on (the session's nominal rate, else the rate its blocks hold). Sample values are exactly
-what the parser makes of the bytes; stamps equal the recorded ones where blocks are single reads
-(``raw_batch_s=0``) or the stamps come from a device clock, and are within about a period of
-them otherwise. Gaps are counted as
+time and the next block's first read ends the block), within about a period of the truth. The
+stamper knows the rate from the first block on (the session's nominal rate, else the rate its
+blocks hold). Sample values are exactly what the parser makes of the bytes. Gaps are counted as
 ``imulog info`` and the recorder count them (:func:`imulog.schemas.summary.gap_counts`).
 """
 
@@ -163,6 +164,24 @@ def _read_time(first_ns: int, end_ns: int, count: int, period_ns: float | None) 
     )  # int: ns since 1970 in a float lose digits
 
 
+def _recorded_reads(
+    batch: list[Any], recorded_ns: np.ndarray, first_ns: int, end_ns: int
+) -> np.ndarray | None:
+    """The host time (ns) of the read that completed each sample of one block: the log times of
+    the recorded IMU frames within the block's reads (``recorded_ns``, sorted), where the parser
+    finds as many frames in the block as were recorded there. The stamper spreads each read's
+    samples back from it, so the stamps come out as recorded, gaps included. A sample without
+    specific force goes with the next frame's read. None where the counts differ (another
+    protocol, a fixed parser bug): the block's model (:func:`_read_time`) applies."""
+    lo = int(np.searchsorted(recorded_ns, first_ns, side="left"))
+    hi = int(np.searchsorted(recorded_ns, end_ns, side="right"))
+    complete = [j for j, s in enumerate(batch) if s.specific_force is not None]
+    if not complete or len(complete) != hi - lo:
+        return None
+    at = np.minimum(np.searchsorted(complete, np.arange(len(batch))), len(complete) - 1)
+    return recorded_ns[lo:hi][at]
+
+
 def reparse_session(
     session: Session,
     protocol: str,
@@ -194,7 +213,12 @@ def reparse_session(
     rates = _port_rates(raw, mine, protocol, options)
     rate_hz = session.metadata.rate_hz or rates.samples
     period_ns = 1e9 / rate_hz if rate_hz else None
-    stamper = Stamper(rate_hz, device_clock=device_clock)
+    # Over a recording's own frames the stamper measures the rate as the recorder's did (unless
+    # it was given one), from the same reads (:func:`_recorded_reads`).
+    stamper = Stamper(
+        session.metadata.rate_hz if len(session.imu) else rate_hz, device_clock=device_clock
+    )
+    recorded_reads = np.sort(session.imu.log_ns)
     stamps: list[int] = []
     samples: list[Any] = []
     n_bytes = 0
@@ -207,7 +231,14 @@ def reparse_session(
             parser = make_parser(protocol, options)
         n_bytes += len(data)
         batch = parser.feed(data, host_ns)
-        read_ns = _read_time(host_ns, _block_end(raw, mine, k, rates), len(batch), period_ns)
+        end_ns = _block_end(raw, mine, k, rates)
+        reads = _recorded_reads(batch, recorded_reads, host_ns, end_ns)
+        if reads is not None:
+            batch = [replace(s, host_ns=int(t)) for s, t in zip(batch, reads, strict=True)]
+            stamps.extend(stamper.stamp_batch(batch))
+            samples.extend(batch)
+            continue
+        read_ns = _read_time(host_ns, end_ns, len(batch), period_ns)
         stamps.extend(stamper.stamp_batch([replace(s, host_ns=read_ns) for s in batch]))
         # log time: the block's last read, which the recording holds (the samples' own is not)
         last_ns = max(int(raw.log_ns[i]), host_ns)

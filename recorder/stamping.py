@@ -9,7 +9,8 @@ adapters batch bytes for 16 ms, the OS schedules the reader late). Two cases:
   ``drift`` s/s so the stamps follow a device clock that runs slow. A jump of the device clock by
   more than ``resync_s`` (a reset, a wrap the driver missed) re-anchors it.
 - It has none: the samples completed by one read share that read's host time; they are spread back
-  from it by the nominal period (``1 / rate_hz``, or the rate measured over the last seconds).
+  from it by the nominal period (``1 / rate_hz``, or the rate measured over the last seconds),
+  read by read (a stamp depends on the samples' host times, not on how the reads were fed).
 
 With ``device_clock`` the offset is fixed at the first sample (and at each re-anchoring): the
 stamps keep the device's spacing exactly, however its clock runs against the host's (an emulator
@@ -83,11 +84,25 @@ class Stamper:
 
     # -- stamps ---------------------------------------------------------------------------------
     def stamp_batch(self, samples: Sequence[ImuSample]) -> list[int]:
-        """Stamps (UTC ns) for the samples one ``parser.feed`` returned, in order."""
-        if not samples:
-            return []
+        """Stamps (UTC ns) for the samples one ``parser.feed`` returned, in order.
+
+        The samples that share a host time (one read) are spread back from it; a feed may
+        return the samples of more than one read (a WitMotion run ends with the next run's first
+        packet), each read on its own. So the stamps depend on the samples' host times only, not
+        on how the reads were fed: ``imulog reparse`` gets them back from the recorded log times.
+        """
+        out: list[int] = []
+        start = 0
+        for end in range(1, len(samples) + 1):
+            if end < len(samples) and samples[end].host_ns == samples[start].host_ns:
+                continue
+            out.extend(self._stamp_read(samples[start:end]))
+            start = end
+        return out
+
+    def _stamp_read(self, samples: Sequence[ImuSample]) -> list[int]:
+        """Stamps for the samples of one read (one host time), in order."""
         out = []
-        # Samples without a device clock that share a host time are spread back from it.
         n = len(samples)
         period = self.period_ns() or 0.0
         for i, sample in enumerate(samples):

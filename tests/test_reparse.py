@@ -17,7 +17,7 @@ from recorder_support import (
 
 from imulog.cli.reparse import reparse as reparse_command
 from imulog.recorder import drivers
-from imulog.recorder.emulator import byte_stream, imu_frames
+from imulog.recorder.emulator import Emulator, byte_stream, imu_frames
 from imulog.recorder.recording import RecordConfig
 from imulog.recorder.reparse import reparse, reparse_session
 from imulog.schemas import topics
@@ -186,3 +186,34 @@ def test_port_choice(tmp_path):
         reparse_session(session, "imucsv")
     _new, result = reparse_session(session, "imucsv", port=PORT)
     assert result.frames == 30
+
+
+def test_reparse_of_batched_reads_gives_the_recorded_stamps(tmp_path):
+    """The recorder's default ``raw_batch_s`` puts several reads in one raw block. A WitMotion
+    stream (host stamps, no device time) at 8x, four frames left out: reparse with the same
+    parser takes each frame's read from the recorded log times and stamps as the recorder did,
+    bit for bit, so the gaps are the recorder's."""
+    session = synthetic_session(n=60 * 40, seed=5)
+    frames = [
+        f
+        for i, f in enumerate(imu_frames(session, "witmotion"))
+        if i not in (300, 1500, 1501, 1502)
+    ]
+    emu = Emulator(frames, transport="pty", rate=8.0)
+    emu.start_serving()
+    path = tmp_path / "drive.mcap"
+    try:
+        config = RecordConfig(output=path, device=emu.address, protocol="witmotion", fsync=False)
+        with ThreadedRecording(config) as rec:
+            wait_until(emu.done.is_set, 30, "the emulator to send every frame")
+            wait_until(lambda: rec.recorder.frames >= len(session.imu) - 4, 10, "all frames")
+            rec.stop()
+    finally:
+        emu.stop()
+    assert rec.error is None, rec.error
+    recorded = read_session(path, raw_bytes=True)
+    assert np.median(np.diff(recorded.raw_bytes.stamp_ns)) >= 50e6  # blocks of several reads
+    again, result = reparse_session(recorded, "witmotion")
+    for name in ("stamp_ns", "log_ns", "specific_force", "angular_rate"):
+        np.testing.assert_array_equal(getattr(again.imu, name), getattr(recorded.imu, name))
+    assert result.imu_gaps == result.input_gaps == (2, 4)
