@@ -68,21 +68,47 @@ def demo_fleet(folder: Path, weeks: int = DEMO_WEEKS) -> list[Path]:
     start = datetime(2024, 3, 4, 8, 0, tzinfo=UTC)
     for v, (vehicle, sensor, drift) in enumerate(DEMO_VEHICLES):
         base = SensorParameters(turn_on_bias_sigma=(0.0, 0.0, 0.0))
-        sims = [("calibration", sensor, simulate_calibration(CalibrationOptions(
-            seed=v, sensor=base, started_at="2024-03-01T08:00:00Z", repetitions=2,
-            hold_s=20.0)))]  # fmt: skip
+        sims = [
+            (
+                "calibration",
+                sensor,
+                simulate_calibration(
+                    CalibrationOptions(
+                        seed=v,
+                        sensor=base,
+                        started_at="2024-03-01T08:00:00Z",
+                        repetitions=2,
+                        hold_s=20.0,
+                    )
+                ),
+            )
+        ]
         for w in range(weeks):
             bias = (base.bias[0], base.bias[1], base.bias[2] + drift * w)
             when = (start + timedelta(days=7 * w, hours=v)).strftime("%Y-%m-%dT%H:%M:%SZ")
-            opts = DriveOptions(seed=100 * v + w, sensor=dataclasses.replace(base, bias=bias),
-                                started_at=when, speed_kmh=50.0, distance_m=4000.0,
-                                static_s=30.0, stops=2, turns=3, mag_rate_hz=None)  # fmt: skip
+            opts = DriveOptions(
+                seed=100 * v + w,
+                sensor=dataclasses.replace(base, bias=bias),
+                started_at=when,
+                speed_kmh=50.0,
+                distance_m=4000.0,
+                static_s=30.0,
+                stops=2,
+                turns=3,
+                mag_rate_hz=None,
+            )
             swapped = vehicle == DEMO_SWAP[0] and w >= DEMO_SWAP[1]
-            sims.append((f"{when[:10]}", DEMO_SWAP[2] if swapped else sensor,
-                         simulate_drive(opts, name=vehicle)))  # fmt: skip
+            sims.append(
+                (
+                    f"{when[:10]}",
+                    DEMO_SWAP[2] if swapped else sensor,
+                    simulate_drive(opts, name=vehicle),
+                )
+            )
         for name, which, sim in sims:
-            sim.session.metadata = dataclasses.replace(sim.session.metadata, vehicle=vehicle,
-                                                       sensor=which)  # fmt: skip
+            sim.session.metadata = dataclasses.replace(
+                sim.session.metadata, vehicle=vehicle, sensor=which
+            )
             path = folder / vehicle / f"{name}.mcap"
             write_simulation(sim, path)
             paths.append(path)
@@ -92,8 +118,11 @@ def demo_fleet(folder: Path, weeks: int = DEMO_WEEKS) -> list[Path]:
 def _generate(folder: Path, drives: int, hours: float) -> list[Path]:
     """``drives`` simulated drives of ``hours`` each in ``folder`` (made once, two at a time)."""
     with cf.ProcessPoolExecutor(2) as pool:
-        paths = list(pool.map(make_drive, [folder] * drives, [hours] * drives,
-                              [1000 + k for k in range(drives)]))  # fmt: skip
+        paths = list(
+            pool.map(
+                make_drive, [folder] * drives, [hours] * drives, [1000 + k for k in range(drives)]
+            )
+        )
     for leftover in folder.glob(".*"):
         leftover.unlink()
     return paths
@@ -103,8 +132,11 @@ def run_process(folder: Path, out: Path, *engine: str) -> float:
     """Wall time (s) of ``imulog process FOLDER -o OUT ENGINE...`` into an empty ``OUT``."""
     shutil.rmtree(out, ignore_errors=True)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "imulog.cli", "process", str(folder), "-o", str(out),
-                    *engine], check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [sys.executable, "-m", "imulog.cli", "process", str(folder), "-o", str(out), *engine],
+        check=True,
+        capture_output=True,
+    )
     return time.perf_counter() - t0
 
 
@@ -130,8 +162,12 @@ def task_overhead(tasks: int) -> tuple[float, float]:
 
     from imulog.pipeline.cluster import DaskExecutor
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:  # fmt: skip
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         executor = DaskExecutor(client)
         list(cf.as_completed([executor.submit(_noop) for _ in range(50)]))  # warm up
         t0 = time.perf_counter()
@@ -143,8 +179,15 @@ def task_overhead(tasks: int) -> tuple[float, float]:
     return ours, raw
 
 
-def bench_fleet(drives: int, hours: float, data: Path, fleet: int, workers: list[int],
-                tasks: int, repeats: int = 1) -> list[Result]:  # fmt: skip
+def bench_fleet(
+    drives: int,
+    hours: float,
+    data: Path,
+    fleet: int,
+    workers: list[int],
+    tasks: int,
+    repeats: int = 1,
+) -> list[Result]:
     folder = data / f"fleet_{drives}x{hours:g}h"
     print(f"sessions: {drives} drives of {hours:g} h in {folder} ...", file=sys.stderr)
     _generate(folder, drives, hours)
@@ -169,8 +212,10 @@ def bench_fleet(drives: int, hours: float, data: Path, fleet: int, workers: list
     print(f"scheduler overhead ({tasks} no-op tasks) ...", file=sys.stderr)
     ours, raw = task_overhead(tasks)
     per_drive = (j2 - start_j2) * 2 / drives  # worker-seconds of one drive (two workers)
-    sec = (f"imulog process, {drives} drives x {hours:g} h ({size:.2f} GB), this machine, "
-           f"best of {repeats}")  # fmt: skip
+    sec = (
+        f"imulog process, {drives} drives x {hours:g} h ({size:.2f} GB), this machine, "
+        f"best of {repeats}"
+    )
     results = [
         Result(sec, "-j 2 (process pool)", j2, "s"),
         Result(sec, "--scheduler local:2 (Dask LocalCluster)", local2, "s"),
@@ -190,8 +235,9 @@ def bench_fleet(drives: int, hours: float, data: Path, fleet: int, workers: list
         Result(sec, "through client.map (Dask alone)", raw * 1e3, "ms"),
         Result(sec, "tasks per drive (inspect, process)", TASKS_PER_DRIVE, ""),
     ]
-    sec = (f"estimate: {fleet:,} drives of {hours:g} h, T = {start_local2:.1f} s + "
-           f"max(n c / N, n k o)")  # fmt: skip
+    sec = (
+        f"estimate: {fleet:,} drives of {hours:g} h, T = {start_local2:.1f} s + max(n c / N, n k o)"
+    )
     for n_workers in workers:
         compute = fleet * per_drive / n_workers
         scheduler = fleet * TASKS_PER_DRIVE * ours
@@ -209,13 +255,26 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--drives", type=int, default=None, help="drives (default 64)")
     parser.add_argument("--hours", type=float, default=None, help="hours each (default 1)")
     parser.add_argument("--fleet", type=int, default=10_000, help="drives of the estimate")
-    parser.add_argument("--workers", type=int, nargs="+", default=[2, 8, 32, 128, 512, 2048],
-                        help="worker counts of the estimate")  # fmt: skip
+    parser.add_argument(
+        "--workers",
+        type=int,
+        nargs="+",
+        default=[2, 8, 32, 128, 512, 2048],
+        help="worker counts of the estimate",
+    )
     parser.add_argument("--data", type=Path, default=HERE / "_data", help="session cache")
-    parser.add_argument("--repeats", type=int, default=None,
-                        help="runs of each (the best counts; default 2, --quick 1)")  # fmt: skip
-    parser.add_argument("--demo", type=Path, metavar="DIR",
-                        help="write the fleet of docs/fleet.md into DIR and stop")  # fmt: skip
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=None,
+        help="runs of each (the best counts; default 2, --quick 1)",
+    )
+    parser.add_argument(
+        "--demo",
+        type=Path,
+        metavar="DIR",
+        help="write the fleet of docs/fleet.md into DIR and stop",
+    )
     args = parser.parse_args(argv)
     if args.demo is not None:
         print(f"{len(demo_fleet(args.demo))} sessions in {args.demo}")
@@ -227,9 +286,15 @@ def main(argv: list[str] | None = None) -> None:
         return
     drives = args.drives or (4 if args.quick else 64)
     hours = args.hours or (0.05 if args.quick else 1.0)
-    results = bench_fleet(drives, hours, args.data, args.fleet, args.workers,
-                          tasks=200 if args.quick else 2000,
-                          repeats=args.repeats or (1 if args.quick else 2))  # fmt: skip
+    results = bench_fleet(
+        drives,
+        hours,
+        args.data,
+        args.fleet,
+        args.workers,
+        tasks=200 if args.quick else 2000,
+        repeats=args.repeats or (1 if args.quick else 2),
+    )
     print_table(results)
 
 

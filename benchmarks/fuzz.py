@@ -284,16 +284,27 @@ def cases(n: int, seed: int = 0) -> list[Case]:
 
 
 # ---- what a read returned, against the undamaged file --------------------------------------------
-_MIX = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0xD6E8FEB86659FD93,
-                 0xFF51AFD7ED558CCD, 0xC4CEB9FE1A85EC53, 0x94D049BB133111EB, 0xBF58476D1CE4E5B9],
-                dtype=np.uint64)  # fmt: skip
+_MIX = np.array(
+    [
+        0x9E3779B97F4A7C15,
+        0xC2B2AE3D27D4EB4F,
+        0x165667B19E3779F9,
+        0xD6E8FEB86659FD93,
+        0xFF51AFD7ED558CCD,
+        0xC4CEB9FE1A85EC53,
+        0x94D049BB133111EB,
+        0xBF58476D1CE4E5B9,
+    ],
+    dtype=np.uint64,
+)
 
 
 def _row_hashes(*columns: np.ndarray) -> np.ndarray:
     """One uint64 per row of the given columns (int64 (n,) or float64 (n, k)), bit-exact."""
     n = len(columns[0])
-    parts = [np.ascontiguousarray(c).reshape(n, c.size // n if n else 1).view(np.uint64)
-             for c in columns]  # fmt: skip
+    parts = [
+        np.ascontiguousarray(c).reshape(n, c.size // n if n else 1).view(np.uint64) for c in columns
+    ]
     bits = np.concatenate(parts, axis=1)
     h = np.zeros(len(bits), dtype=np.uint64)
     with np.errstate(over="ignore"):
@@ -316,19 +327,37 @@ def fingerprint(session: Any) -> dict[str, collections.Counter]:
     )
     for topic, r in session.speed.items():
         out[topic] = collections.Counter(
-            zip(r.stamp_ns.tolist(), r.log_ns.tolist(), r.speed.tolist(), r.resolution.tolist(),
-                list(r.source), strict=True)
-        )  # fmt: skip
+            zip(
+                r.stamp_ns.tolist(),
+                r.log_ns.tolist(),
+                r.speed.tolist(),
+                r.resolution.tolist(),
+                list(r.source),
+                strict=True,
+            )
+        )
     for topic, r in session.distance.items():
         out[topic] = collections.Counter(
-            zip(r.stamp_ns.tolist(), r.log_ns.tolist(), r.distance.tolist(),
-                r.resolution.tolist(), list(r.source), strict=True)
-        )  # fmt: skip
+            zip(
+                r.stamp_ns.tolist(),
+                r.log_ns.tolist(),
+                r.distance.tolist(),
+                r.resolution.tolist(),
+                list(r.source),
+                strict=True,
+            )
+        )
     ev = session.events
     out["/events"] = collections.Counter(
-        zip(ev.stamp_ns.tolist(), ev.log_ns.tolist(), list(ev.kind), list(ev.label),
-            list(ev.text), strict=True)
-    )  # fmt: skip
+        zip(
+            ev.stamp_ns.tolist(),
+            ev.log_ns.tolist(),
+            list(ev.kind),
+            list(ev.label),
+            list(ev.text),
+            strict=True,
+        )
+    )
     raw = session.raw_bytes
     out["/imu/raw_bytes"] = collections.Counter(
         zip(raw.stamp_ns.tolist(), raw.log_ns.tolist(), list(raw.port), raw.data, strict=True)
@@ -359,8 +388,9 @@ class Outcome:
         return self.status == "ok" and self.lost > 0 and not self.reported
 
 
-def judge(case: Case, truth: dict[str, collections.Counter], truth_meta: Any, session: Any,
-          elapsed: float) -> Outcome:  # fmt: skip
+def judge(
+    case: Case, truth: dict[str, collections.Counter], truth_meta: Any, session: Any, elapsed: float
+) -> Outcome:
     got = fingerprint(session)
     wrong = dups = lost = 0
     for topic in set(truth) | set(got):
@@ -373,10 +403,18 @@ def judge(case: Case, truth: dict[str, collections.Counter], truth_meta: Any, se
         lost += sum(max(c - have.get(k, 0), 0) for k, c in want.items())
     imu_truth = truth["/imu/data_raw"]
     kept = sum(min(c, imu_truth.get(k, 0)) for k, c in got["/imu/data_raw"].items())
-    return Outcome(case, "ok", wrong=wrong, duplicates=dups, lost=lost,
-                   reported=session.loss is not None, imu_kept=kept,
-                   imu_total=sum(imu_truth.values()),
-                   metadata_changed=session.metadata != truth_meta, seconds=elapsed)  # fmt: skip
+    return Outcome(
+        case,
+        "ok",
+        wrong=wrong,
+        duplicates=dups,
+        lost=lost,
+        reported=session.loss is not None,
+        imu_kept=kept,
+        imu_total=sum(imu_truth.values()),
+        metadata_changed=session.metadata != truth_meta,
+        seconds=elapsed,
+    )
 
 
 # ---- running cases ---------------------------------------------------------------------------------
@@ -421,17 +459,27 @@ def run_case(case: Case, samples: _Samples, folder: Path) -> Outcome:
             session = read_session(path, raw_bytes=True)
         except ImulogError as err:
             text = str(err)
-            return Outcome(case, "error", text[:200], lost=sum(truth["/imu/data_raw"].values()),
-                           reported=True, imu_total=sum(truth["/imu/data_raw"].values()),
-                           one_line="\n" not in text and "\r" not in text,
-                           seconds=time.perf_counter() - t0)  # fmt: skip
+            return Outcome(
+                case,
+                "error",
+                text[:200],
+                lost=sum(truth["/imu/data_raw"].values()),
+                reported=True,
+                imu_total=sum(truth["/imu/data_raw"].values()),
+                one_line="\n" not in text and "\r" not in text,
+                seconds=time.perf_counter() - t0,
+            )
         except MemoryError:
             return Outcome(case, "memory", "MemoryError", seconds=time.perf_counter() - t0)
         except Exception as err:  # noqa: BLE001 - what the fuzzer looks for
             tb = traceback.extract_tb(err.__traceback__)[-1]
             where = f"{Path(tb.filename).name}:{tb.lineno}"
-            return Outcome(case, "crash", f"{type(err).__name__} at {where}: {str(err)[:120]}",
-                           seconds=time.perf_counter() - t0)  # fmt: skip
+            return Outcome(
+                case,
+                "crash",
+                f"{type(err).__name__} at {where}: {str(err)[:120]}",
+                seconds=time.perf_counter() - t0,
+            )
         out = judge(case, truth, meta, session, time.perf_counter() - t0)
     finally:
         path.unlink(missing_ok=True)
@@ -460,8 +508,13 @@ def _tmp_dir() -> str | None:
     return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
 
 
-def run_isolated(todo: Iterable[Case], timeout_s: float, memory_limit_mb: int, growth_mb: float,
-                 progress: Callable[[int], None] | None = None) -> list[Outcome]:  # fmt: skip
+def run_isolated(
+    todo: Iterable[Case],
+    timeout_s: float,
+    memory_limit_mb: int,
+    growth_mb: float,
+    progress: Callable[[int], None] | None = None,
+) -> list[Outcome]:
     """Run cases in one worker process at a time; a case that takes longer than ``timeout_s`` is a
     hang and one that kills the worker a crash (the worker is replaced in both cases)."""
     ctx = mp.get_context("spawn")
@@ -559,8 +612,18 @@ def report(outcomes: list[Outcome], out: Callable[[str], None] = print) -> dict[
     for o in outcomes:
         by_kind[o.case.kind].add(o)
         total.add(o)
-    cols = ["ok", "error", "crash", "hang", "memory", "files with wrong values", "duplicates kept",
-            "silent loss", "metadata changed", "multi-line errors"]  # fmt: skip
+    cols = [
+        "ok",
+        "error",
+        "crash",
+        "hang",
+        "memory",
+        "files with wrong values",
+        "duplicates kept",
+        "silent loss",
+        "metadata changed",
+        "multi-line errors",
+    ]
     short = ["ok", "error", "crash", "hang", "memory", "wrong", "dups", "silent", "meta", "2-line"]
     out(f"{'damage':<20} {'files':>6} " + " ".join(f"{c:>7}" for c in short))
     for kind in sorted(by_kind):
@@ -573,19 +636,34 @@ def report(outcomes: list[Outcome], out: Callable[[str], None] = print) -> dict[
         frac = np.array([o.imu_kept / o.imu_total for o in flips if o.imu_total])
         kept = np.array([o.imu_kept for o in flips])
         lost = np.array([o.imu_total - o.imu_kept for o in flips])
-        out(f"\nbit flip in chunk data ({len(flips)} files): IMU frames kept per file: median "
+        out(
+            f"\nbit flip in chunk data ({len(flips)} files): IMU frames kept per file: median "
             f"{np.median(frac) * 100:.2f} % (median {np.median(lost):.0f} frames lost), worst "
             f"{frac.min() * 100:.2f} % (worst {lost.max():.0f} frames lost of "
-            f"{flips[int(np.argmax(lost))].imu_total})")  # fmt: skip
-        figures.update(flip_kept_median_pct=float(np.median(frac) * 100),
-                       flip_kept_worst_pct=float(frac.min() * 100),
-                       flip_lost_median=float(np.median(lost)), flip_lost_worst=int(lost.max()),
-                       flip_kept_median=float(np.median(kept)))  # fmt: skip
-    bad = [o for o in outcomes if o.status in ("crash", "hang", "memory") or o.wrong
-           or o.duplicates or o.silent_loss or not o.one_line]  # fmt: skip
-    details = collections.Counter(f"{o.status}: {o.detail}" if o.status != "ok" else
-                                  f"wrong {o.wrong} dups {o.duplicates} silent {o.silent_loss}"
-                                  for o in bad)  # fmt: skip
+            f"{flips[int(np.argmax(lost))].imu_total})"
+        )
+        figures.update(
+            flip_kept_median_pct=float(np.median(frac) * 100),
+            flip_kept_worst_pct=float(frac.min() * 100),
+            flip_lost_median=float(np.median(lost)),
+            flip_lost_worst=int(lost.max()),
+            flip_kept_median=float(np.median(kept)),
+        )
+    bad = [
+        o
+        for o in outcomes
+        if o.status in ("crash", "hang", "memory")
+        or o.wrong
+        or o.duplicates
+        or o.silent_loss
+        or not o.one_line
+    ]
+    details = collections.Counter(
+        f"{o.status}: {o.detail}"
+        if o.status != "ok"
+        else f"wrong {o.wrong} dups {o.duplicates} silent {o.silent_loss}"
+        for o in bad
+    )
     for text, count in details.most_common(15):
         out(f"  {count:>5} x {text}")
     if bad:
@@ -622,12 +700,23 @@ def _matches(got: tuple, want: tuple) -> bool:
 
 def _error(got: tuple, want: tuple) -> float:
     """The largest difference of a component (SI units) between two samples' quantities."""
-    return max((abs(g - w) for gv, wv in zip(got, want, strict=True) if gv is not None and wv
-                is not None for g, w in zip(gv, wv, strict=True)), default=0.0)  # fmt: skip
+    return max(
+        (
+            abs(g - w)
+            for gv, wv in zip(got, want, strict=True)
+            if gv is not None and wv is not None
+            for g, w in zip(gv, wv, strict=True)
+        ),
+        default=0.0,
+    )
 
 
-def score(clean: list[tuple], got: list[tuple], window: int = 400,
-          errors: list[tuple[float, float]] | None = None) -> tuple[int, int]:  # fmt: skip
+def score(
+    clean: list[tuple],
+    got: list[tuple],
+    window: int = 400,
+    errors: list[tuple[float, float]] | None = None,
+) -> tuple[int, int]:
     """``(kept, wrong)``: samples of ``got`` that equal a clean sample near their place (in order),
     and samples that equal none. A sample missing a quantity (a WitMotion run split by a lost
     frame) that equals the rest of the sample before it is neither."""
@@ -650,8 +739,12 @@ def score(clean: list[tuple], got: list[tuple], window: int = 400,
                 # how wrong: against the sample it most likely is (the next one expected), in
                 # m/s^2 for the specific force and rad/s for the angular rate
                 want = clean[j]
-                errors.append((_error((values[0], None, None), (want[0], None, None)),
-                               _error((None, values[1], None), (None, want[1], None))))  # fmt: skip
+                errors.append(
+                    (
+                        _error((values[0], None, None), (want[0], None, None)),
+                        _error((None, values[1], None), (None, want[1], None)),
+                    )
+                )
     return kept, wrong
 
 
@@ -681,8 +774,9 @@ def _through_pty(frames: list[tuple[int, bytes]], parser: Any) -> list[Any]:
     return out
 
 
-def serial_matrix(n_frames: int = 6000, seed: int = 1, out: Callable[[str], None] = print,
-                  pty: bool = True) -> list[dict[str, Any]]:  # fmt: skip
+def serial_matrix(
+    n_frames: int = 6000, seed: int = 1, out: Callable[[str], None] = print, pty: bool = True
+) -> list[dict[str, Any]]:
     """The fault matrix (see the module docstring); ``pty=False`` feeds the bytes directly."""
     from imulog.recorder.drivers import PARSERS
     from imulog.recorder.emulator import Faults, apply_faults, imu_frames
@@ -690,8 +784,10 @@ def serial_matrix(n_frames: int = 6000, seed: int = 1, out: Callable[[str], None
 
     session = read_session(SAMPLES / "drive_40kmh.mcap")
     rows = []
-    out(f"{'protocol':<10} {'fault':<22} {'sent':>6} {'kept':>6} {'kept %':>7} {'wrong':>6} "
-        f"{'implausible':>11} {'dropped*':>8} {'worst m/s2':>10} {'rad/s':>9}")  # fmt: skip
+    out(
+        f"{'protocol':<10} {'fault':<22} {'sent':>6} {'kept':>6} {'kept %':>7} {'wrong':>6} "
+        f"{'implausible':>11} {'dropped*':>8} {'worst m/s2':>10} {'rad/s':>9}"
+    )
     for protocol in SERIAL_PROTOCOLS:
         frames = imu_frames(session, protocol)[:n_frames]
         clean_parser = PARSERS[protocol]()
@@ -709,9 +805,19 @@ def serial_matrix(n_frames: int = 6000, seed: int = 1, out: Callable[[str], None
             gyro_err = max((e[1] for e in errors), default=0.0)
             implausible = getattr(parser.stats, "implausible", 0)
             dropped = parser.stats.dropped_samples
-            rows.append({"protocol": protocol, "fault": name, "sent": len(clean), "kept": kept,
-                         "wrong": wrong, "implausible": implausible, "dropped": dropped,
-                         "worst_acc_error": acc_err, "worst_gyro_error": gyro_err})  # fmt: skip
+            rows.append(
+                {
+                    "protocol": protocol,
+                    "fault": name,
+                    "sent": len(clean),
+                    "kept": kept,
+                    "wrong": wrong,
+                    "implausible": implausible,
+                    "dropped": dropped,
+                    "worst_acc_error": acc_err,
+                    "worst_gyro_error": gyro_err,
+                }
+            )
             out(
                 f"{protocol:<10} {name:<22} {len(clean):>6} {kept:>6} "
                 f"{kept / len(clean) * 100:>6.1f}% {wrong:>6} {implausible:>11} {dropped:>8} "
@@ -757,11 +863,13 @@ def main(argv: list[str] | None = None) -> None:
 
         def progress(k: int) -> None:
             if k % 500 == 0:
-                print(f"  {k}/{len(todo)} files, {time.time() - t0:.0f} s", file=sys.stderr,
-                      flush=True)  # fmt: skip
+                print(
+                    f"  {k}/{len(todo)} files, {time.time() - t0:.0f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
-        outcomes = run_isolated(todo, args.timeout, args.address_space_mb, args.memory_mb,
-                                progress)  # fmt: skip
+        outcomes = run_isolated(todo, args.timeout, args.address_space_mb, args.memory_mb, progress)
         figures = report(outcomes)
         print(f"{len(outcomes)} files in {time.time() - t0:.0f} s")
     if args.json:

@@ -86,8 +86,13 @@ print(json.dumps(out))
 def bench_ins(data: Path, sizes: Sizes, work: Path) -> list[Result]:  # noqa: ARG001
     path = make_drive(data, sizes.read_hours, seed=1)
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    child = subprocess.run([sys.executable, "-c", _TIME_CHILD, str(path), str(sizes.repeats)],
-                           capture_output=True, text=True, check=True, env=env)  # fmt: skip
+    child = subprocess.run(
+        [sys.executable, "-c", _TIME_CHILD, str(path), str(sizes.repeats)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+    )
     t = json.loads(child.stdout)
     per_h = 1.0 / t["hours"]
     sec = f"ins method ({t['hours']:.2f} h drive, 60 Hz, one core: CPU / wall time)"
@@ -102,23 +107,28 @@ def bench_ins(data: Path, sizes: Sizes, work: Path) -> list[Result]:  # noqa: AR
             "s",
             "<= 1 s" if full else "",
             cpu <= 1.0 if full else None,
-        ),  # fmt: skip
+        ),
         Result(sec, "  the same, wall time per hour", t["ins"][1] * per_h, "s"),
         Result(
             sec, "all stages with ins (process_drive), CPU per hour", t["drive_ins"][0] * per_h, "s"
-        ),  # fmt: skip
+        ),
         Result(
             sec,
             "all stages with zupt (process_drive), CPU per hour",
             t["drive_zupt"][0] * per_h,
             "s",
-        ),  # fmt: skip
+        ),
         Result(sec, "ins stages / zupt stages", t["drive_ins"][0] / t["drive_zupt"][0], "x"),
         Result(sec, "ins stages / read", t["drive_ins"][0] / t["read"][0], "x"),
     ]
     long = make_drive(data, sizes.long_hours, seed=2)
-    child = subprocess.run([sys.executable, "-c", _MEMORY_CHILD, str(long)], capture_output=True,
-                           text=True, check=True, env=env)  # fmt: skip
+    child = subprocess.run(
+        [sys.executable, "-c", _MEMORY_CHILD, str(long)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+    )
     m = json.loads(child.stdout)
     sec = f"ins memory ({sizes.long_hours:g} h drive, peak RSS growth during each step)"
     ratio = m["ins"] / m["arrays"]

@@ -43,20 +43,37 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 #: pyproject's [tool.setuptools.package-dir]: imulog.<name> -> folder.
-PACKAGES = {"schemas": "schemas", "recorder": "recorder", "pipeline": "pipeline",
-            "viewers": "viewers", "cli": "cli"}  # fmt: skip
+PACKAGES = {
+    "schemas": "schemas",
+    "recorder": "recorder",
+    "pipeline": "pipeline",
+    "viewers": "viewers",
+    "cli": "cli",
+}
 #: Seconds one mutant's tests may take before it counts as killed (a mutant that hangs).
 TIMEOUT_S = 600
 
 # Test files by the part of the code they are meant to guard.
-STAGES = ["tests/test_pipeline_stages.py", "tests/test_pipeline_simulated.py",
-          "tests/test_pipeline_truth.py"]  # fmt: skip
+STAGES = [
+    "tests/test_pipeline_stages.py",
+    "tests/test_pipeline_simulated.py",
+    "tests/test_pipeline_truth.py",
+]
 CALIBRATION = [*STAGES, "tests/test_import_multiposition.py", "tests/test_realdata_imu_tk.py"]
-DRIVES = [*STAGES, "tests/test_pipeline_outputs.py", "tests/test_realdata_vehsense.py",
-          "tests/test_realdata_comma2k19.py"]  # fmt: skip
-READER = ["tests/test_schemas_roundtrip.py", "tests/test_schemas_damaged.py",
-          "tests/test_schemas_damaged_exact.py", "tests/test_schemas_interop.py",
-          "tests/test_fuzz_reader.py", "tests/test_recover.py"]  # fmt: skip
+DRIVES = [
+    *STAGES,
+    "tests/test_pipeline_outputs.py",
+    "tests/test_realdata_vehsense.py",
+    "tests/test_realdata_comma2k19.py",
+]
+READER = [
+    "tests/test_schemas_roundtrip.py",
+    "tests/test_schemas_damaged.py",
+    "tests/test_schemas_damaged_exact.py",
+    "tests/test_schemas_interop.py",
+    "tests/test_fuzz_reader.py",
+    "tests/test_recover.py",
+]
 
 
 @dataclass(frozen=True)
@@ -244,8 +261,9 @@ def make_copy(dest: Path, rev: str | None, tests_rev: str | None) -> None:
 
 
 def _extract(rev: str, dest: Path, *paths: str) -> None:
-    archive = subprocess.run(["git", "archive", "--format=tar", rev, *paths], cwd=REPO,
-                             check=True, capture_output=True).stdout  # fmt: skip
+    archive = subprocess.run(
+        ["git", "archive", "--format=tar", rev, *paths], cwd=REPO, check=True, capture_output=True
+    ).stdout
     subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
 
 
@@ -275,16 +293,21 @@ settings.load_profile("imulog-mutants")
 
 def test_env(shim: Path, copy: Path) -> dict[str, str]:
     shared = Path(os.environ.get("IMULOG_SHARED", REPO.parent / "shared")).resolve()
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(shim), str(copy)]),
-           "IMULOG_SHARED": str(shared), "PYTHONDONTWRITEBYTECODE": "1"}  # fmt: skip
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(shim), str(copy)]),
+        "IMULOG_SHARED": str(shared),
+        "PYTHONDONTWRITEBYTECODE": "1",
+    }
     env.pop("PYTEST_ADDOPTS", None)
     return env
 
 
 def check_shim(copy: Path, env: dict[str, str]) -> None:
     code = "import imulog.schemas, imulog.pipeline; print(imulog.schemas.__file__)"
-    out = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env, check=True,
-                         capture_output=True, text=True).stdout.strip()  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=copy, env=env, check=True, capture_output=True, text=True
+    ).stdout.strip()
     if not Path(out).resolve().is_relative_to(copy.resolve()):
         raise SystemExit(f"mutants: imulog resolves to {out}, not to the copy {copy}")
 
@@ -308,14 +331,29 @@ class Outcome:
 _FAILED = re.compile(r"^(?:FAILED|ERROR) (\S+)", re.MULTILINE)
 
 
-def run_tests(copy: Path, env: dict[str, str], tests: list[str],
-              timeout: float) -> tuple[int | None, tuple[str, ...]]:  # fmt: skip
+def run_tests(
+    copy: Path, env: dict[str, str], tests: list[str], timeout: float
+) -> tuple[int | None, tuple[str, ...]]:
     """pytest over ``tests`` in the copy: (return code or None on timeout, failing test ids)."""
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p",
-           "imulog_mutants_plugin", "-rfE", "--no-header", "-o", "addopts=", *tests]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "pytest",
+        "-q",
+        "-p",
+        "no:cacheprovider",
+        "-p",
+        "imulog_mutants_plugin",
+        "-rfE",
+        "--no-header",
+        "-o",
+        "addopts=",
+        *tests,
+    ]
     try:
-        done = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True,
-                              timeout=timeout)  # fmt: skip
+        done = subprocess.run(
+            cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout
+        )
     except subprocess.TimeoutExpired:
         return None, ()
     failed = tuple(dict.fromkeys(_FAILED.findall(done.stdout)))
@@ -365,23 +403,38 @@ def report(outcomes: list[Outcome]) -> str:
     honest = [o for o in killed if not o.real_data_only]
     stale = len(outcomes) - len(tried)
     lines.append("")
-    lines.append(f"score: {len(killed)} / {len(tried)} killed"
-                 + (f" ({len(killed) - len(honest)} by real-data tests only)"
-                    if len(killed) != len(honest) else "")
-                 + (f"; {stale} stale (their line changed: update the mutant)" if stale else ""))  # fmt: skip
+    lines.append(
+        f"score: {len(killed)} / {len(tried)} killed"
+        + (
+            f" ({len(killed) - len(honest)} by real-data tests only)"
+            if len(killed) != len(honest)
+            else ""
+        )
+        + (f"; {stale} stale (their line changed: update the mutant)" if stale else "")
+    )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.mutants",
-                                     description=__doc__.split("\n\n")[0])  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.mutants", description=__doc__.split("\n\n")[0]
+    )
     parser.add_argument("--list", action="store_true", help="list the mutants and stop")
-    parser.add_argument("-k", dest="words", action="append", default=[],
-                        help="only mutants whose name contains WORD (repeatable)")  # fmt: skip
+    parser.add_argument(
+        "-k",
+        dest="words",
+        action="append",
+        default=[],
+        help="only mutants whose name contains WORD (repeatable)",
+    )
     parser.add_argument("--rev", help="mutate this commit's files instead of the working tree")
     parser.add_argument("--tests-rev", help="take tests/ from this commit (a 'before' score)")
-    parser.add_argument("--timeout", type=float, default=TIMEOUT_S,
-                        help="seconds per mutant before it counts as killed")  # fmt: skip
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=TIMEOUT_S,
+        help="seconds per mutant before it counts as killed",
+    )
     parser.add_argument("--keep", action="store_true", help="keep the copy (its path is printed)")
     args = parser.parse_args(argv)
     mutants = [m for m in MUTANTS if not args.words or any(w in m.name for w in args.words)]

@@ -22,8 +22,9 @@ def bench_noise(data: Path, sizes: Sizes, work: Path) -> list[Result]:
     from imulog.recorder.simulation.static_session import StaticOptions, simulate_static
 
     hours = sizes.long_hours
-    session = simulate_static(StaticOptions(static_s=hours * 3600.0, rate_hz=RATE_HZ, seed=3),
-                              name="bench_static").session  # fmt: skip
+    session = simulate_static(
+        StaticOptions(static_s=hours * 3600.0, rate_hz=RATE_HZ, seed=3), name="bench_static"
+    ).session
     f, w = session.imu.specific_force, session.imu.angular_rate
     columns = [np.ascontiguousarray(a[:, i]) for a in (f, w) for i in range(3)]
 

@@ -41,12 +41,15 @@ def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
     v, d = (integ.column(i).to_numpy() for i in (1, 2))
     speeds = {t: s.speed[t] for t in s.speed_topics()}
     stage_calls = {
-        "static intervals": lambda: detect_static(imu.stamp_ns, imu.specific_force, imu.angular_rate),
-        "correct": lambda: correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static,
-                                   reference, cal, g),
+        "static intervals": lambda: detect_static(
+            imu.stamp_ns, imu.specific_force, imu.angular_rate
+        ),
+        "correct": lambda: correct(
+            imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference, cal, g
+        ),
         "integrate (zupt)": lambda: integrate(imu.stamp_ns, acc, static),
         "compare": lambda: compare(imu.stamp_ns, v, d, speeds, dict(s.distance)),
-    }  # fmt: skip
+    }
     sec = "pipeline (one drive, zupt; ins: below)"
     per_h = 1.0 / hours
     out = [
@@ -73,8 +76,11 @@ def run_process(folder: Path, out: Path, jobs: int, unpack_thread: bool = True) 
     interpreter, start-up included)."""
     command = ["-m", "imulog.cli"] if unpack_thread else ["-c", _ONE_CORE]
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, *command, "process", str(folder), "-o", str(out),
-                    "-j", str(jobs)], check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [sys.executable, *command, "process", str(folder), "-o", str(out), "-j", str(jobs)],
+        check=True,
+        capture_output=True,
+    )
     return time.perf_counter() - t0
 
 

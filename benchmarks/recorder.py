@@ -44,10 +44,25 @@ def start(session, speedup: float, out: Path):
     emu.start_serving()
     out.unlink(missing_ok=True)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "imulog.cli", "record", "-o", str(out), "--device", emu.address,
-         "--protocol", "imucsv", "--clock", "device", "--quiet", "--no-keyboard"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "imulog.cli",
+            "record",
+            "-o",
+            str(out),
+            "--device",
+            emu.address,
+            "--protocol",
+            "imucsv",
+            "--clock",
+            "device",
+            "--quiet",
+            "--no-keyboard",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     deadline = time.monotonic() + 30
     while not (out.exists() and out.stat().st_size > 2000):
         if time.monotonic() > deadline or proc.poll() is not None:
@@ -71,8 +86,9 @@ def bench_cpu(seconds: float, work: Path) -> list[Result]:
     c1, t1 = cpu_seconds(proc.pid), time.monotonic()
     stop(emu, proc)
     share = 100 * (c1 - c0) / (t1 - t0)
-    return [Result("recorder", f"CPU at 60 Hz over {t1 - t0:.0f} s", share, "%",
-                   "< 2 %", share < 2.0)]  # fmt: skip
+    return [
+        Result("recorder", f"CPU at 60 Hz over {t1 - t0:.0f} s", share, "%", "< 2 %", share < 2.0)
+    ]
 
 
 def sustains(speedup: float, real_seconds: float, work: Path) -> tuple[bool, int, int, float]:
@@ -93,14 +109,23 @@ def bench_rate(speedups: list[float], real_seconds: float, work: Path) -> list[R
     best, notes = 0.0, []
     for speedup in speedups:
         ok, got, n, lag = sustains(speedup, real_seconds, work)
-        notes.append(Result("recorder", f"  {60 * speedup:,.0f} frames/s: {got}/{n} recorded, "
-                            f"emulator lag {lag * 1000:.0f} ms", 60 * speedup, "f/s", "",
-                            ok))  # fmt: skip
+        notes.append(
+            Result(
+                "recorder",
+                f"  {60 * speedup:,.0f} frames/s: {got}/{n} recorded, "
+                f"emulator lag {lag * 1000:.0f} ms",
+                60 * speedup,
+                "f/s",
+                "",
+                ok,
+            )
+        )
         if not ok:
             break
         best = 60 * speedup
-    head = Result("recorder", "highest rate with no drop (tried)", best, "f/s", ">= 2000",
-                  best >= 2000)  # fmt: skip
+    head = Result(
+        "recorder", "highest rate with no drop (tried)", best, "f/s", ">= 2000", best >= 2000
+    )
     return [head, *notes]
 
 

@@ -52,10 +52,22 @@ class Sizes:
     process_repeats: int  # runs of each ``imulog process`` configuration (the best one counts)
 
 
-FULL = Sizes(read_hours=1.0, long_hours=10.0, folder_drives=16, folder_hours=1.0, repeats=3,
-             process_repeats=2)  # fmt: skip
-QUICK = Sizes(read_hours=0.05, long_hours=0.2, folder_drives=4, folder_hours=0.05, repeats=2,
-              process_repeats=1)  # fmt: skip
+FULL = Sizes(
+    read_hours=1.0,
+    long_hours=10.0,
+    folder_drives=16,
+    folder_hours=1.0,
+    repeats=3,
+    process_repeats=2,
+)
+QUICK = Sizes(
+    read_hours=0.05,
+    long_hours=0.2,
+    folder_drives=4,
+    folder_hours=0.05,
+    repeats=2,
+    process_repeats=1,
+)
 
 
 def best_of(repeats: int, func: Callable[[], object]) -> float:
@@ -78,8 +90,14 @@ def drive_options(hours: float, seed: int):
     static_s = min(120.0, seconds * 0.1)
     moving_s = seconds - static_s - 20.0 - stops * 20.0
     distance = max(moving_s * 0.85 * 60 / 3.6, 200.0)
-    return DriveOptions(seed=seed, mag_rate_hz=None, speed_kmh=60.0, distance_m=distance,
-                        static_s=static_s, stops=stops)  # fmt: skip
+    return DriveOptions(
+        seed=seed,
+        mag_rate_hz=None,
+        speed_kmh=60.0,
+        distance_m=distance,
+        static_s=static_s,
+        stops=stops,
+    )
 
 
 def make_drive(folder: Path, hours: float, seed: int) -> Path:
@@ -122,8 +140,13 @@ def reference_read(path: Path) -> dict[str, np.ndarray]:
                 m = msg.magnetic_field
                 mstamp.append(t)
                 mag.append((m.x, m.y, m.z))
-    return {"stamp": np.array(stamp), "acc": np.array(acc), "gyro": np.array(gyro),
-            "mstamp": np.array(mstamp), "mag": np.array(mag)}  # fmt: skip
+    return {
+        "stamp": np.array(stamp),
+        "acc": np.array(acc),
+        "gyro": np.array(gyro),
+        "mstamp": np.array(mstamp),
+        "mag": np.array(mag),
+    }
 
 
 def write_arrays_parquet(path: Path, out: Path) -> None:
@@ -204,8 +227,9 @@ print(json.dumps({"base_kb": base, "peak_kb": peak, "arrays_bytes": arrays}))
 
 def bench_rss(path: Path, hours: float) -> list[Result]:
     """Peak RSS of a fresh process reading ``path``, against the size of the decoded arrays."""
-    out = subprocess.run([sys.executable, "-c", _RSS_CHILD, str(path)], capture_output=True,
-                         text=True, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", _RSS_CHILD, str(path)], capture_output=True, text=True, check=True
+    )
     r = json.loads(out.stdout)
     grown = (r["peak_kb"] - r["base_kb"]) * 1024
     ratio = grown / r["arrays_bytes"]

@@ -23,8 +23,9 @@ from imulog.pipeline.runner import process_folder
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folder", nargs="?", type=Path,
-                        default=HERE / "_data" / "full" / "folder_16x1h")  # fmt: skip
+    parser.add_argument(
+        "folder", nargs="?", type=Path, default=HERE / "_data" / "full" / "folder_16x1h"
+    )
     parser.add_argument("-j", "--jobs", type=int, default=2)
     args = parser.parse_args(argv)
     t0 = time.perf_counter()

@@ -28,8 +28,9 @@ def calibration_lines(cal: Calibration, verbose: bool = False) -> list[str]:
     """The calibration as text: Table 1 (mean and deviation of bias and SF per axis), the 3x3
     matrix with its bias and residual, g, and the per-repetition estimates when ``verbose``."""
     lines = [f"{cal.source}: {cal.method}, g = {_f(cal.gravity, '.6f')} m/s^2", ""]
-    lines.append(f"{'axis':<5} {'bias m/s^2':>11} {'deviation':>10} {'SF':>11} {'deviation':>10} "
-                 f"{'reps':>5}")  # fmt: skip
+    lines.append(
+        f"{'axis':<5} {'bias m/s^2':>11} {'deviation':>10} {'SF':>11} {'deviation':>10} {'reps':>5}"
+    )
     for i, axis in enumerate("xyz"):
         lines.append(
             f"{axis:<5} {_f(cal.bias[i], '.5f'):>11} {_f(cal.bias_deviation[i], '.5f'):>10} "
@@ -39,63 +40,97 @@ def calibration_lines(cal: Calibration, verbose: bool = False) -> list[str]:
     lines.append("")
     if cal.has_matrix:
         lines.append("full model out = M f + b (least squares over all holds):")
-        lines.append(f"{'axis':<5} {'M[.,x]':>10} {'M[.,y]':>10} {'M[.,z]':>10} {'b m/s^2':>10} "
-                     f"{'residual':>10}")  # fmt: skip
+        lines.append(
+            f"{'axis':<5} {'M[.,x]':>10} {'M[.,y]':>10} {'M[.,z]':>10} {'b m/s^2':>10} "
+            f"{'residual':>10}"
+        )
         for i, axis in enumerate("xyz"):
             m = cal.matrix[i]
-            lines.append(f"{axis:<5} {m[0]:>10.6f} {m[1]:>10.6f} {m[2]:>10.6f} "
-                         f"{cal.matrix_bias[i]:>10.5f} {_f(cal.residual[i], '.2e'):>10}")  # fmt: skip
+            lines.append(
+                f"{axis:<5} {m[0]:>10.6f} {m[1]:>10.6f} {m[2]:>10.6f} "
+                f"{cal.matrix_bias[i]:>10.5f} {_f(cal.residual[i], '.2e'):>10}"
+            )
     else:
         lines.append("no 3x3 matrix (not all six positions held)")
     if verbose and cal.repetition_table is not None:
         lines += ["", f"{'axis':<5} {'rep':>4} {'E_up':>10} {'E_down':>10} {'bias':>10} {'SF':>11}"]
         for r in cal.repetition_table.to_pylist():
-            lines.append(f"{r['axis']:<5} {r['repetition']:>4} {r['up_mean']:>10.5f} "
-                         f"{r['down_mean']:>10.5f} {r['bias']:>10.5f} {r['scale_factor']:>11.6f}")  # fmt: skip
+            lines.append(
+                f"{r['axis']:<5} {r['repetition']:>4} {r['up_mean']:>10.5f} "
+                f"{r['down_mean']:>10.5f} {r['bias']:>10.5f} {r['scale_factor']:>11.6f}"
+            )
     return lines
 
 
 def multiposition_lines(result: MultipositionResult, source: str) -> list[str]:
     """The multi-position result as text: poses, bias, scale, misalignment, the model matrix and
     the RMS of |a| - g over the poses before and after."""
-    lines = [f"{source}: multi-position (Tedaldi et al. 2014), g = {result.gravity:.6f} m/s^2, "
-             f"{result.intervals.num_rows} static poses", "",
-             "model a = T K (f - b):",
-             f"{'axis':<5} {'bias b m/s^2':>13} {'scale K':>10}"]  # fmt: skip
+    lines = [
+        f"{source}: multi-position (Tedaldi et al. 2014), g = {result.gravity:.6f} m/s^2, "
+        f"{result.intervals.num_rows} static poses",
+        "",
+        "model a = T K (f - b):",
+        f"{'axis':<5} {'bias b m/s^2':>13} {'scale K':>10}",
+    ]
     for i, axis in enumerate("xyz"):
         lines.append(f"{axis:<5} {result.bias[i]:>13.5f} {result.scale[i]:>10.6f}")
     a_yz, a_zy, a_zx = result.alpha
-    lines += ["", f"misalignment (rad): a_yz {a_yz:+.6f}  a_zy {a_zy:+.6f}  a_zx {a_zx:+.6f}",
-              "T = " + "  ".join("[" + " ".join(f"{v:+.6f}" for v in row) + "]"
-                                  for row in result.misalignment), "",
-              f"RMS of |a| - g over the poses: before {result.rms_before:.4f} m/s^2 "
-              f"(one common gain: {result.rms_common_gain:.4f}), after {result.rms_after:.5f} "
-              f"m/s^2 (max |a| - g {max(abs(result.residual_after)):.5f})"]  # fmt: skip
+    lines += [
+        "",
+        f"misalignment (rad): a_yz {a_yz:+.6f}  a_zy {a_zy:+.6f}  a_zx {a_zx:+.6f}",
+        "T = "
+        + "  ".join("[" + " ".join(f"{v:+.6f}" for v in row) + "]" for row in result.misalignment),
+        "",
+        f"RMS of |a| - g over the poses: before {result.rms_before:.4f} m/s^2 "
+        f"(one common gain: {result.rms_common_gain:.4f}), after {result.rms_after:.5f} "
+        f"m/s^2 (max |a| - g {max(abs(result.residual_after)):.5f})",
+    ]
     return lines
 
 
 @click.command("calibrate")
 @click.argument("session", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
-              help="Write the calibration here (.json or .parquet) for 'imulog process "
-                   "--calibration'.")  # fmt: skip
-@click.option("--method", type=click.Choice((SIX_POSITION, MULTIPOSITION)),
-              default=SIX_POSITION, show_default=True,
-              help="six-position: each axis held up and down (the paper); multiposition: many "
-                   "static orientations by hand, fitted so |a| = g in every one (Tedaldi et al. "
-                   "2014; bias, scale and misalignment, no events needed).")  # fmt: skip
-@click.option("--gravity", type=click.FloatRange(min=0, min_open=True),
-              help="Local g in m/s^2 (default: the International Gravity Formula at the "
-                   "session's latitude and height).")  # fmt: skip
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the calibration here (.json or .parquet) for 'imulog process --calibration'.",
+)
+@click.option(
+    "--method",
+    type=click.Choice((SIX_POSITION, MULTIPOSITION)),
+    default=SIX_POSITION,
+    show_default=True,
+    help="six-position: each axis held up and down (the paper); multiposition: many "
+    "static orientations by hand, fitted so |a| = g in every one (Tedaldi et al. "
+    "2014; bias, scale and misalignment, no events needed).",
+)
+@click.option(
+    "--gravity",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Local g in m/s^2 (default: the International Gravity Formula at the "
+    "session's latitude and height).",
+)
 @click.option("-v", "--verbose", is_flag=True, help="Also print every repetition.")
 @click.option("--force", is_flag=True, help="Replace the --output file if it exists.")
-@click.option("--json", "as_json", is_flag=True,
-              help="Print the calibration as one JSON object (the document -o writes as .json, "
-                   "SI units; a multi-position fit adds its RMS of |a| - g before and after) "
-                   "instead of the table.")  # fmt: skip
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print the calibration as one JSON object (the document -o writes as .json, "
+    "SI units; a multi-position fit adds its RMS of |a| - g before and after) "
+    "instead of the table.",
+)
 @reports_errors
-def calibrate(session: Path, output: Path | None, method: str, gravity: float | None,
-              verbose: bool, force: bool, as_json: bool = False) -> None:  # fmt: skip
+def calibrate(
+    session: Path,
+    output: Path | None,
+    method: str,
+    gravity: float | None,
+    verbose: bool,
+    force: bool,
+    as_json: bool = False,
+) -> None:
     """Estimate the accelerometer calibration from a calibration SESSION.
 
     six-position: the session holds each axis up and down (marked by /events, or found from
@@ -122,8 +157,9 @@ def calibrate(session: Path, output: Path | None, method: str, gravity: float | 
     elif method == MULTIPOSITION:
         recorded = read_session(session)
         result = calibrate_session_multiposition(recorded, gravity, source=str(session))
-        cal = result.calibration(str(session), int(recorded.imu.stamp_ns[0])
-                                 if len(recorded.imu) else None)  # fmt: skip
+        cal = result.calibration(
+            str(session), int(recorded.imu.stamp_ns[0]) if len(recorded.imu) else None
+        )
         lines = multiposition_lines(result, str(session))
         cal.source_sha256 = sha256_file(session)
     else:

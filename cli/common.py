@@ -53,8 +53,9 @@ def check_output_folder(folder: Path, output: Path) -> None:
     out = output.resolve()
     if out == inside or out in inside.parents:
         what = "the input folder" if out == inside else f"a folder that holds {folder}"
-        raise InputError(f"-o {output}", f"is {what}: give a separate output folder "
-                                         f"(e.g. -o results)")  # fmt: skip
+        raise InputError(
+            f"-o {output}", f"is {what}: give a separate output folder (e.g. -o results)"
+        )
 
 
 def exit_with_parent(parent_pid: int, period_s: float = 0.25) -> None:

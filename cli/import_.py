@@ -19,8 +19,13 @@ def import_() -> None:
 
 @import_.command("csv")
 @click.argument("mapping", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
-              help="Session file to write (.mcap).")  # fmt: skip
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Session file to write (.mcap).",
+)
 @click.option(
     "--data-dir",
     type=click.Path(path_type=Path),
@@ -36,8 +41,10 @@ def csv(mapping: Path, output: Path, data_dir: Path | None, force: bool) -> None
     session = import_csv(mapping, data_dir)
     write_atomically(output, lambda tmp: write_session(tmp, session))
     refs = ", ".join(f"{t} {len(r)}" for t, r in {**session.speed, **session.distance}.items())
-    click.echo(f"{output}: {len(session.imu)} IMU frames at {session.metadata.rate_hz:.2f} Hz, "
-               f"{session.duration_s:.1f} s" + (f"; {refs}" if refs else ""))  # fmt: skip
+    click.echo(
+        f"{output}: {len(session.imu)} IMU frames at {session.metadata.rate_hz:.2f} Hz, "
+        f"{session.duration_s:.1f} s" + (f"; {refs}" if refs else "")
+    )
 
 
 # cli/main.py registers the attribute named like the module without its trailing underscore.

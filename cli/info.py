@@ -27,9 +27,11 @@ def _print_text(d: dict[str, Any]) -> None:
     echo(f"{d['file']}")
     if d.get("raw_bytes_only"):
         protocol = d["metadata"].get("protocol") or "?"
-        echo(f"  WARNING   raw bytes only ({d['topics'][topics.RAW_BYTES]['bytes']} bytes): no "
-             f"{protocol} frame was parsed while recording (wrong --protocol or --baud?); "
-             f"imulog reparse {d['file']} --protocol P -o OUT.mcap reads them again")  # fmt: skip
+        echo(
+            f"  WARNING   raw bytes only ({d['topics'][topics.RAW_BYTES]['bytes']} bytes): no "
+            f"{protocol} frame was parsed while recording (wrong --protocol or --baud?); "
+            f"imulog reparse {d['file']} --protocol P -o OUT.mcap reads them again"
+        )
     echo(f"  kind      {d['kind']}")
     echo(f"  start     {d['start']}")
     echo(f"  duration  {d['duration_s']:.1f} s")

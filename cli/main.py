@@ -11,9 +11,17 @@ import click
 #: Sub-command modules of ``imulog.cli``; each defines one click command (or group) under the
 #: module's own name (``import_`` for ``imulog import``, as ``import`` is a keyword).
 COMMAND_MODULES = (
-    "info", "simulate", "process", "calibrate", "record", "recover", "reparse", "view",
-    "import_", "noise",
-)  # fmt: skip
+    "info",
+    "simulate",
+    "process",
+    "calibrate",
+    "record",
+    "recover",
+    "reparse",
+    "view",
+    "import_",
+    "noise",
+)
 
 
 def one_line(message: str, ctx: click.Context | None) -> str:
@@ -70,8 +78,13 @@ class _LazyGroup(click.Group):
     always does, so ``--help``, ``--version``, ``ctx.exit`` and a command's ``sys.exit`` are
     untouched, with or without ``standalone_mode``."""
 
-    def make_context(self, info_name: str | None, args: list[str],
-                     parent: click.Context | None = None, **extra: Any) -> click.Context:  # fmt: skip
+    def make_context(
+        self,
+        info_name: str | None,
+        args: list[str],
+        parent: click.Context | None = None,
+        **extra: Any,
+    ) -> click.Context:
         try:
             return super().make_context(info_name, args, parent, **extra)
         except click.ClickException as err:

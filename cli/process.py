@@ -77,8 +77,19 @@ def _shown_path(path: str, folder: Path | str | None) -> str:
 def summary_lines(report: RunReport, folder: Path | str | None = None) -> list[str]:
     """The summary as a text table: one line per drive; a calibration inside the input
     ``folder`` is shown by its path relative to it, any other as it was given."""
-    header = ("drive", "calibration", "method", "distance m", "odometer m", "error m", "error %",
-              "rmse spd m/s", "max km/h", "quality", "")  # fmt: skip
+    header = (
+        "drive",
+        "calibration",
+        "method",
+        "distance m",
+        "odometer m",
+        "error m",
+        "error %",
+        "rmse spd m/s",
+        "max km/h",
+        "quality",
+        "",
+    )
     rows = [header]
     by_id = {r.drive_id: r for r in report.results}
     for row in report.summary_rows:
@@ -90,16 +101,22 @@ def summary_lines(report: RunReport, folder: Path | str | None = None) -> list[s
         # RMSE against the first speed reference present (speedometer, then OBD, then GPS)
         rmse = next((row.get(c) for _, c in cols.RMSE_COLUMNS if _known(row.get(c))), None)
         max_speed = row.get(cols.MAX_SPEED)
-        rows.append((
-            row.get(cols.DRIVE_ID), cal, row.get(cols.METHOD),
-            _num(row.get(cols.DISTANCE), ".1f") + (f" ±{row[cols.DISTANCE_STD]:.1f}" if _known(
-                row.get(cols.DISTANCE_STD)) else ""), odo_text,
-            _num(row.get(cols.DISTANCE_ERROR), "+.1f"),
-            _num(row.get(cols.DISTANCE_ERROR_PERCENT), "+.2f"), _num(rmse, ".2f"),
-            _num(max_speed * 3.6 if _known(max_speed) else None, ".1f"),
-            row.get(cols.QUALITY) or "-",  # "-": an output written before the column existed
-            "(up to date)" if res is not None and res.status == SKIPPED else "",
-        ))  # fmt: skip
+        rows.append(
+            (
+                row.get(cols.DRIVE_ID),
+                cal,
+                row.get(cols.METHOD),
+                _num(row.get(cols.DISTANCE), ".1f")
+                + (f" ±{row[cols.DISTANCE_STD]:.1f}" if _known(row.get(cols.DISTANCE_STD)) else ""),
+                odo_text,
+                _num(row.get(cols.DISTANCE_ERROR), "+.1f"),
+                _num(row.get(cols.DISTANCE_ERROR_PERCENT), "+.2f"),
+                _num(rmse, ".2f"),
+                _num(max_speed * 3.6 if _known(max_speed) else None, ".1f"),
+                row.get(cols.QUALITY) or "-",  # "-": an output written before the column existed
+                "(up to date)" if res is not None and res.status == SKIPPED else "",
+            )
+        )
     widths = [max(len(str(r[i])) for r in rows) for i in range(len(header))]
     return [
         "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows
@@ -126,11 +143,13 @@ def report_json(report: RunReport) -> dict[str, object]:
     drives = []
     for row in report.summary_rows:
         res = by_id.get(row.get(cols.DRIVE_ID))
-        drives.append({
-            **jsonable(row),
-            "status": res.status if res is not None else None,
-            "notes": list(dict.fromkeys(res.notes)) if res is not None else [],
-        })  # fmt: skip
+        drives.append(
+            {
+                **jsonable(row),
+                "status": res.status if res is not None else None,
+                "notes": list(dict.fromkeys(res.notes)) if res is not None else [],
+            }
+        )
     return {
         "summary": str(report.summary_path),
         "drives": drives,
@@ -153,8 +172,9 @@ class _Location(click.ParamType):
     def __init__(self, exists: bool = False) -> None:
         self.local = click.Path(exists=exists, path_type=Path)
 
-    def convert(self, value: object, param: click.Parameter | None,
-                ctx: click.Context | None) -> Path | str:  # fmt: skip
+    def convert(
+        self, value: object, param: click.Parameter | None, ctx: click.Context | None
+    ) -> Path | str:
         if isinstance(value, str) and storage.is_url(value):
             return value
         return self.local.convert(value, param, ctx)
@@ -255,9 +275,19 @@ def _check_locations(folder: Path | str, output: Path | str) -> None:
     "and notes; calibration sessions; failed files) instead of the table.",
 )
 @reports_errors
-def process(folder: Path | str, output: Path | str, calibration_file: Path | None,
-            noise_file: Path | None, method: str, align: str, use_matrix: bool, jobs: int | None,
-            force: bool, scheduler: str | None, as_json: bool = False) -> None:  # fmt: skip
+def process(
+    folder: Path | str,
+    output: Path | str,
+    calibration_file: Path | None,
+    noise_file: Path | None,
+    method: str,
+    align: str,
+    use_matrix: bool,
+    jobs: int | None,
+    force: bool,
+    scheduler: str | None,
+    as_json: bool = False,
+) -> None:
     """Process every session (*.mcap) below FOLDER into Parquet under OUTPUT.
 
     Writes OUTPUT/<drive>/{calibration,static_intervals,corrected,integrated,comparison}.parquet,
@@ -266,24 +296,38 @@ def process(folder: Path | str, output: Path | str, calibration_file: Path | Non
     prints the summary. FOLDER and OUTPUT may be URLs (s3://, gs://, file://).
     """
     if scheduler is not None and jobs is not None:
-        raise InputError("-j", "give -j N (processes here) or --scheduler (a Dask cluster), "
-                               "not both")  # fmt: skip
+        raise InputError(
+            "-j", "give -j N (processes here) or --scheduler (a Dask cluster), not both"
+        )
     if isinstance(folder, Path) and folder.is_file() and folder.suffix != ".mcap":
-        raise InputError(str(folder), "is a file, not a folder of sessions (or an .mcap "
-                                      "session): give the folder that holds the .mcap files")  # fmt: skip
+        raise InputError(
+            str(folder),
+            "is a file, not a folder of sessions (or an .mcap "
+            "session): give the folder that holds the .mcap files",
+        )
     _check_locations(folder, output)
     for option, value in (("--calibration", calibration_file), ("--noise", noise_file)):
         if isinstance(value, str):  # a URL
-            raise InputError(f"{option} {value}", "give a local file (the command reads it and "
-                                                  "sends it to the workers)")  # fmt: skip
+            raise InputError(
+                f"{option} {value}",
+                "give a local file (the command reads it and sends it to the workers)",
+            )
     params = Params(method=method, align=align, use_matrix=use_matrix)
     key = last_run.run_key(folder, params, calibration_file)
     # nothing changed since the last run: its record answers, before numpy or pyarrow is loaded
     # (the record does not know a --noise file: with one, the run always looks)
     report = None if force or noise_file else last_run.unchanged_run(folder, output, key)
     if report is None:
-        report = _run(folder, output, params, calibration_file, jobs or os.cpu_count() or 1, force,
-                      noise_file, scheduler)  # fmt: skip
+        report = _run(
+            folder,
+            output,
+            params,
+            calibration_file,
+            jobs or os.cpu_count() or 1,
+            force,
+            noise_file,
+            scheduler,
+        )
     if as_json:
         click.echo(json.dumps(report_json(report)))
         for res in report.failed:
@@ -301,8 +345,9 @@ def worker_pool(jobs: int) -> cf.ProcessPoolExecutor:
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload([WORKER_MODULE])
     multiprocessing.forkserver.ensure_running()
-    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_start_worker,
-                                  initargs=(os.getpid(),))  # fmt: skip
+    return cf.ProcessPoolExecutor(
+        max_workers=jobs, mp_context=ctx, initializer=_start_worker, initargs=(os.getpid(),)
+    )
 
 
 def _start_worker(parent_pid: int) -> None:
@@ -316,9 +361,16 @@ def _start_worker(parent_pid: int) -> None:
     exit_with_parent(parent_pid)
 
 
-def _run(folder: Path | str, output: Path | str, params: Params, calibration_file: Path | None,
-         jobs: int, force: bool, noise_file: Path | None = None,
-         scheduler: str | None = None) -> RunReport:  # fmt: skip
+def _run(
+    folder: Path | str,
+    output: Path | str,
+    params: Params,
+    calibration_file: Path | None,
+    jobs: int,
+    force: bool,
+    noise_file: Path | None = None,
+    scheduler: str | None = None,
+) -> RunReport:
     """The run itself, with ``jobs`` worker processes (none for one job), or on the Dask cluster
     at ``scheduler``."""
     if scheduler is not None:
@@ -328,9 +380,16 @@ def _run(folder: Path | str, output: Path | str, params: Params, calibration_fil
         progress = _Progress()
         try:
             with dask_executor(scheduler) as executor:
-                return process_folder(folder, output, params, calibration=calibration_file,
-                                      executor=executor, force=force, progress=progress,
-                                      noise=noise_file)  # fmt: skip
+                return process_folder(
+                    folder,
+                    output,
+                    params,
+                    calibration=calibration_file,
+                    executor=executor,
+                    force=force,
+                    progress=progress,
+                    noise=noise_file,
+                )
         finally:
             progress.close()
     executor = worker_pool(jobs) if jobs > 1 else None
@@ -338,9 +397,16 @@ def _run(folder: Path | str, output: Path | str, params: Params, calibration_fil
 
     progress = _Progress()
     try:
-        return process_folder(folder, output, params, calibration=calibration_file,
-                              executor=executor, force=force, progress=progress,
-                              noise=noise_file)  # fmt: skip
+        return process_folder(
+            folder,
+            output,
+            params,
+            calibration=calibration_file,
+            executor=executor,
+            force=force,
+            progress=progress,
+            noise=noise_file,
+        )
     finally:
         progress.close()
         if executor is not None:
@@ -364,8 +430,10 @@ def _report(report: RunReport, output: Path | str, folder: Path | str) -> None:
     done = sum(r.status != FAILED and r.status != SKIPPED for r in drives)
     skipped = sum(r.status == SKIPPED for r in drives)
     cals = sum(r.kind == CALIBRATION_KIND and r.status != FAILED for r in report.results)
-    click.echo(f"{len(drives)} drive(s) in {report.summary_path} ({done} processed, {skipped} up "
-               f"to date), {cals} calibration session(s), {len(report.failed)} failed")  # fmt: skip
+    click.echo(
+        f"{len(drives)} drive(s) in {report.summary_path} ({done} processed, {skipped} up "
+        f"to date), {cals} calibration session(s), {len(report.failed)} failed"
+    )
     for res in report.failed:
         click.echo(f"imulog: error: {one_line(res.reason)}", err=True)
     if report.failed:

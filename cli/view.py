@@ -62,22 +62,37 @@ PORT = click.IntRange(1, 65535)
     "file from `imulog calibrate`); default: the drive's in-run bias only.",
 )
 @reports_errors
-def view(path: Path, save: Path | None, force: bool, connect: str | None, serve_web: bool,
-         port: int, web_port: int, bind: str | None, calibration: Path | None) -> None:  # fmt: skip
+def view(
+    path: Path,
+    save: Path | None,
+    force: bool,
+    connect: str | None,
+    serve_web: bool,
+    port: int,
+    web_port: int,
+    bind: str | None,
+    calibration: Path | None,
+) -> None:
     """Show PATH in the rerun viewer: a processed drive (OUT/<drive>), a results folder (OUT),
     or a drive session (.mcap, processed in memory with the default method). For a
     calibration session, use `imulog calibrate`.
 
     Opens a viewer window by default; where there is no display, use --save or --serve-web.
     """
-    chosen = [name for name, given in (("--save", save), ("--connect", connect),
-                                       ("--serve-web", serve_web)) if given]  # fmt: skip
+    chosen = [
+        name
+        for name, given in (("--save", save), ("--connect", connect), ("--serve-web", serve_web))
+        if given
+    ]
     if len(chosen) > 1:
-        raise click.UsageError(f"give at most one of --save, --connect, --serve-web (got "
-                               f"{', '.join(chosen)})")  # fmt: skip
+        raise click.UsageError(
+            f"give at most one of --save, --connect, --serve-web (got {', '.join(chosen)})"
+        )
     if calibration is not None and path.suffix != ".mcap":
-        raise click.UsageError("--calibration applies to a drive session (.mcap) only "
-                               "(processed results already carry theirs)")  # fmt: skip
+        raise click.UsageError(
+            "--calibration applies to a drive session (.mcap) only "
+            "(processed results already carry theirs)"
+        )
     if force and save is None:
         raise click.UsageError("--force applies to --save only")
     if bind is not None and not serve_web:
@@ -89,9 +104,12 @@ def view(path: Path, save: Path | None, force: bool, connect: str | None, serve_
     elif serve_web:
         target = Target.serve_web(web_port=web_port, grpc_port=port, bind=bind or LOOPBACK)
         if target.shared:
-            click.echo(f"imulog: warning: --bind {bind}: the web viewer (port {web_port}) and the "
-                       f"drive's data (port {port}) are open to anyone who can reach this "
-                       f"machine", err=True)  # fmt: skip
+            click.echo(
+                f"imulog: warning: --bind {bind}: the web viewer (port {web_port}) and the "
+                f"drive's data (port {port}) are open to anyone who can reach this "
+                f"machine",
+                err=True,
+            )
     else:
         target = Target(grpc_port=port)
     message = view_path(path, target, calibration=calibration, announce=click.echo)

@@ -113,13 +113,21 @@ class Alignment:
     def as_dict(self) -> dict[str, object]:
         """Plain numbers for JSON / reports."""
         return {
-            "method": self.method, "reference": self.reference,
-            "rotation": self.rotation.tolist(), "forward": self.forward.tolist(),
-            "left": self.left.tolist(), "up": self.up.tolist(), "roll_deg": self.roll_deg,
-            "pitch_deg": self.pitch_deg, "yaw_deg": self.yaw_deg, "tilt_deg": self.tilt_deg,
-            "correlation": self.correlation, "gain": self.gain,
-            "static_samples": self.static_samples, "notes": list(self.notes),
-        }  # fmt: skip
+            "method": self.method,
+            "reference": self.reference,
+            "rotation": self.rotation.tolist(),
+            "forward": self.forward.tolist(),
+            "left": self.left.tolist(),
+            "up": self.up.tolist(),
+            "roll_deg": self.roll_deg,
+            "pitch_deg": self.pitch_deg,
+            "yaw_deg": self.yaw_deg,
+            "tilt_deg": self.tilt_deg,
+            "correlation": self.correlation,
+            "gain": self.gain,
+            "static_samples": self.static_samples,
+            "notes": list(self.notes),
+        }
 
 
 def apply_rotation(vectors: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -210,8 +218,9 @@ def forward_from_speed(
     inside = (ts >= t[0]) & (ts <= t[-1]) & np.isfinite(v)
     ts, v = ts[inside], v[inside]
     # readings at least window_s apart: the first reading in each window_s bin
-    _, pick = np.unique(np.floor((ts - ts[0]) / params.window_s) if len(ts) else ts,
-                        return_index=True)  # fmt: skip
+    _, pick = np.unique(
+        np.floor((ts - ts[0]) / params.window_s) if len(ts) else ts, return_index=True
+    )
     ts, v = ts[pick], v[pick]
     if len(ts) < 11:
         raise ValueError("fewer than 10 reference windows inside the IMU span")
@@ -247,8 +256,10 @@ def forward_from_speed(
     jac = np.array([-h2, h1]) / r2
     heading_se = float(np.degrees(np.sqrt(max(jac @ cov @ jac, 0.0))))
     if not heading_se <= params.max_heading_se_deg:
-        raise ValueError(f"heading from the speed fit uncertain by {heading_se:.1f} deg (too "
-                         f"little acceleration across the track)")  # fmt: skip
+        raise ValueError(
+            f"heading from the speed fit uncertain by {heading_se:.1f} deg (too "
+            f"little acceleration across the track)"
+        )
     h = sol[:2] @ basis
     return _unit(h, "forward fit"), corr, float(np.linalg.norm(sol[:2])), lag, int(moving.sum())
 
@@ -331,14 +342,29 @@ def estimate_alignment(
         except ValueError as err:
             notes.append(f"speed reference not usable ({err}): principal direction used")
     if forward is None:
-        forward, corr = forward_from_principal_direction(stamp_ns, specific_force, angular_rate,
-                                                         up, static, params)  # fmt: skip
+        forward, corr = forward_from_principal_direction(
+            stamp_ns, specific_force, angular_rate, up, static, params
+        )
         reference = ""
     R = rotation_from_axes(forward, up)
     roll, pitch, yaw = euler_zyx_deg(R)
     tilt = float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))
-    return Alignment(R, R[0], R[1], R[2], roll, pitch, yaw, tilt, method, reference, corr, gain,
-                     int(np.count_nonzero(static)), notes)  # fmt: skip
+    return Alignment(
+        R,
+        R[0],
+        R[1],
+        R[2],
+        roll,
+        pitch,
+        yaw,
+        tilt,
+        method,
+        reference,
+        corr,
+        gain,
+        int(np.count_nonzero(static)),
+        notes,
+    )
 
 
 def session_alignment(
@@ -355,9 +381,19 @@ def session_alignment(
     f = imu.specific_force if specific_force is None else np.asarray(specific_force, np.float64)
     found = detect_static(imu.stamp_ns, f, imu.angular_rate, static_params or StaticParams())
     static = interval_mask(len(imu), found)
-    topic = next((t for t in SPEED_PREFERENCE if t in session.speed and len(session.speed[t])),
-                 None) if use_reference else None  # fmt: skip
+    topic = (
+        next((t for t in SPEED_PREFERENCE if t in session.speed and len(session.speed[t])), None)
+        if use_reference
+        else None
+    )
     ref = session.speed[topic] if topic else None
-    return estimate_alignment(imu.stamp_ns, f, imu.angular_rate, static,
-                              ref.stamp_ns if ref else None, ref.speed if ref else None,
-                              topic or "", params)  # fmt: skip
+    return estimate_alignment(
+        imu.stamp_ns,
+        f,
+        imu.angular_rate,
+        static,
+        ref.stamp_ns if ref else None,
+        ref.speed if ref else None,
+        topic or "",
+        params,
+    )

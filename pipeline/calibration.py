@@ -92,8 +92,9 @@ class Calibration:
         return bool(np.isfinite(self.matrix).all() and np.isfinite(self.matrix_bias).all())
 
     # ---- the calibration table -----------------------------------------------------------------
-    def to_table(self, in_run_bias: np.ndarray | None = None,
-                 metadata: dict[str, str] | None = None) -> pa.Table:  # fmt: skip
+    def to_table(
+        self, in_run_bias: np.ndarray | None = None, metadata: dict[str, str] | None = None
+    ) -> pa.Table:
         """The ``calibration`` table (3 rows); ``in_run_bias`` (3,) m/s^2 for a drive."""
         data: dict[str, object] = {
             cols.AXIS: list(cols.AXES),
@@ -111,9 +112,12 @@ class Calibration:
         }
         for j in range(3):
             data[cols.MATRIX[j]] = self.matrix[:, j]
-        meta = {"imulog.calibration_source_sha256": self.source_sha256,
-                "imulog.calibration_start_ns": "" if self.start_ns is None else str(self.start_ns),
-                "imulog.notes": json.dumps(self.notes), **(metadata or {})}  # fmt: skip
+        meta = {
+            "imulog.calibration_source_sha256": self.source_sha256,
+            "imulog.calibration_start_ns": "" if self.start_ns is None else str(self.start_ns),
+            "imulog.notes": json.dumps(self.notes),
+            **(metadata or {}),
+        }
         return cols.CALIBRATION.table(data, meta)
 
     @classmethod
@@ -121,8 +125,9 @@ class Calibration:
         """Read back a ``calibration`` table (as written by :meth:`to_table`)."""
         missing = [n for n in cols.CALIBRATION.names if n not in table.column_names]
         if missing or table.num_rows != 3:
-            raise CalibrationError(where, f"not a calibration table (missing {missing}, "
-                                          f"{table.num_rows} rows)")  # fmt: skip
+            raise CalibrationError(
+                where, f"not a calibration table (missing {missing}, {table.num_rows} rows)"
+            )
         axes = table[cols.AXIS].to_pylist()
         if axes != list(cols.AXES):
             raise CalibrationError(where, f"axis rows are {axes}, expected x, y, z")
@@ -173,9 +178,10 @@ class Calibration:
             "matrix_bias": nums(self.matrix_bias),
             "residual": nums(self.residual),
             "notes": self.notes,
-            "per_repetition": (self.repetition_table.to_pylist()
-                               if self.repetition_table is not None else []),
-        }  # fmt: skip
+            "per_repetition": (
+                self.repetition_table.to_pylist() if self.repetition_table is not None else []
+            ),
+        }
         return json.dumps(doc, indent=2) + "\n"
 
     @classmethod
@@ -236,30 +242,44 @@ class Calibration:
         Raises:
             CalibrationError: names ``where``, the value and what it must be.
         """
-        for name, values, limit, unit in (("bias", self.bias, MAX_BIAS, " m/s^2"),
-                                          ("scale_factor", self.scale_factor, MAX_SCALE_FACTOR, "")):  # fmt: skip
+        for name, values, limit, unit in (
+            ("bias", self.bias, MAX_BIAS, " m/s^2"),
+            ("scale_factor", self.scale_factor, MAX_SCALE_FACTOR, ""),
+        ):
             for axis, v in zip(cols.AXES, values.tolist(), strict=True):
                 if not (math.isfinite(v) and abs(v) <= limit):
-                    raise CalibrationError(where, f"{name} {axis} = {v!r}: must be a finite "
-                                                  f"number within +-{limit:g}{unit}")  # fmt: skip
-        for name, values in (("bias_deviation", self.bias_deviation),
-                             ("scale_factor_deviation", self.scale_factor_deviation)):  # fmt: skip
+                    raise CalibrationError(
+                        where,
+                        f"{name} {axis} = {v!r}: must be a finite number within +-{limit:g}{unit}",
+                    )
+        for name, values in (
+            ("bias_deviation", self.bias_deviation),
+            ("scale_factor_deviation", self.scale_factor_deviation),
+        ):
             if (values < 0).any() or np.isinf(values).any():
                 raise CalibrationError(where, f"{name} must be >= 0 and finite (or unknown)")
         known = np.isfinite(self.matrix).any() or np.isfinite(self.matrix_bias).any()
         if known and self.has_matrix:
             cond = float(np.linalg.cond(self.matrix))
-            if not (math.isfinite(cond) and cond <= MAX_MATRIX_CONDITION) or \
-                    (np.abs(self.matrix_bias) > MAX_BIAS).any():  # fmt: skip
-                raise CalibrationError(where, f"matrix is not a usable calibration matrix "
-                                              f"(condition number {cond:.3g}, bias "
-                                              f"{self.matrix_bias.tolist()})")  # fmt: skip
+            if (
+                not (math.isfinite(cond) and cond <= MAX_MATRIX_CONDITION)
+                or (np.abs(self.matrix_bias) > MAX_BIAS).any()
+            ):
+                raise CalibrationError(
+                    where,
+                    f"matrix is not a usable calibration matrix "
+                    f"(condition number {cond:.3g}, bias "
+                    f"{self.matrix_bias.tolist()})",
+                )
         if (
             not math.isnan(self.gravity)
             and not GRAVITY_RANGE[0] <= self.gravity <= GRAVITY_RANGE[1]
         ):
-            raise CalibrationError(where, f"gravity {self.gravity!r} m/s^2 is not Earth's "
-                                          f"({GRAVITY_RANGE[0]} .. {GRAVITY_RANGE[1]})")  # fmt: skip
+            raise CalibrationError(
+                where,
+                f"gravity {self.gravity!r} m/s^2 is not Earth's "
+                f"({GRAVITY_RANGE[0]} .. {GRAVITY_RANGE[1]})",
+            )
 
     @classmethod
     def load_file(cls, path: str | Path) -> Calibration:
@@ -288,5 +308,6 @@ class Calibration:
             raise CalibrationError(path, f"cannot read ({err.strerror or err})") from err
         except pa.ArrowInvalid as err:
             raise CalibrationError(path, f"not a readable Parquet file ({err})") from err
-        raise CalibrationError(path, "calibration files end in .json or .parquet (or give an "
-                                     "MCAP calibration session)")  # fmt: skip
+        raise CalibrationError(
+            path, "calibration files end in .json or .parquet (or give an MCAP calibration session)"
+        )

@@ -78,8 +78,11 @@ def check_address(address: str) -> str:
     m = _LOCAL.match(address)
     if (m and int(m.group(1)) >= 1) or re.match(r"^[a-z][a-z0-9+.\-]*://\S+$", address):
         return address
-    raise ClusterError(f"--scheduler {address}", "give tcp://HOST:PORT (a running Dask "
-                       "scheduler) or local:N (N worker processes on this machine)")  # fmt: skip
+    raise ClusterError(
+        f"--scheduler {address}",
+        "give tcp://HOST:PORT (a running Dask "
+        "scheduler) or local:N (N worker processes on this machine)",
+    )
 
 
 def _call(fn: Callable[..., Any], *args: Any) -> tuple[bool, Any]:
@@ -172,9 +175,13 @@ def dask_executor(address: str) -> Iterator[DaskExecutor]:
     try:
         if m:
             with dask.config.set({_SPAWN_ENVIRON: _worker_environ()}):
-                cluster = LocalCluster(n_workers=int(m.group(1)), threads_per_worker=1,
-                                       processes=True, dashboard_address=None,
-                                       silence_logs=logging.ERROR)  # fmt: skip
+                cluster = LocalCluster(
+                    n_workers=int(m.group(1)),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
             client = Client(cluster)
         else:
             client = Client(address, timeout=CONNECT_TIMEOUT_S)

@@ -45,8 +45,15 @@ def compare(
     t = (stamp_ns - t0) / 1e9
     parts: dict[str, list] = {n: [] for n in cols.COMPARISON.names}
 
-    def add(topic: str, quantity: str, src: np.ndarray, stamp: np.ndarray, ref: np.ndarray,
-            res: np.ndarray, est: np.ndarray) -> None:  # fmt: skip
+    def add(
+        topic: str,
+        quantity: str,
+        src: np.ndarray,
+        stamp: np.ndarray,
+        ref: np.ndarray,
+        res: np.ndarray,
+        est: np.ndarray,
+    ) -> None:
         tq = (stamp - t0) / 1e9
         parts[cols.TOPIC].append(np.full(len(stamp), topic, dtype=object))
         parts[cols.QUANTITY].append(np.full(len(stamp), quantity, dtype=object))

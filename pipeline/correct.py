@@ -34,8 +34,9 @@ MATRIX = "matrix"
 NONE = "none"
 
 
-def apply_calibration(specific_force: np.ndarray, calibration: Calibration,
-                      use_matrix: bool = False) -> tuple[np.ndarray, str]:  # fmt: skip
+def apply_calibration(
+    specific_force: np.ndarray, calibration: Calibration, use_matrix: bool = False
+) -> tuple[np.ndarray, str]:
     """Calibrated specific force (n, 3) m/s^2 from raw ``specific_force`` (n, 3) m/s^2, and which
     correction was applied (``per-axis``, ``matrix`` or ``none``). ``use_matrix`` falls back to
     per axis when the calibration has no matrix."""

@@ -86,23 +86,29 @@ def reference_interval(static_intervals: pa.Table, n: int) -> np.ndarray:
 def speed_reference(session: Session) -> str | None:
     """The speed topic to trust for rest, start speed and forward direction: the car's own (OBD /
     CAN), then the operator's speedometer, then GPS (it lags); ``None`` without readings."""
-    return next((t for t in SPEED_PREFERENCE if t in session.speed and len(session.speed[t])),
-                None)  # fmt: skip
+    return next((t for t in SPEED_PREFERENCE if t in session.speed and len(session.speed[t])), None)
 
 
 def _span(stamp_ns: np.ndarray, mask: np.ndarray, start_ns: int) -> str:
     """The runs of ``mask`` as ``a-b s`` (since ``start_ns``), at most three of them."""
     padded = np.concatenate(([False], mask, [False])).astype(np.int8)
     edges = np.flatnonzero(np.diff(padded))
-    parts = [f"{(stamp_ns[a] - start_ns) / 1e9:.1f}-{(stamp_ns[b - 1] - start_ns) / 1e9:.1f} s"
-             for a, b in zip(edges[0::2], edges[1::2], strict=True)]  # fmt: skip
+    parts = [
+        f"{(stamp_ns[a] - start_ns) / 1e9:.1f}-{(stamp_ns[b - 1] - start_ns) / 1e9:.1f} s"
+        for a, b in zip(edges[0::2], edges[1::2], strict=True)
+    ]
     return ", ".join(parts[:3]) + (f" and {len(parts) - 3} more" if len(parts) > 3 else "")
 
 
-def process_drive(session: Session, calibration: Calibration | None, params: Params = Params(),  # noqa: B008
-                  drive_id: str = "", source_sha256: str = "",
-                  notes: list[str] | None = None,
-                  noise: NoiseModel | None = None) -> DriveOutputs:  # fmt: skip
+def process_drive(
+    session: Session,
+    calibration: Calibration | None,
+    params: Params = Params(),  # noqa: B008
+    drive_id: str = "",
+    source_sha256: str = "",
+    notes: list[str] | None = None,
+    noise: NoiseModel | None = None,
+) -> DriveOutputs:
     """Every stage for one drive: static intervals, correction, integration, comparison.
 
     ``calibration`` ``None`` means none is available: the in-run bias of the drive's first static
@@ -133,13 +139,15 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     if calibration is None:
         calibration = Calibration.none()
     allowed = phase_mask(imu.stamp_ns, session.events) if params.use_events else None
-    rest = static_mask(imu.specific_force, imu.angular_rate, sample_rate(imu.stamp_ns),
-                       params.static, allowed)  # fmt: skip
+    rest = static_mask(
+        imu.specific_force, imu.angular_rate, sample_rate(imu.stamp_ns), params.static, allowed
+    )
     ref_topic = speed_reference(session)
     ref = session.speed[ref_topic] if ref_topic else None
     if ref is not None:
-        moving_ok = reference_rest_mask(imu.stamp_ns, ref.stamp_ns, ref.speed, ref.resolution,
-                                        params.static)  # fmt: skip
+        moving_ok = reference_rest_mask(
+            imu.stamp_ns, ref.stamp_ns, ref.speed, ref.resolution, params.static
+        )
         unvetoed = long_runs(imu.stamp_ns, rest, params.static.min_duration_s)
         rest = rest & moving_ok
     intervals = intervals_from_mask(imu.stamp_ns, imu.specific_force, rest, params.static)
@@ -148,21 +156,28 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         ruled_out = runs_mask(n, *unvetoed) & ~static
         # a note for a would-be stop, not for the few samples a reading trims off a stop's edge
         if ruled_out.sum() >= params.static.min_duration_s * sample_rate(imu.stamp_ns):
-            notes.append(f"{ref_topic} reads above {params.static.max_rest_speed:g} m/s where the "
-                         f"IMU looked static ({_span(imu.stamp_ns, ruled_out, session.start_ns)})"
-                         f": not taken as rest")  # fmt: skip
+            notes.append(
+                f"{ref_topic} reads above {params.static.max_rest_speed:g} m/s where the "
+                f"IMU looked static ({_span(imu.stamp_ns, ruled_out, session.start_ns)})"
+                f": not taken as rest"
+            )
     reference = reference_interval(intervals, n)
     first_rest_ns = intervals[cols.START_NS][0].as_py() if intervals.num_rows else None
     starts_at_rest = first_rest_ns is not None and (
         first_rest_ns - int(imu.stamp_ns[0]) <= params.static.window_s * 1e9
     )
     if uncalibrated and params.method == INS:
-        notes.append("no calibration: in-run bias, the filter's estimate from the drive itself "
-                     "(scale factor not corrected)")  # fmt: skip
+        notes.append(
+            "no calibration: in-run bias, the filter's estimate from the drive itself "
+            "(scale factor not corrected)"
+        )
     elif uncalibrated:
-        notes.append("no calibration: in-run bias from the drive's first static interval only "
-                     "(scale factor not corrected)" if intervals.num_rows else
-                     "no calibration and no static interval: no bias removed")  # fmt: skip
+        notes.append(
+            "no calibration: in-run bias from the drive's first static interval only "
+            "(scale factor not corrected)"
+            if intervals.num_rows
+            else "no calibration and no static interval: no bias removed"
+        )
     if not intervals.num_rows:
         if params.method != INS:  # ins says itself what a drive without a stop means
             notes.append(
@@ -178,16 +193,23 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     if not starts_at_rest:
         v0 = math.nan
         if ref is not None:
-            v0 = float(reference_speed_at(imu.stamp_ns[:1], ref.stamp_ns, ref.speed,
-                                          params.static.reference_gap_s)[0])  # fmt: skip
+            v0 = float(
+                reference_speed_at(
+                    imu.stamp_ns[:1], ref.stamp_ns, ref.speed, params.static.reference_gap_s
+                )[0]
+            )
         if np.isfinite(v0):
             initial_speed, initial_source = v0, str(ref_topic)
-            notes.append(f"integration starts from {ref_topic} at the first sample, "
-                         f"{v0:.2f} m/s ({v0 * 3.6:.1f} km/h)")  # fmt: skip
+            notes.append(
+                f"integration starts from {ref_topic} at the first sample, "
+                f"{v0:.2f} m/s ({v0 * 3.6:.1f} km/h)"
+            )
         else:
             initial_source = "assumed"
-            notes.append("integration starts from 0 m/s, assumed: the drive does not start at "
-                         "rest and no speed reference reads at its first sample")  # fmt: skip
+            notes.append(
+                "integration starts from 0 m/s, assumed: the drive does not start at "
+                "rest and no speed reference reads at its first sample"
+            )
     use_matrix = params.use_matrix
     if calibration.method == MULTI_POSITION and calibration.has_matrix and not use_matrix:
         use_matrix = True
@@ -197,11 +219,32 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     v0 = initial_speed if initial_source not in ("rest", "assumed") else None
     if params.method == INS:
         v0_sigma = max(_resolution(ref), INITIAL_SPEED_SIGMA_MIN) if ref is not None else 0.0
-        step = _ins_step(session, calibration, use_matrix, static, reference, g, params, noise,
-                         starts_at_rest, v0, v0_sigma)  # fmt: skip
+        step = _ins_step(
+            session,
+            calibration,
+            use_matrix,
+            static,
+            reference,
+            g,
+            params,
+            noise,
+            starts_at_rest,
+            v0,
+            v0_sigma,
+        )
     else:
-        step = _trapezoid_step(session, calibration, use_matrix, static, reference, g, params,
-                               ref_topic, intervals.num_rows > 0, v0)  # fmt: skip
+        step = _trapezoid_step(
+            session,
+            calibration,
+            use_matrix,
+            static,
+            reference,
+            g,
+            params,
+            ref_topic,
+            intervals.num_rows > 0,
+            v0,
+        )
     notes += step.notes
     corr, integ = step.correction, step.integrated
     align_method, yaw, tilt, aligned = step.align_method, step.yaw, step.tilt, step.aligned
@@ -211,9 +254,17 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
     odo = {t: d for t, d in session.distance.items() if len(d)}
     comp = compare(imu.stamp_ns, velocity, distance, speeds, odo)
     spans = step.spans if step.spans is not None else segment_spans(static)
-    segs = segments_table(imu.stamp_ns, distance, spans, step.spans_std, speeds,
-                          odo.get(topics.ODOMETER), integ[cols.ZERO_VELOCITY].to_numpy(
-                              zero_copy_only=False) if params.method != PAPER else static)  # fmt: skip
+    segs = segments_table(
+        imu.stamp_ns,
+        distance,
+        spans,
+        step.spans_std,
+        speeds,
+        odo.get(topics.ODOMETER),
+        integ[cols.ZERO_VELOCITY].to_numpy(zero_copy_only=False)
+        if params.method != PAPER
+        else static,
+    )
     fig = figures(comp, velocity, distance)
     nothing_removed = uncalibrated and params.method != INS and not intervals.num_rows
     quality = drive_quality(
@@ -228,7 +279,7 @@ def process_drive(session: Session, calibration: Calibration | None, params: Par
         odometer_resolution=fig.odometer_resolution,
         speed_rmse=fig.rmse,
         speed_resolution={t: _resolution(session.speed[t]) for t in fig.rmse},
-    )  # fmt: skip
+    )
     if topics.ODOMETER not in odo or not np.isfinite(fig.odometer_delta):
         notes.append("fewer than two odometer readings: no distance error")
     duration = session.duration_s
@@ -319,10 +370,18 @@ def _resolution(readings: Any) -> float:
     return float(np.nanmax(res)) if res.size and np.isfinite(res).any() else 0.0
 
 
-def _trapezoid_step(session: Session, calibration: Calibration, use_matrix: bool,
-                    static: np.ndarray, reference: np.ndarray, g: float, params: Params,
-                    ref_topic: str | None, has_static: bool,
-                    v0: float | None) -> IntegrationStep:  # fmt: skip
+def _trapezoid_step(
+    session: Session,
+    calibration: Calibration,
+    use_matrix: bool,
+    static: np.ndarray,
+    reference: np.ndarray,
+    g: float,
+    params: Params,
+    ref_topic: str | None,
+    has_static: bool,
+    v0: float | None,
+) -> IntegrationStep:
     """``paper`` and ``zupt``: the alignment ``params.align`` asks for, correction, and the
     trapezoid integration of the forward axis."""
     imu = session.imu
@@ -333,9 +392,11 @@ def _trapezoid_step(session: Session, calibration: Calibration, use_matrix: bool
         if alignment is not None:
             rotation, align_method = alignment.rotation, alignment.method
             yaw, tilt = alignment.yaw_deg, alignment.tilt_deg
-            notes.append(f"mounting alignment ({alignment.method}): roll {alignment.roll_deg:.1f}, "
-                         f"pitch {alignment.pitch_deg:.1f}, yaw {alignment.yaw_deg:.1f}, tilt "
-                         f"{alignment.tilt_deg:.1f} deg")  # fmt: skip
+            notes.append(
+                f"mounting alignment ({alignment.method}): roll {alignment.roll_deg:.1f}, "
+                f"pitch {alignment.pitch_deg:.1f}, yaw {alignment.yaw_deg:.1f}, tilt "
+                f"{alignment.tilt_deg:.1f} deg"
+            )
             notes += alignment.notes
         elif has_static:
             notes.append(f"no mounting alignment ({why}): levelled only")
@@ -346,12 +407,23 @@ def _trapezoid_step(session: Session, calibration: Calibration, use_matrix: bool
         alignment, _ = _mount(session, calibration, use_matrix, static, None)
         turned = None if alignment is None else abs((alignment.yaw_deg + 90.0) % 180.0 - 90.0)
         if turned is not None and turned > MOUNT_HINT_YAW_DEG:
-            notes.append(f"the car's forward axis looks {turned:.0f} deg off the sensor's x "
-                         f"axis ({alignment.method}): levelling does not turn it; try "
-                         f"--align mount or --method ins")  # fmt: skip
-    corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
-                   calibration, g, use_matrix=use_matrix, align=params.align != ALIGN_NONE,
-                   rotation=rotation)  # fmt: skip
+            notes.append(
+                f"the car's forward axis looks {turned:.0f} deg off the sensor's x "
+                f"axis ({alignment.method}): levelling does not turn it; try "
+                f"--align mount or --method ins"
+            )
+    corr = correct(
+        imu.stamp_ns,
+        imu.specific_force,
+        imu.angular_rate,
+        static,
+        reference,
+        calibration,
+        g,
+        use_matrix=use_matrix,
+        align=params.align != ALIGN_NONE,
+        rotation=rotation,
+    )
     aligned = params.align != ALIGN_NONE and bool(np.isfinite(corr.roll_deg))
     if aligned and rotation is None:
         align_method = ALIGN_LEVEL
@@ -361,40 +433,88 @@ def _trapezoid_step(session: Session, calibration: Calibration, use_matrix: bool
     return IntegrationStep(corr, integ, align_method, yaw, tilt, aligned, notes=notes)
 
 
-def _ins_step(session: Session, calibration: Calibration, use_matrix: bool, static: np.ndarray,
-              reference: np.ndarray, g: float, params: Params, noise: NoiseModel | None,
-              starts_at_rest: bool, v0: float | None, v0_sigma: float) -> IntegrationStep:  # fmt: skip
+def _ins_step(
+    session: Session,
+    calibration: Calibration,
+    use_matrix: bool,
+    static: np.ndarray,
+    reference: np.ndarray,
+    g: float,
+    params: Params,
+    noise: NoiseModel | None,
+    starts_at_rest: bool,
+    v0: float | None,
+    v0_sigma: float,
+) -> IntegrationStep:
     """``ins``: the strapdown smoother on the calibrated IMU (:mod:`imulog.pipeline.ins`),
     and the correction into the vehicle frame it found."""
     imu = session.imu
     f, kind = apply_calibration(imu.specific_force, calibration, use_matrix)
     try:
-        res = run_ins(imu.stamp_ns, f, imu.angular_rate, static, g, params.ins, noise,
-                      starts_at_rest, v0, v0_sigma, calibrated=kind != NONE)  # fmt: skip
+        res = run_ins(
+            imu.stamp_ns,
+            f,
+            imu.angular_rate,
+            static,
+            g,
+            params.ins,
+            noise,
+            starts_at_rest,
+            v0,
+            v0_sigma,
+            calibrated=kind != NONE,
+        )
     except ValueError as err:
         raise PipelineError(str(session.path or "drive"), f"ins: {err}") from None
-    corr = correct(imu.stamp_ns, imu.specific_force, imu.angular_rate, static, reference,
-                   calibration, g, use_matrix=use_matrix, align=True, rotation=res.mount)  # fmt: skip
+    corr = correct(
+        imu.stamp_ns,
+        imu.specific_force,
+        imu.angular_rate,
+        static,
+        reference,
+        calibration,
+        g,
+        use_matrix=use_matrix,
+        align=True,
+        rotation=res.mount,
+    )
     t = (imu.stamp_ns - imu.stamp_ns[0]) / 1e9
-    integ = cols.INTEGRATED.table({
-        cols.STAMP_NS: imu.stamp_ns, cols.TIME_S: t, cols.ACCELERATION: res.acceleration,
-        cols.VELOCITY: res.velocity, cols.DISTANCE: res.distance,
-        cols.ZERO_VELOCITY: res.zero_velocity,
-        cols.VELOCITY_UNCORRECTED: cumulative(res.acceleration, t) + (v0 or 0.0),
-        cols.VELOCITY_STD: res.velocity_std, cols.DISTANCE_STD: res.distance_std,
-        cols.ROAD_PITCH: np.degrees(res.road_pitch),
-    })  # fmt: skip
+    integ = cols.INTEGRATED.table(
+        {
+            cols.STAMP_NS: imu.stamp_ns,
+            cols.TIME_S: t,
+            cols.ACCELERATION: res.acceleration,
+            cols.VELOCITY: res.velocity,
+            cols.DISTANCE: res.distance,
+            cols.ZERO_VELOCITY: res.zero_velocity,
+            cols.VELOCITY_UNCORRECTED: cumulative(res.acceleration, t) + (v0 or 0.0),
+            cols.VELOCITY_STD: res.velocity_std,
+            cols.DISTANCE_STD: res.distance_std,
+            cols.ROAD_PITCH: np.degrees(res.road_pitch),
+        }
+    )
     _, _, yaw = euler_zyx_deg(res.mount)
     tilt = float(np.degrees(np.arccos(np.clip(res.mount[2, 2], -1.0, 1.0))))
-    summary: dict[str, Any] = {cols.NOISE_MODEL: res.noise.source if res.noise else "",
-                               cols.REFUSED_STOPS: len(res.refused), STOPS_USED: len(res.stops)}  # fmt: skip
+    summary: dict[str, Any] = {
+        cols.NOISE_MODEL: res.noise.source if res.noise else "",
+        cols.REFUSED_STOPS: len(res.refused),
+        STOPS_USED: len(res.stops),
+    }
     for i in range(3):
         summary[cols.INS_ACC_BIAS_XYZ[i]] = float(res.acc_bias[i])
         summary[cols.INS_GYRO_BIAS_XYZ[i]] = float(res.gyro_bias[i])
-    return IntegrationStep(corr, integ, INS_ALIGNMENT, yaw, tilt, True,
-                           [(s.start, s.end) for s in res.segments],
-                           [s.distance_std for s in res.segments], summary,
-                           _ins_notes(res, imu.stamp_ns))  # fmt: skip
+    return IntegrationStep(
+        corr,
+        integ,
+        INS_ALIGNMENT,
+        yaw,
+        tilt,
+        True,
+        [(s.start, s.end) for s in res.segments],
+        [s.distance_std for s in res.segments],
+        summary,
+        _ins_notes(res, imu.stamp_ns),
+    )
 
 
 def _ins_notes(res: InsResult, stamp_ns: np.ndarray) -> list[str]:
@@ -403,33 +523,46 @@ def _ins_notes(res: InsResult, stamp_ns: np.ndarray) -> list[str]:
     if res.noise is not None:
         source = res.noise.source
         source = source if source.startswith("measured") else f"from {source}"
-        notes.append(f"ins: noise levels {source} (accelerometer "
-                     f"{res.noise.accelerometer:.2g} m/s^2/sqrt(Hz), gyro "
-                     f"{res.noise.gyroscope:.2g} rad/s/sqrt(Hz))")  # fmt: skip
+        notes.append(
+            f"ins: noise levels {source} (accelerometer "
+            f"{res.noise.accelerometer:.2g} m/s^2/sqrt(Hz), gyro "
+            f"{res.noise.gyroscope:.2g} rad/s/sqrt(Hz))"
+        )
     if res.alignment is not None:
         a = res.alignment
         if a.level_from != "first stop":
-            notes.append("ins: the drive does not start in a stop: levelled from its mean "
-                         "specific force")  # fmt: skip
+            notes.append(
+                "ins: the drive does not start in a stop: levelled from its mean specific force"
+            )
         if a.forward_from != "turns":
-            notes.append(f"ins: the drive turns too little to tell forward from its turns "
-                         f"(correlation {a.turn_correlation:.2f}): the sense that makes the "
-                         f"distance between stops positive was taken")  # fmt: skip
+            notes.append(
+                f"ins: the drive turns too little to tell forward from its turns "
+                f"(correlation {a.turn_correlation:.2f}): the sense that makes the "
+                f"distance between stops positive was taken"
+            )
     t0 = int(stamp_ns[0])
     if res.refused:
-        spans = ", ".join(f"{(stamp_ns[a] - t0) / 1e9:.1f}-{(stamp_ns[b - 1] - t0) / 1e9:.1f} s"
-                          for a, b in res.refused[:3])  # fmt: skip
-        notes.append(f"ins: {len(res.refused)} stop(s) refused, the IMU was moving there "
-                     f"({spans})")  # fmt: skip
+        spans = ", ".join(
+            f"{(stamp_ns[a] - t0) / 1e9:.1f}-{(stamp_ns[b - 1] - t0) / 1e9:.1f} s"
+            for a, b in res.refused[:3]
+        )
+        notes.append(f"ins: {len(res.refused)} stop(s) refused, the IMU was moving there ({spans})")
     if not res.stops:
-        notes.append(f"ins: no stop: only the non-holonomic constraint bounds the speed error, "
-                     f"so the estimate cannot be trusted far (distance +-{res.distance_std[-1]:.0f}"
-                     f" m at 1 sigma at the end)")  # fmt: skip
+        notes.append(
+            f"ins: no stop: only the non-holonomic constraint bounds the speed error, "
+            f"so the estimate cannot be trusted far (distance +-{res.distance_std[-1]:.0f}"
+            f" m at 1 sigma at the end)"
+        )
     return notes
 
 
-def _mount(session: Session, calibration: Calibration, use_matrix: bool, static: np.ndarray,
-           topic: str | None) -> tuple[Any, str]:  # fmt: skip
+def _mount(
+    session: Session,
+    calibration: Calibration,
+    use_matrix: bool,
+    static: np.ndarray,
+    topic: str | None,
+) -> tuple[Any, str]:
     """The mounting alignment of a drive from its calibrated specific force and its static
     samples, with ``topic`` as the speed reference; ``(None, why)`` when it cannot be found."""
     if not static.any():
@@ -438,9 +571,15 @@ def _mount(session: Session, calibration: Calibration, use_matrix: bool, static:
     f, _ = apply_calibration(imu.specific_force, calibration, use_matrix)
     ref = session.speed[topic] if topic else None
     try:
-        return estimate_alignment(imu.stamp_ns, f, imu.angular_rate, static,
-                                  ref.stamp_ns if ref else None, ref.speed if ref else None,
-                                  topic or ""), ""  # fmt: skip
+        return estimate_alignment(
+            imu.stamp_ns,
+            f,
+            imu.angular_rate,
+            static,
+            ref.stamp_ns if ref else None,
+            ref.speed if ref else None,
+            topic or "",
+        ), ""
     except ValueError as err:
         return None, str(err)
 

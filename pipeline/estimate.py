@@ -41,8 +41,14 @@ from imulog.schemas.earth import DEFAULT_HEIGHT_M, DEFAULT_LATITUDE_DEG, gravity
 from imulog.schemas.session import Events, Session
 
 #: Calibration positions: (label, axis index, sign of the gravity reading on that axis).
-POSITIONS = (("x_up", 0, 1), ("x_down", 0, -1), ("y_up", 1, 1), ("y_down", 1, -1),
-             ("z_up", 2, 1), ("z_down", 2, -1))  # fmt: skip
+POSITIONS = (
+    ("x_up", 0, 1),
+    ("x_down", 0, -1),
+    ("y_up", 1, 1),
+    ("y_down", 1, -1),
+    ("z_up", 2, 1),
+    ("z_down", 2, -1),
+)
 _POSITION = {label: (axis, sign) for label, axis, sign in POSITIONS}
 #: Event kind of the calibration position marks; label ``moving`` ends a hold.
 POSITION_KIND = "position"
@@ -125,8 +131,11 @@ def label_holds(intervals: pa.Table, events: Events) -> HoldLabels:
     the label comes from the gravity direction, consecutive intervals with one label are one hold,
     and holds of a label are numbered in time order.
     """
-    mean = np.column_stack([intervals[m].to_numpy() for m in cols.MEAN]) if intervals.num_rows else \
-        np.zeros((0, 3))  # fmt: skip
+    mean = (
+        np.column_stack([intervals[m].to_numpy() for m in cols.MEAN])
+        if intervals.num_rows
+        else np.zeros((0, 3))
+    )
     from_gravity = position_from_gravity(mean)
     starts, ends, labels, reps = _event_holds(events)
     notes: list[str] = []
@@ -141,8 +150,10 @@ def label_holds(intervals: pa.Table, events: Events) -> HoldLabels:
                 repetition.append(None)
                 continue
             if from_gravity[k] != labels[i]:
-                notes.append(f"hold marked {labels[i]} (rep {reps[i]}) reads gravity as "
-                             f"{from_gravity[k] or 'no axis'}: left out")  # fmt: skip
+                notes.append(
+                    f"hold marked {labels[i]} (rep {reps[i]}) reads gravity as "
+                    f"{from_gravity[k] or 'no axis'}: left out"
+                )
                 position.append(None)
                 repetition.append(None)
                 continue
@@ -185,8 +196,9 @@ def calibration_holds(
     end = found[cols.END_INDEX].to_numpy()[keep]
     pos = [p for p, k in zip(labels.position, keep, strict=True) if k]
     rep = [r for r, k in zip(labels.repetition, keep, strict=True) if k]
-    return interval_table(np.asarray(stamp_ns, np.int64), specific_force, start, end, pos, rep), \
-        labels.notes  # fmt: skip
+    return interval_table(
+        np.asarray(stamp_ns, np.int64), specific_force, start, end, pos, rep
+    ), labels.notes
 
 
 def _hold_means(holds: pa.Table) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
@@ -194,14 +206,22 @@ def _hold_means(holds: pa.Table) -> tuple[list[tuple[str, int]], np.ndarray, np.
     pos = holds[cols.POSITION].to_pylist()
     rep = holds[cols.REPETITION].to_pylist()
     n = holds[cols.SAMPLES].to_numpy().astype(np.float64)
-    mean = np.column_stack([holds[m].to_numpy() for m in cols.MEAN]) if holds.num_rows else \
-        np.zeros((0, 3))  # fmt: skip
+    mean = (
+        np.column_stack([holds[m].to_numpy() for m in cols.MEAN])
+        if holds.num_rows
+        else np.zeros((0, 3))
+    )
     keys = sorted(set(zip(pos, rep, strict=True)), key=lambda k: (k[1], k[0]))
     index = {k: i for i, k in enumerate(keys)}
     group = np.array([index[k] for k in zip(pos, rep, strict=True)], dtype=np.int64)
     counts = np.bincount(group, weights=n, minlength=len(keys))
-    sums = np.column_stack([np.bincount(group, weights=n * mean[:, i], minlength=len(keys))
-                            for i in range(3)]) if len(keys) else np.zeros((0, 3))  # fmt: skip
+    sums = (
+        np.column_stack(
+            [np.bincount(group, weights=n * mean[:, i], minlength=len(keys)) for i in range(3)]
+        )
+        if len(keys)
+        else np.zeros((0, 3))
+    )
     return keys, sums / np.maximum(counts, 1)[:, None], counts
 
 
@@ -279,9 +299,11 @@ def estimate_calibration(
         count[i] = int(sel.sum())
         if not count[i]:
             found = sorted({str(p) for p in holds[cols.POSITION].to_pylist()})
-            raise CalibrationError(source or "calibration session",
-                                   f"no complete {a}_up/{a}_down pair among the static holds "
-                                   f"(found: {', '.join(found) or 'none'})")  # fmt: skip
+            raise CalibrationError(
+                source or "calibration session",
+                f"no complete {a}_up/{a}_down pair among the static holds "
+                f"(found: {', '.join(found) or 'none'})",
+            )
         out["b"][i], out["sf"][i] = bias[sel].mean(), sf[sel].mean()
         if count[i] > 1:
             out["bd"][i], out["sfd"][i] = bias[sel].std(ddof=1), sf[sel].std(ddof=1)
@@ -289,12 +311,22 @@ def estimate_calibration(
     if not np.isfinite(matrix).all():
         notes.append("not all six positions held: no 3x3 matrix")
     return Calibration(
-        bias=out["b"], scale_factor=out["sf"], bias_deviation=out["bd"],
-        scale_factor_deviation=out["sfd"], repetitions=count, matrix=matrix,
-        matrix_bias=matrix_bias, residual=residual, gravity=g, source=source,
-        method=SIX_POSITION, start_ns=int(stamp_ns[0]) if len(stamp_ns) else None, notes=notes,
-        repetition_table=reps, holds=holds,
-    )  # fmt: skip
+        bias=out["b"],
+        scale_factor=out["sf"],
+        bias_deviation=out["bd"],
+        scale_factor_deviation=out["sfd"],
+        repetitions=count,
+        matrix=matrix,
+        matrix_bias=matrix_bias,
+        residual=residual,
+        gravity=g,
+        source=source,
+        method=SIX_POSITION,
+        start_ns=int(stamp_ns[0]) if len(stamp_ns) else None,
+        notes=notes,
+        repetition_table=reps,
+        holds=holds,
+    )
 
 
 def calibrate_session(
@@ -312,8 +344,9 @@ def calibrate_session(
     where = source if source is not None else str(session.path or "calibration session")
     imu = session.imu
     try:
-        cal = estimate_calibration(imu.stamp_ns, imu.specific_force, imu.angular_rate,
-                                   session.events, g, params, where)  # fmt: skip
+        cal = estimate_calibration(
+            imu.stamp_ns, imu.specific_force, imu.angular_rate, session.events, g, params, where
+        )
     except CalibrationError as err:
         instead = not_a_calibration(session, where)
         if instead is None:
@@ -331,9 +364,12 @@ def not_a_calibration(session: Session, where: str) -> CalibrationError | None:
     kind = session.metadata.kind
     if not kind or kind == "calibration":
         return None
-    return CalibrationError(where, f"is a {kind} session (its metadata kind is {kind!r}), not a "
-                            f"calibration session (such as one recorded with "
-                            f"`imulog record --calibration`)")  # fmt: skip
+    return CalibrationError(
+        where,
+        f"is a {kind} session (its metadata kind is {kind!r}), not a "
+        f"calibration session (such as one recorded with "
+        f"`imulog record --calibration`)",
+    )
 
 
 def in_run_bias(specific_force: np.ndarray, mask: np.ndarray, g: float) -> np.ndarray:

@@ -62,8 +62,12 @@ def part_name(drive_id: str) -> str:
 
 def partition(out: Location, vehicle: str, sensor: str) -> Location:
     """The folder of one vehicle and sensor: ``OUT/fleet/vehicle=<v>/sensor=<s>``."""
-    return (out / FOLDER / f"{VEHICLE}={partition_value(vehicle)}"
-            / f"{SENSOR}={partition_value(sensor)}")  # fmt: skip
+    return (
+        out
+        / FOLDER
+        / f"{VEHICLE}={partition_value(vehicle)}"
+        / f"{SENSOR}={partition_value(sensor)}"
+    )
 
 
 def part_path(out: Location, vehicle: str, sensor: str, drive_id: str) -> Location:
@@ -71,8 +75,13 @@ def part_path(out: Location, vehicle: str, sensor: str, drive_id: str) -> Locati
     return partition(out, vehicle, sensor) / part_name(drive_id)
 
 
-def write_part(out: Location, vehicle: str, sensor: str, summary: Mapping[str, Any],
-               metadata: Mapping[str, str] | None = None) -> Location:  # fmt: skip
+def write_part(
+    out: Location,
+    vehicle: str,
+    sensor: str,
+    summary: Mapping[str, Any],
+    metadata: Mapping[str, str] | None = None,
+) -> Location:
     """Write a drive's part (its summary row) atomically; return its path.
 
     Raises:
@@ -101,10 +110,13 @@ def _existing(out: Location) -> dict[str, list[Location]]:
     return parts
 
 
-def complete(out: Location, results: Iterable[FileResult], where: Mapping[str, tuple[str, str]],
-             metadata: Mapping[str, str] | None = None,
-             each: Callable[[Callable[..., Any], list[tuple]], list[Any]] | None = None,
-             ) -> None:  # fmt: skip
+def complete(
+    out: Location,
+    results: Iterable[FileResult],
+    where: Mapping[str, tuple[str, str]],
+    metadata: Mapping[str, str] | None = None,
+    each: Callable[[Callable[..., Any], list[tuple]], list[Any]] | None = None,
+) -> None:
     """After a run: every drive of ``results`` that is done or up to date has its part, in the
     partition of its ``where[drive_id] = (vehicle, sensor)``, and only there. ``each`` runs the
     writes (``each(fn, [args, ...])``: threads, for a store); default one after another.

@@ -74,8 +74,16 @@ from imulog.pipeline.strapdown import (
 )
 
 # error-state layout
-V, PHI, BA, BG, MU, RD, S, GS = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12),
-                                 slice(12, 14), 14, 15, 16)  # fmt: skip
+V, PHI, BA, BG, MU, RD, S, GS = (
+    slice(0, 3),
+    slice(3, 6),
+    slice(6, 9),
+    slice(9, 12),
+    slice(12, 14),
+    14,
+    15,
+    16,
+)
 N_STATE = 17
 _I3, _I17 = np.eye(3), np.eye(N_STATE)
 _DIAG = np.arange(N_STATE)
@@ -202,21 +210,34 @@ def run_ins(
         gyro_bias=coarse.gyro_bias,
         speed=float(initial_speed or 0.0),
         speed_sigma=(initial_speed_sigma if initial_speed is not None else UNKNOWN_SPEED_SIGMA)
-        if moving_start else params.zupt_sigma,
+        if moving_start
+        else params.zupt_sigma,
         tilt_sigma=math.radians(params.tilt_sigma0_deg if at_rest else DRIVE_MEAN_TILT_SIGMA_DEG),
         calibrated=calibrated,
-    )  # fmt: skip
+    )
     noise_q = ProcessNoise(levels.accelerometer**2, levels.gyroscope**2, _walks(levels, params))
     moving = ~static_epoch
     angle = nose_up_angle(inc.dtheta @ start.mount[1], inc.duration, moving)
     force = (inc.dv @ start.mount[0]) / inc.duration
     mid_angle = angle - 0.5 * np.where(moving, -inc.dtheta @ start.mount[1], 0.0)  # mid-epoch
-    body_gain = body_pitch_gain(mid_angle, force, moving, inc.duration, params.road_window_s,
-                                math.radians(BODY_PITCH_LIMIT_DEG))  # fmt: skip
+    body_gain = body_pitch_gain(
+        mid_angle,
+        force,
+        moving,
+        inc.duration,
+        params.road_window_s,
+        math.radians(BODY_PITCH_LIMIT_DEG),
+    )
     road_angle = angle - body_gain * (force - g * angle)  # what the body's pitch does not explain
-    q_road = road_pitch_rate(road_angle, inc.duration, moving, levels.gyroscope,
-                             params.road_window_s, params.road_threshold,
-                             params.road_rate_floor)  # fmt: skip
+    q_road = road_pitch_rate(
+        road_angle,
+        inc.duration,
+        moving,
+        levels.gyroscope,
+        params.road_window_s,
+        params.road_threshold,
+        params.road_rate_floor,
+    )
     window = max(int(round(BODY_FORCE_WINDOW_S * rate)), 1)
     boundary_force = moving_mean(f @ start.mount[0], window)[edges[1:]]  # along the car, (K,)
     rec = _filter(inc, static_epoch, g, noise_q, start, params, q_road, body_gain, boundary_force)
@@ -228,13 +249,30 @@ def run_ins(
         h0 = forward_speed_jacobians(rec.v_pred[before], rec.C_pred[before], rec.M[before])
         if not lo:
             h0 = np.vstack([forward_speed_jacobians(rec.v[:1], rec.C[:1], rec.M[:1]), h0])
-        return propagation(rec.C[e], rec.C_pred[e], rec.v[e], rec.v_pred[e], rec.dvn[e],
-                           inc.dv_by_rate_bias[e], yaw, rec.M[e], inc.duration[e], noise_q,
-                           q_road[e], h0)  # fmt: skip
+        return propagation(
+            rec.C[e],
+            rec.C_pred[e],
+            rec.v[e],
+            rec.v_pred[e],
+            rec.dvn[e],
+            inc.dv_by_rate_bias[e],
+            yaw,
+            rec.M[e],
+            inc.duration[e],
+            noise_q,
+            q_road[e],
+            h0,
+        )
 
     spans = [(int(a), int(b)) for a, b in zip(*runs(~rec.zupt), strict=True)]
-    smoothed = smooth(lambda k: rec.P[k], transitions, rec.dx,
-                      forward_speed_jacobians(rec.v, rec.C, rec.M), spans, S)  # fmt: skip
+    smoothed = smooth(
+        lambda k: rec.P[k],
+        transitions,
+        rec.dx,
+        forward_speed_jacobians(rec.v, rec.C, rec.M),
+        spans,
+        S,
+    )
     result = _per_sample(t, f, edges, g, rec, smoothed, spans)
     result.noise, result.alignment, result.body_pitch_gain = levels, coarse, body_gain
     return result
@@ -282,8 +320,15 @@ def _batch_exp(rotvecs: np.ndarray) -> np.ndarray:
     return np.stack([rotate(rotvecs, eye[:, :, j]) for j in range(3)], axis=-1)
 
 
-def _per_sample(t: np.ndarray, f: np.ndarray, edges: np.ndarray, g: float, rec: FilterRecord,
-                sm: Smoothed, spans: list[tuple[int, int]]) -> InsResult:  # fmt: skip
+def _per_sample(
+    t: np.ndarray,
+    f: np.ndarray,
+    edges: np.ndarray,
+    g: float,
+    rec: FilterRecord,
+    sm: Smoothed,
+    spans: list[tuple[int, int]],
+) -> InsResult:
     """The smoothed epoch values as per-sample outputs (see the module docstring)."""
     K = len(rec.zupt)
     err = sm.err
@@ -425,9 +470,17 @@ class ProcessNoise:
         return base.copy()
 
 
-def predict(C: np.ndarray, v: np.ndarray, ba: np.ndarray, dbg: np.ndarray, scale: float,
-            up: np.ndarray, inc: Increments, k: int,
-            gn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def predict(
+    C: np.ndarray,
+    v: np.ndarray,
+    ba: np.ndarray,
+    dbg: np.ndarray,
+    scale: float,
+    up: np.ndarray,
+    inc: Increments,
+    k: int,
+    gn: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The nominal attitude and velocity at the end of epoch ``k`` from those at its start, and
     the epoch's velocity increment in the navigation frame ``dV`` (m/s). ``dbg``: the gyro bias
     estimate less the one removed before pre-integrating (rad/s); ``scale``: the gyro's scale
@@ -448,10 +501,20 @@ def _skews(v: np.ndarray) -> np.ndarray:
     return out
 
 
-def propagation_one(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
-                    dvn: np.ndarray, by_bias: np.ndarray, yaw: float, M: np.ndarray, T: float,
-                    noise: ProcessNoise, q_road: float,
-                    h0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def propagation_one(
+    C0: np.ndarray,
+    C1: np.ndarray,
+    v0: np.ndarray,
+    v1: np.ndarray,
+    dvn: np.ndarray,
+    by_bias: np.ndarray,
+    yaw: float,
+    M: np.ndarray,
+    T: float,
+    noise: ProcessNoise,
+    q_road: float,
+    h0: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`propagation` of one epoch (the same formulas for single arrays: the forward
     filter's path, three times faster than the batch one for a single epoch; the tests hold the
     two equal), and the forward-speed row at the epoch's end (the next epoch's ``h0``)."""
@@ -486,10 +549,20 @@ def _speed_row(C: np.ndarray, v: np.ndarray, M: np.ndarray) -> np.ndarray:
     return h
 
 
-def propagation(C0: np.ndarray, C1: np.ndarray, v0: np.ndarray, v1: np.ndarray,
-                dvn: np.ndarray, by_bias: np.ndarray, yaw: np.ndarray, M: np.ndarray,
-                T: np.ndarray, noise: ProcessNoise, q_road: np.ndarray,
-                h0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def propagation(
+    C0: np.ndarray,
+    C1: np.ndarray,
+    v0: np.ndarray,
+    v1: np.ndarray,
+    dvn: np.ndarray,
+    by_bias: np.ndarray,
+    yaw: np.ndarray,
+    M: np.ndarray,
+    T: np.ndarray,
+    noise: ProcessNoise,
+    q_road: np.ndarray,
+    h0: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """The error-state transitions ``Phi`` (n, 17, 17) and process noises ``Q`` (n, 17, 17) of
     ``n`` epochs (see the module docstring), each of ``T`` (n,) s from attitude ``C0`` to ``C1``
     (n, 3, 3) and velocity ``v0`` to ``v1`` (n, 3): ``dvn`` (n, 3) their velocity increments,
@@ -542,8 +615,9 @@ def _scalar_update(P: np.ndarray, dx: np.ndarray, h: np.ndarray, z: float, r: fl
 _ZERO_VELOCITY_ROWS = np.eye(N_STATE)[[0, 1, 2, 9, 10, 11]]  # velocity, then gyro bias
 
 
-def _zero_velocity(P: np.ndarray, dx: np.ndarray, v: np.ndarray, rate: np.ndarray,
-                   velocity_r: float, rate_r: float) -> None:  # fmt: skip
+def _zero_velocity(
+    P: np.ndarray, dx: np.ndarray, v: np.ndarray, rate: np.ndarray, velocity_r: float, rate_r: float
+) -> None:
     """A stop into ``P`` and ``dx``: the velocity ``v`` is zero (variance ``velocity_r``, (m/s)^2)
     and the epoch's mean angular ``rate`` (bias removed) is the gyro bias error (``rate_r``,
     (rad/s)^2)."""
@@ -553,8 +627,15 @@ def _zero_velocity(P: np.ndarray, dx: np.ndarray, v: np.ndarray, rate: np.ndarra
         _scalar_update(P, dx, _ZERO_VELOCITY_ROWS[3 + i], float(rate[i]), rate_r)
 
 
-def _false_stop(P: np.ndarray, v: np.ndarray, C: np.ndarray, M: np.ndarray, rec: FilterRecord,
-                k: int, p: InsParams) -> bool:  # fmt: skip
+def _false_stop(
+    P: np.ndarray,
+    v: np.ndarray,
+    C: np.ndarray,
+    M: np.ndarray,
+    rec: FilterRecord,
+    k: int,
+    p: InsParams,
+) -> bool:
     """Whether the stop that begins at epoch ``k`` is a false one: its zero-velocity
     innovation is too large for the filter's covariance (NIS over ``zupt_gate``, 3 degrees of
     freedom) at a speed over ``zupt_gate_speed``, and the IMU saw no braking to it (the forward
@@ -565,15 +646,17 @@ def _false_stop(P: np.ndarray, v: np.ndarray, C: np.ndarray, M: np.ndarray, rec:
     if nis <= p.zupt_gate or float(np.linalg.norm(v)) <= p.zupt_gate_speed:
         return False
     first = max(0, k + 1 - max(int(round(p.brake_window_s / p.epoch_s)), 1))
-    recent = np.einsum("kij,kj,ki->k", rec.C[first : k + 1], rec.M[first : k + 1, 0],
-                       rec.v[first : k + 1])  # fmt: skip
+    recent = np.einsum(
+        "kij,kj,ki->k", rec.C[first : k + 1], rec.M[first : k + 1, 0], rec.v[first : k + 1]
+    )
     speed = float((C @ M[0]) @ v)
     highest = float(recent.max()) if len(recent) else speed
     return highest - speed < p.brake_share * max(abs(highest), abs(speed))
 
 
-def non_holonomic_rows(axes: np.ndarray, v: np.ndarray,
-                       body: float) -> list[tuple[np.ndarray, float]]:  # fmt: skip
+def non_holonomic_rows(
+    axes: np.ndarray, v: np.ndarray, body: float
+) -> list[tuple[np.ndarray, float]]:
     """The non-holonomic constraint as two scalar measurements ``(h, innovation)``: the velocity
     ``v`` (navigation frame) along the car's left and up (``axes`` (3, 3), columns forward, left,
     up in the navigation frame) is zero, except ``-u body`` upwards when the body pitches by
@@ -607,9 +690,17 @@ def road_pitch_row(axes: np.ndarray, expected: float) -> tuple[np.ndarray, float
     return h, expected - pitch
 
 
-def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessNoise,
-            start: InsStart, p: InsParams, q_road: np.ndarray, body_gain: float,
-            boundary_force: np.ndarray) -> FilterRecord:  # fmt: skip
+def _filter(
+    inc: Increments,
+    static_epoch: np.ndarray,
+    g: float,
+    noise: ProcessNoise,
+    start: InsStart,
+    p: InsParams,
+    q_road: np.ndarray,
+    body_gain: float,
+    boundary_force: np.ndarray,
+) -> FilterRecord:
     """The forward pass: propagate, update and record every epoch (see the module docstring).
     ``body_gain``: the body's pitch per m/s^2 of acceleration (rad s^2/m)."""
     K = len(inc.duration)
@@ -625,16 +716,32 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
     ks = 0.0
     road, s = math.asin(max(-1.0, min(1.0, float((C @ M[0])[2])))), 0.0
     P = _initial_covariance(p, start)
-    rec = FilterRecord(np.empty((K + 1, 3)), np.empty((K + 1, 3, 3)), np.empty((K + 1, 3, 3)),
-                       np.empty((K + 1, 3)), np.empty((K + 1, 3)), np.empty(K + 1),
-                       np.empty(K + 1), np.empty((K + 1, N_STATE, N_STATE)),
-                       np.zeros((K + 1, N_STATE)), np.empty(K + 1), np.empty((K, 3, 3)),
-                       np.empty((K, 3)), np.empty((K, 3)), q_road, np.zeros(K, dtype=bool),
-                       stop_id)  # fmt: skip
+    rec = FilterRecord(
+        np.empty((K + 1, 3)),
+        np.empty((K + 1, 3, 3)),
+        np.empty((K + 1, 3, 3)),
+        np.empty((K + 1, 3)),
+        np.empty((K + 1, 3)),
+        np.empty(K + 1),
+        np.empty(K + 1),
+        np.empty((K + 1, N_STATE, N_STATE)),
+        np.zeros((K + 1, N_STATE)),
+        np.empty(K + 1),
+        np.empty((K, 3, 3)),
+        np.empty((K, 3)),
+        np.empty((K, 3)),
+        q_road,
+        np.zeros(K, dtype=bool),
+        stop_id,
+    )
 
     bg0 = np.asarray(start.gyro_bias, dtype=np.float64)
-    dtheta, by_bias, mean_rate, duration = (inc.dtheta, inc.dv_by_rate_bias, inc.mean_rate,
-                                            inc.duration)  # fmt: skip
+    dtheta, by_bias, mean_rate, duration = (
+        inc.dtheta,
+        inc.dv_by_rate_bias,
+        inc.mean_rate,
+        inc.duration,
+    )
     rec.v[0], rec.C[0], rec.M[0], rec.ba[0], rec.bg[0], rec.ks[0] = v, C, M, ba, bg, ks
     rec.road[0], rec.s[0], rec.P[0] = road, s, P
     h_speed = _speed_row(C, v, M)  # the forward speed's row at the epoch's start
@@ -642,8 +749,20 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
         T = float(duration[k])
         fwd0 = C @ M[0]
         C1, v1, dvn = predict(C, v, ba, bg - bg0, ks, M[2], inc, k, gn)
-        Phi, Q, h_speed = propagation_one(C, C1, v, v1, dvn, by_bias[k], float(dtheta[k] @ M[2]),
-                                          M, T, noise, float(q_road[k]), h_speed)  # fmt: skip
+        Phi, Q, h_speed = propagation_one(
+            C,
+            C1,
+            v,
+            v1,
+            dvn,
+            by_bias[k],
+            float(dtheta[k] @ M[2]),
+            M,
+            T,
+            noise,
+            float(q_road[k]),
+            h_speed,
+        )
         P = Phi @ P @ Phi.T + Q
         rec.C_pred[k], rec.v_pred[k], rec.dvn[k] = C1, v1, dvn
         axes = C1 @ M.T  # the car's forward, left and up (columns), navigation frame
@@ -668,8 +787,9 @@ def _filter(inc: Increments, static_epoch: np.ndarray, g: float, noise: ProcessN
             yaw_rate = float(rate @ M[2]) / (1.0 + ks)
             lateral_r = nhc_r + (yaw_rate * p.nhc_lever_m) ** 2  # the sensor is not on the axle
             vertical_r = nhc_r + float(axes[:, 0] @ v) ** 2 * (body_r - body_r0)
-            for (h, innovation), r in zip(non_holonomic_rows(axes, v, body),
-                                          (lateral_r, vertical_r), strict=True):  # fmt: skip
+            for (h, innovation), r in zip(
+                non_holonomic_rows(axes, v, body), (lateral_r, vertical_r), strict=True
+            ):
                 _scalar_update(P, dx, h, innovation, r * scale)
         if p.road_state:
             h, innovation = road_pitch_row(axes, road + body)

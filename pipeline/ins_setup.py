@@ -96,11 +96,12 @@ def noise_levels(
     return NoiseLevels(
         model.accelerometer_noise_density if _finite(model.accelerometer_noise_density) else acc,
         model.gyroscope_noise_density if _finite(model.gyroscope_noise_density) else gyr,
-        model.accelerometer_random_walk if _finite(model.accelerometer_random_walk)
+        model.accelerometer_random_walk
+        if _finite(model.accelerometer_random_walk)
         else acc_bias_rw,
         model.gyroscope_random_walk if _finite(model.gyroscope_random_walk) else gyro_bias_rw,
         model.source or "noise model",
-    )  # fmt: skip
+    )
 
 
 @dataclass
@@ -161,8 +162,9 @@ def coarse_alignment(
         up, level_from = f.mean(axis=0), "drive mean"
         bias = w[static].mean(axis=0) if static.any() else np.zeros(3)
     up = up / np.linalg.norm(up)
-    forward, _ = forward_from_principal_direction(stamp_ns, f, w - bias, up, static,
-                                                  AlignmentParams())  # fmt: skip
+    forward, _ = forward_from_principal_direction(
+        stamp_ns, f, w - bias, up, static, AlignmentParams()
+    )
     mount = rotation_from_axes(forward, up)
     corr = turn_correlation(f, w - bias, mount, ~static, max(int(round(rate_hz)), 1))
     forward_from = "distance between stops positive"
@@ -174,8 +176,9 @@ def coarse_alignment(
     return CoarseAlignment(up, bias, mount, level_from, forward_from, corr)
 
 
-def nose_up_angle(pitch_increment: np.ndarray, duration: np.ndarray,
-                  moving: np.ndarray) -> np.ndarray:  # fmt: skip
+def nose_up_angle(
+    pitch_increment: np.ndarray, duration: np.ndarray, moving: np.ndarray
+) -> np.ndarray:
     """The car's nose-up angle (K,) rad at the end of each epoch from the gyro alone: the
     rotation about the vehicle's left axis (``pitch_increment`` (K,) rad per epoch; nose up is a
     negative rotation about left) summed over each drive between stops (``moving`` (K,) bool),
@@ -196,8 +199,14 @@ def _high_pass(values: np.ndarray, moving: np.ndarray, window: int) -> np.ndarra
     return out
 
 
-def body_pitch_gain(angle: np.ndarray, forward_force: np.ndarray, moving: np.ndarray,
-                    duration: np.ndarray, window_s: float, limit: float) -> float:  # fmt: skip
+def body_pitch_gain(
+    angle: np.ndarray,
+    forward_force: np.ndarray,
+    moving: np.ndarray,
+    duration: np.ndarray,
+    window_s: float,
+    limit: float,
+) -> float:
     """The car's body pitch per unit of longitudinal acceleration (rad per m/s^2; squat and
     dive, nose up when accelerating), by least squares of the gyro's ``angle`` (K,) rad
     (:func:`nose_up_angle`) on the ``forward_force`` (K,) m/s^2 (specific force along the car),
@@ -242,8 +251,7 @@ def road_pitch_rate(
         lo, hi = np.clip(i - half, 0, b - a - 1), np.clip(i + half, 0, b - a - 1)
         span = np.maximum(elapsed[a + hi + 1] - elapsed[a + lo + 1], 1e-3)
         change2 = (angle[a:b][hi] - angle[a:b][lo]) ** 2
-        local = np.where(change2 > threshold**2 * gyro_density**2 * span, change2 / span,
-                         floor)  # fmt: skip
+        local = np.where(change2 > threshold**2 * gyro_density**2 * span, change2 / span, floor)
         padded = np.pad(local, half, mode="edge")
         q[a:b] = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).max(axis=1)
     return q

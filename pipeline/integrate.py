@@ -35,8 +35,9 @@ def cumulative(values: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(steps)])
 
 
-def zero_velocity_drift(t: np.ndarray, velocity: np.ndarray, zero: np.ndarray,
-                        known_start: bool = False) -> np.ndarray:  # fmt: skip
+def zero_velocity_drift(
+    t: np.ndarray, velocity: np.ndarray, zero: np.ndarray, known_start: bool = False
+) -> np.ndarray:
     """The drift ``c`` (n,) m/s of ``velocity`` (n,) m/s at times ``t`` (n,) s given the samples
     ``zero`` (n,) bool known to be at rest (see the module docstring); zeros when none are.
     ``known_start``: the first sample's velocity is known (``c = 0`` there)."""
@@ -50,8 +51,12 @@ def zero_velocity_drift(t: np.ndarray, velocity: np.ndarray, zero: np.ndarray,
     return np.interp(t, anchor_t, anchor_c)
 
 
-def zupt_velocity(t: np.ndarray, acceleration: np.ndarray, static: np.ndarray,
-                  initial_velocity: float | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def zupt_velocity(
+    t: np.ndarray,
+    acceleration: np.ndarray,
+    static: np.ndarray,
+    initial_velocity: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The ``zupt`` velocity (n,) m/s and the plain integral it corrects (n,) m/s of the forward
     ``acceleration`` (n,) m/s^2 at times ``t`` (n,) s, zero at the ``static`` (n,) samples (see
     the module docstring); ``initial_velocity`` (m/s) as for :func:`integrate`."""
@@ -90,8 +95,17 @@ def integrate(
         zero = np.zeros(len(a), dtype=bool)
         v = v_raw = cumulative(a, t) + (initial_velocity or 0.0)
     unknown = np.full(len(a), np.nan)  # the trapezoid methods give no uncertainty, no road
-    return cols.INTEGRATED.table({
-        cols.STAMP_NS: stamp_ns, cols.TIME_S: t, cols.ACCELERATION: a, cols.VELOCITY: v,
-        cols.DISTANCE: cumulative(v, t), cols.ZERO_VELOCITY: zero, cols.VELOCITY_UNCORRECTED: v_raw,
-        cols.VELOCITY_STD: unknown, cols.DISTANCE_STD: unknown, cols.ROAD_PITCH: unknown,
-    })  # fmt: skip
+    return cols.INTEGRATED.table(
+        {
+            cols.STAMP_NS: stamp_ns,
+            cols.TIME_S: t,
+            cols.ACCELERATION: a,
+            cols.VELOCITY: v,
+            cols.DISTANCE: cumulative(v, t),
+            cols.ZERO_VELOCITY: zero,
+            cols.VELOCITY_UNCORRECTED: v_raw,
+            cols.VELOCITY_STD: unknown,
+            cols.DISTANCE_STD: unknown,
+            cols.ROAD_PITCH: unknown,
+        }
+    )

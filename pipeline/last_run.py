@@ -45,8 +45,13 @@ def run_key(input_path: str | Path, params: Params, calibration: str | Path | No
             cal = [str(Path(calibration).resolve()), file_stat(calibration)]
         except OSError:
             return None
-    key = {"format": FORMAT, "input": str(Path(input_path).resolve()), "params": params.to_dict(),
-           "calibration": cal, "version": imulog_version()}  # fmt: skip
+    key = {
+        "format": FORMAT,
+        "input": str(Path(input_path).resolve()),
+        "params": params.to_dict(),
+        "calibration": cal,
+        "version": imulog_version(),
+    }
     return json.dumps(key, sort_keys=True, separators=(",", ":"))
 
 
@@ -64,8 +69,13 @@ def _identity(path: Path) -> str:
     return f"{st.st_size}:{st.st_mtime_ns}:{st.st_ino}"
 
 
-def encode(key: str, sessions: list[list[str]], report: RunReport, outputs: Iterable[Path],
-           out_dir: str | Path) -> bytes:  # fmt: skip
+def encode(
+    key: str,
+    sessions: list[list[str]],
+    report: RunReport,
+    outputs: Iterable[Path],
+    out_dir: str | Path,
+) -> bytes:
     """The record of a finished run (``sessions`` from :func:`session_stats` before the run;
     ``outputs``: every file it left, ``report.summary_path`` included), as JSON bytes."""
     out = Path(out_dir)
@@ -73,14 +83,16 @@ def encode(key: str, sessions: list[list[str]], report: RunReport, outputs: Iter
         {**dataclasses.asdict(r), "summary": None if r.summary is None else jsonable(r.summary)}
         for r in report.results
     ]
-    return json.dumps({
-        "key": key,
-        "sessions": sessions,
-        "outputs": {Path(p).relative_to(out).as_posix(): _identity(Path(p)) for p in outputs},
-        "summary": Path(report.summary_path).relative_to(out).as_posix(),
-        "results": results,
-        "notes": report.notes,
-    }).encode()  # fmt: skip
+    return json.dumps(
+        {
+            "key": key,
+            "sessions": sessions,
+            "outputs": {Path(p).relative_to(out).as_posix(): _identity(Path(p)) for p in outputs},
+            "summary": Path(report.summary_path).relative_to(out).as_posix(),
+            "results": results,
+            "notes": report.notes,
+        }
+    ).encode()
 
 
 def unchanged_run(input_path: str | Path, out_dir: str | Path, key: str | None) -> RunReport | None:

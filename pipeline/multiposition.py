@@ -79,16 +79,22 @@ def misalignment_matrix(alpha: np.ndarray) -> np.ndarray:
     return np.array([[1.0, -a_yz, a_zy], [0.0, 1.0, -a_zx], [0.0, 0.0, 1.0]])
 
 
-def apply_model(specific_force: np.ndarray, bias: np.ndarray, scale: np.ndarray,
-                alpha: np.ndarray) -> np.ndarray:  # fmt: skip
+def apply_model(
+    specific_force: np.ndarray, bias: np.ndarray, scale: np.ndarray, alpha: np.ndarray
+) -> np.ndarray:
     """Calibrated ``T K (f - b)`` (n, 3) for raw ``specific_force`` (n, 3); ``bias`` (3,) in its
     unit, ``scale`` (3,) dimensionless, ``alpha`` (3,) rad."""
     TK = misalignment_matrix(alpha) * np.asarray(scale, dtype=np.float64).reshape(1, 3)
     return (np.asarray(specific_force, dtype=np.float64) - np.asarray(bias).reshape(1, 3)) @ TK.T
 
 
-def merge_poses(stamp_ns: np.ndarray, specific_force: np.ndarray, intervals: pa.Table,
-                gap_s: float, angle_deg: float) -> pa.Table:  # fmt: skip
+def merge_poses(
+    stamp_ns: np.ndarray,
+    specific_force: np.ndarray,
+    intervals: pa.Table,
+    gap_s: float,
+    angle_deg: float,
+) -> pa.Table:
     """The ``static_intervals`` table with neighbours less than ``gap_s`` apart whose mean
     specific force directions differ by less than ``angle_deg`` joined into one interval (the
     samples between them are included). ``stamp_ns`` (n,) ns, ``specific_force`` (n, 3)."""
@@ -149,8 +155,7 @@ def fit_poses(means: np.ndarray, g: float, max_iterations: int = 200) -> tuple[n
     x0 = np.array([0, 0, 0, 1, 1, 1, 0, 0, 0], dtype=np.float64)
     from scipy.optimize import least_squares
 
-    sol = least_squares(cost, x0, method="lm", max_nfev=max_iterations * 10, xtol=1e-12,
-                        ftol=1e-12)  # fmt: skip
+    sol = least_squares(cost, x0, method="lm", max_nfev=max_iterations * 10, xtol=1e-12, ftol=1e-12)
     alpha, scale, bias = sol.x[0:3], sol.x[3:6], sol.x[6:9]
     return bias, scale, alpha, magnitude_residual(apply_model(means, bias, scale, alpha), g)
 
@@ -209,14 +214,23 @@ class MultipositionResult:
         ``use_matrix``. Per axis, ``bias = b`` and ``scale_factor = diag(M) - 1``."""
         M = np.linalg.inv(self.misalignment * self.scale.reshape(1, 3))
         return Calibration(
-            bias=self.bias.copy(), scale_factor=np.diag(M) - 1, matrix=M,
-            matrix_bias=self.bias.copy(), residual=np.full(3, self.rms_after),
-            gravity=self.gravity, source=source, method=MULTI_POSITION, start_ns=start_ns,
+            bias=self.bias.copy(),
+            scale_factor=np.diag(M) - 1,
+            matrix=M,
+            matrix_bias=self.bias.copy(),
+            residual=np.full(3, self.rms_after),
+            gravity=self.gravity,
+            source=source,
+            method=MULTI_POSITION,
+            start_ns=start_ns,
             repetitions=np.full(3, self.intervals.num_rows),
-            notes=self.notes + [f"multi-position (Tedaldi et al. 2014): {self.intervals.num_rows} "
-                                f"poses, RMS |a| - g {self.rms_before:.4f} -> {self.rms_after:.4f} "
-                                f"m/s^2; residual is that of the magnitude, on every axis"],
-        )  # fmt: skip
+            notes=self.notes
+            + [
+                f"multi-position (Tedaldi et al. 2014): {self.intervals.num_rows} "
+                f"poses, RMS |a| - g {self.rms_before:.4f} -> {self.rms_after:.4f} "
+                f"m/s^2; residual is that of the magnitude, on every axis"
+            ],
+        )
 
 
 def calibrate_multiposition(
@@ -239,29 +253,39 @@ def calibrate_multiposition(
     best: MultipositionResult | None = None
     tried = []
     for factor in params.factors:
-        sp = StaticParams(window_s=params.window_s, factor=factor,
-                          min_duration_s=params.min_duration_s)  # fmt: skip
-        found = merge_poses(np.asarray(stamp_ns, np.int64), specific_force,
-                            detect_static(stamp_ns, specific_force, angular_rate, sp),
-                            params.merge_gap_s, params.merge_angle_deg)  # fmt: skip
+        sp = StaticParams(
+            window_s=params.window_s, factor=factor, min_duration_s=params.min_duration_s
+        )
+        found = merge_poses(
+            np.asarray(stamp_ns, np.int64),
+            specific_force,
+            detect_static(stamp_ns, specific_force, angular_rate, sp),
+            params.merge_gap_s,
+            params.merge_angle_deg,
+        )
         means = np.column_stack([found[m].to_numpy() for m in cols.MEAN])
         distinct = distinct_orientations(means, params.distinct_angle_deg)
         tried.append(f"{factor:g}: {found.num_rows}/{distinct}")
         if found.num_rows < MIN_POSES or distinct < MIN_POSES:
             continue
         bias, scale, alpha, after = fit_poses(means, g, params.max_iterations)
-        result = MultipositionResult(bias, scale, alpha, g, found, magnitude_residual(means, g),
-                                     after, factor)  # fmt: skip
+        result = MultipositionResult(
+            bias, scale, alpha, g, found, magnitude_residual(means, g), after, factor
+        )
         if best is None or result.rms_after < best.rms_after:
             best = result
     if best is None:
-        raise ValueError(f"fewer than {MIN_POSES} static poses in distinct orientations at every "
-                         f"detector threshold (factor: poses/orientations {', '.join(tried)}); "
-                         f"the nine parameters need at least {MIN_POSES} orientations more than "
-                         f"{params.distinct_angle_deg:g} deg apart (a six-position session has "
-                         f"six: use the six-position method)")  # fmt: skip
-    best.notes.append(f"detector threshold factor {best.factor:g} kept (tried factor: "
-                      f"poses/orientations {', '.join(tried)})")  # fmt: skip
+        raise ValueError(
+            f"fewer than {MIN_POSES} static poses in distinct orientations at every "
+            f"detector threshold (factor: poses/orientations {', '.join(tried)}); "
+            f"the nine parameters need at least {MIN_POSES} orientations more than "
+            f"{params.distinct_angle_deg:g} deg apart (a six-position session has "
+            f"six: use the six-position method)"
+        )
+    best.notes.append(
+        f"detector threshold factor {best.factor:g} kept (tried factor: "
+        f"poses/orientations {', '.join(tried)})"
+    )
     return best
 
 
@@ -286,8 +310,9 @@ def calibrate_session_multiposition(
         notes.append(f"g = {g} m/s^2 given")
     imu = session.imu
     try:
-        result = calibrate_multiposition(imu.stamp_ns, imu.specific_force, imu.angular_rate, g,
-                                         params)  # fmt: skip
+        result = calibrate_multiposition(
+            imu.stamp_ns, imu.specific_force, imu.angular_rate, g, params
+        )
     except ValueError as err:
         where = source if source is not None else str(session.path or "calibration session")
         raise not_a_calibration(session, where) or CalibrationError(where, str(err)) from err
@@ -320,15 +345,19 @@ def calibrate_session_any(
     try:
         result = calibrate_session_multiposition(session, source=where)
     except CalibrationError as multi:
-        raise CalibrationSkippedError(where, (
-            f"not calibrated: six-position: {six_reason}; multi-position: "
-            f"{getattr(multi, 'reason', multi)}; calibrate it by hand (imulog calibrate {where} "
-            f"--method multiposition -o cal.json, with --gravity if need be) and give "
-            f"--calibration cal.json"
-        )) from multi  # fmt: skip
+        raise CalibrationSkippedError(
+            where,
+            (
+                f"not calibrated: six-position: {six_reason}; multi-position: "
+                f"{getattr(multi, 'reason', multi)}; calibrate it by hand (imulog calibrate {where} "
+                f"--method multiposition -o cal.json, with --gravity if need be) and give "
+                f"--calibration cal.json"
+            ),
+        ) from multi
     start = int(session.imu.stamp_ns[0]) if len(session.imu) else None
     cal = result.calibration(where, start)
     cal.holds = result.intervals
-    cal.notes.insert(0, f"not a six-position session ({six_reason}): calibrated with the "
-                        f"multi-position method")  # fmt: skip
+    cal.notes.insert(
+        0, f"not a six-position session ({six_reason}): calibrated with the multi-position method"
+    )
     return cal

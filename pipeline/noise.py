@@ -231,8 +231,11 @@ def _edf(alpha: int, m: int, n_phase: int) -> float:
     import allantools
 
     try:
-        return float(allantools.edf_greenhall(alpha=alpha, d=2, m=int(m), N=int(n_phase),
-                                              overlapping=True, modified=False))  # fmt: skip
+        return float(
+            allantools.edf_greenhall(
+                alpha=alpha, d=2, m=int(m), N=int(n_phase), overlapping=True, modified=False
+            )
+        )
     except NotImplementedError:
         return float(allantools.edf_simple(n_phase, m, alpha))
 
@@ -263,8 +266,9 @@ def _noise_types(y: np.ndarray, ms: np.ndarray) -> np.ndarray:
     return out
 
 
-def allan_deviation(records: np.ndarray | Sequence[np.ndarray], rate_hz: float,
-                    confidence: float = CONFIDENCE) -> AllanCurve:  # fmt: skip
+def allan_deviation(
+    records: np.ndarray | Sequence[np.ndarray], rate_hz: float, confidence: float = CONFIDENCE
+) -> AllanCurve:
     """The overlapping Allan deviation of rate samples (see the module docstring).
 
     ``records``: one array (n,) of rate samples, or several records of one axis (pooled);
@@ -300,8 +304,9 @@ def allan_deviation(records: np.ndarray | Sequence[np.ndarray], rate_hz: float,
         usable = ms[ms <= (len(r) - 1) // 2]
         if len(usable) == 0:
             continue
-        taus, dev, _err, ns = allantools.oadev(r, rate=rate_hz, data_type="freq",
-                                               taus=usable / rate_hz)  # fmt: skip
+        taus, dev, _err, ns = allantools.oadev(
+            r, rate=rate_hz, data_type="freq", taus=usable / rate_hz
+        )
         idx = np.searchsorted(ms, np.rint(np.asarray(taus) * rate_hz).astype(np.int64))
         ns = np.asarray(ns, dtype=np.int64)
         sum_sq[idx] += ns * np.asarray(dev) ** 2
@@ -309,8 +314,13 @@ def allan_deviation(records: np.ndarray | Sequence[np.ndarray], rate_hz: float,
         for j, i in enumerate(idx):
             inv_edf_w[i] += float(ns[j]) ** 2 / _edf(int(alpha[i]), int(ms[i]), len(r) + 1)
     keep = terms > 0
-    ms, sum_sq, terms, inv_edf_w, alpha = ms[keep], sum_sq[keep], terms[keep], inv_edf_w[keep], \
-        alpha[keep]  # fmt: skip
+    ms, sum_sq, terms, inv_edf_w, alpha = (
+        ms[keep],
+        sum_sq[keep],
+        terms[keep],
+        inv_edf_w[keep],
+        alpha[keep],
+    )
     sigma = np.sqrt(sum_sq / terms)
     edf = terms.astype(np.float64) ** 2 / inv_edf_w
     lo = np.empty_like(sigma)
@@ -318,10 +328,19 @@ def allan_deviation(records: np.ndarray | Sequence[np.ndarray], rate_hz: float,
     for i in range(len(sigma)):
         lo[i], hi[i] = allantools.confidence_interval(float(sigma[i]), float(edf[i]), confidence)
     lengths = [len(r) for r in recs]
-    return AllanCurve(tau=ms / rate_hz, sigma=sigma, sigma_lo=lo, sigma_hi=hi, terms=terms,
-                      edf=edf, alpha=alpha, confidence=confidence,
-                      record_s=max(lengths) / rate_hz, total_s=sum(lengths) / rate_hz,
-                      rate_hz=float(rate_hz))  # fmt: skip
+    return AllanCurve(
+        tau=ms / rate_hz,
+        sigma=sigma,
+        sigma_lo=lo,
+        sigma_hi=hi,
+        terms=terms,
+        edf=edf,
+        alpha=alpha,
+        confidence=confidence,
+        record_s=max(lengths) / rate_hz,
+        total_s=sum(lengths) / rate_hz,
+        rate_hz=float(rate_hz),
+    )
 
 
 # ---- the noise terms -----------------------------------------------------------------------------
@@ -354,9 +373,11 @@ class AxisTerms:
     random_walk: Term
 
     def to_dict(self) -> dict[str, object]:
-        return {"white_noise": self.white.to_dict(),
-                "bias_instability": self.bias_instability.to_dict(),
-                "random_walk": self.random_walk.to_dict()}  # fmt: skip
+        return {
+            "white_noise": self.white.to_dict(),
+            "bias_instability": self.bias_instability.to_dict(),
+            "random_walk": self.random_walk.to_dict(),
+        }
 
 
 def _json_number(v: object) -> object:
@@ -367,8 +388,9 @@ def _json_number(v: object) -> object:
     return v
 
 
-def _fixed_slope(tau: np.ndarray, variance: np.ndarray, edf: np.ndarray, slope: float,
-                 at_tau: float) -> float:  # fmt: skip
+def _fixed_slope(
+    tau: np.ndarray, variance: np.ndarray, edf: np.ndarray, slope: float, at_tau: float
+) -> float:
     """The line ``sigma = c tau^slope`` (log-log, fixed ``slope``) through the points, read at
     ``at_tau``: ``c^2`` is the EDF-weighted mean of ``variance / tau^(2 slope)`` (each point's
     relative variance is ``2 / edf``). Averaged as variances, not as logs: ``log sigma`` of a
@@ -417,8 +439,9 @@ def _floor_points(sigma: np.ndarray, edf: np.ndarray, k: int) -> tuple[int, int]
     its neighbours differ from it by more than their few percent and the run is the minimum."""
     a = b = k
     for _ in range(len(sigma)):
-        level = math.log(_fixed_slope(np.ones(b - a + 1), sigma[a : b + 1] ** 2,
-                                      edf[a : b + 1], 0.0, 1.0))  # fmt: skip
+        level = math.log(
+            _fixed_slope(np.ones(b - a + 1), sigma[a : b + 1] ** 2, edf[a : b + 1], 0.0, 1.0)
+        )
 
         def agrees(j: int, level: float = level) -> bool:
             sd = 1.0 / math.sqrt(2.0 * edf[j])
@@ -435,8 +458,9 @@ def _floor_points(sigma: np.ndarray, edf: np.ndarray, k: int) -> tuple[int, int]
     return a, b
 
 
-def _walk_beside_floor(tau: np.ndarray, rest: np.ndarray, edf: np.ndarray, sigma: np.ndarray,
-                       k: int) -> Term | None:  # fmt: skip
+def _walk_beside_floor(
+    tau: np.ndarray, rest: np.ndarray, edf: np.ndarray, sigma: np.ndarray, k: int
+) -> Term | None:
     """The random walk ``K`` read from ``rest = F + K^2 tau / 3`` (``rest``: sigma^2 less the
     white line) fitted over the points from the minimum ``k`` on, with the floor ``F >= 0``
     beside it, weighted least squares (each ``sigma^2`` has variance ``2 sigma^4 / edf``);
@@ -452,8 +476,14 @@ def _walk_beside_floor(tau: np.ndarray, rest: np.ndarray, edf: np.ndarray, sigma
     if not k2 > 0:
         return None
     value = math.sqrt(k2) * math.sqrt(RANDOM_WALK_TAU_S / 3.0)
-    return Term(value, RANDOM_WALK_TAU_S, float(tau[idx[0]]), float(tau[idx[-1]]), len(idx),
-                note="fitted beside the flicker floor")  # fmt: skip
+    return Term(
+        value,
+        RANDOM_WALK_TAU_S,
+        float(tau[idx[0]]),
+        float(tau[idx[-1]]),
+        len(idx),
+        note="fitted beside the flicker floor",
+    )
 
 
 def fit_terms(curve: AllanCurve, unit: str = "") -> AxisTerms:
@@ -478,11 +508,20 @@ def fit_terms(curve: AllanCurve, unit: str = "") -> AxisTerms:
         n_white = math.nan
     else:
         i, j = run
-        n_white = _fixed_slope(tau[i : j + 1], sigma[i : j + 1] ** 2, edf[i : j + 1], -0.5,
-                               WHITE_TAU_S)  # fmt: skip
-        white = Term(n_white, WHITE_TAU_S, float(tau[i]), float(tau[j]), j - i + 1,
-                     note="" if j - i > 1 else f"white noise from one octave only ({tau[i]:.3g}-"
-                     f"{tau[j]:.3g} s): the curve has no clear slope -1/2 region")  # fmt: skip
+        n_white = _fixed_slope(
+            tau[i : j + 1], sigma[i : j + 1] ** 2, edf[i : j + 1], -0.5, WHITE_TAU_S
+        )
+        white = Term(
+            n_white,
+            WHITE_TAU_S,
+            float(tau[i]),
+            float(tau[j]),
+            j - i + 1,
+            note=""
+            if j - i > 1
+            else f"white noise from one octave only ({tau[i]:.3g}-"
+            f"{tau[j]:.3g} s): the curve has no clear slope -1/2 region",
+        )
 
     # bias instability: the flat minimum / 0.664, once the curve has left the white-noise line
     eligible = np.flatnonzero(edf >= MIN_EDF_MINIMUM)
@@ -503,20 +542,33 @@ def fit_terms(curve: AllanCurve, unit: str = "") -> AxisTerms:
     flat_here = 0 < k < len(sigma) - 1 and slopes[k - 1] > -0.25 and slopes[k] > -0.25
     established = rises or floor or flat_here or b - a >= 2
     bound = float(level / FLICKER_FACTOR)
-    at_most = (f"bias instability not known, at most {bound:.3g} {unit} (sigma {level:.3g} "
-               f"/ 0.664 at {tau[k]:.3g} s); a longer record would show the floor")  # fmt: skip
+    at_most = (
+        f"bias instability not known, at most {bound:.3g} {unit} (sigma {level:.3g} "
+        f"/ 0.664 at {tau[k]:.3g} s); a longer record would show the floor"
+    )
     if not departed:
-        bias = Term(bound=bound, tau=float(tau[k]),
-                    note=f"the Allan deviation is still on the white-noise line ({record}, "
-                         f"{longest}): {at_most}")  # fmt: skip
+        bias = Term(
+            bound=bound,
+            tau=float(tau[k]),
+            note=f"the Allan deviation is still on the white-noise line ({record}, "
+            f"{longest}): {at_most}",
+        )
     elif not established:
-        bias = Term(bound=bound, tau=float(tau[k]),
-                    note=f"the Allan deviation leaves the white-noise line but still falls at "
-                         f"the longest well-measured tau ({record}, {longest}): {at_most}")  # fmt: skip
+        bias = Term(
+            bound=bound,
+            tau=float(tau[k]),
+            note=f"the Allan deviation leaves the white-noise line but still falls at "
+            f"the longest well-measured tau ({record}, {longest}): {at_most}",
+        )
     else:
-        note = "" if floor or not math.isfinite(n_white) else (
-            "no flat floor seen over two octaves (slopes within 0.1 of 0): where the minimum is "
-            "only white noise meeting a random walk, B read there overstates any flicker floor")  # fmt: skip
+        note = (
+            ""
+            if floor or not math.isfinite(n_white)
+            else (
+                "no flat floor seen over two octaves (slopes within 0.1 of 0): where the minimum is "
+                "only white noise meeting a random walk, B read there overstates any flicker floor"
+            )
+        )
         bias = Term(bound, float(tau[k]), float(tau[a]), float(tau[b]), b - a + 1, note=note)
 
     # rate random walk: slope +1/2, with the white-noise line taken out (and a flicker floor,
@@ -530,23 +582,32 @@ def fit_terms(curve: AllanCurve, unit: str = "") -> AxisTerms:
             after = np.flatnonzero((tau >= 2.0 * tau[k] * (1 - 1e-9)) & (rest > 0))
             if len(after) >= 2:
                 k_walk = _fixed_slope(tau[after], rest[after], edf[after], 0.5, RANDOM_WALK_TAU_S)
-                walk = Term(k_walk, RANDOM_WALK_TAU_S, float(tau[after[0]]),
-                            float(tau[after[-1]]), len(after))  # fmt: skip
+                walk = Term(
+                    k_walk,
+                    RANDOM_WALK_TAU_S,
+                    float(tau[after[0]]),
+                    float(tau[after[-1]]),
+                    len(after),
+                )
     if walk is None:
-        walk = Term(note=f"no slope +1/2 rise past the minimum ({record}, {longest}): rate "
-                         f"random walk not seen; it shows only where tau is well past the "
-                         f"minimum, so the record must be several times longer than that")  # fmt: skip
+        walk = Term(
+            note=f"no slope +1/2 rise past the minimum ({record}, {longest}): rate "
+            f"random walk not seen; it shows only where tau is well past the "
+            f"minimum, so the record must be several times longer than that"
+        )
     return AxisTerms(white, bias, walk)
 
 
-def theory_deviation(tau: np.ndarray, white: float = 0.0, bias_instability: float = 0.0,
-                     random_walk: float = 0.0) -> np.ndarray:  # fmt: skip
+def theory_deviation(
+    tau: np.ndarray, white: float = 0.0, bias_instability: float = 0.0, random_walk: float = 0.0
+) -> np.ndarray:
     """IEEE 952 Annex C: ``sigma(tau) = sqrt(N^2/tau + (2 ln 2/pi) B^2 + K^2 tau/3)`` for white
     noise ``N`` (u/sqrt(Hz)), bias instability ``B`` (u) and rate random walk ``K`` (u/sqrt(s)),
     ``tau`` (s); same unit ``u`` as the terms."""
     tau = np.asarray(tau, dtype=np.float64)
-    return np.sqrt(white**2 / tau + FLICKER_FACTOR**2 * bias_instability**2
-                   + random_walk**2 * tau / 3.0)  # fmt: skip
+    return np.sqrt(
+        white**2 / tau + FLICKER_FACTOR**2 * bias_instability**2 + random_walk**2 * tau / 3.0
+    )
 
 
 # ---- six axes ------------------------------------------------------------------------------------
@@ -586,10 +647,15 @@ def reduce_axes(terms: dict[str, AxisTerms], source: str = "") -> NoiseModel:
     )
 
 
-def characterise(specific_force: np.ndarray, angular_rate: np.ndarray, rate_hz: float,
-                 records: Sequence[tuple[int, int]] | None = None, source: str = "",
-                 confidence: float = CONFIDENCE,
-                 threads: int | None = None) -> Characterisation:  # fmt: skip
+def characterise(
+    specific_force: np.ndarray,
+    angular_rate: np.ndarray,
+    rate_hz: float,
+    records: Sequence[tuple[int, int]] | None = None,
+    source: str = "",
+    confidence: float = CONFIDENCE,
+    threads: int | None = None,
+) -> Characterisation:
     """Allan curves and noise terms of the six axes of one IMU.
 
     ``specific_force`` (n, 3) m/s^2 and ``angular_rate`` (n, 3) rad/s, raw, sampled evenly at
@@ -608,9 +674,11 @@ def characterise(specific_force: np.ndarray, angular_rate: np.ndarray, rate_hz: 
     spans = [(a, b) for a, b in spans if b - a >= 3]
     if not spans:
         raise ValueError("no record of at least 3 samples")
-    columns = [(name, unit, data[:, i])
-               for data, names, unit in ((f, ACCEL_AXES, ACCEL_UNIT), (w, GYRO_AXES, GYRO_UNIT))
-               for i, name in enumerate(names)]  # fmt: skip
+    columns = [
+        (name, unit, data[:, i])
+        for data, names, unit in ((f, ACCEL_AXES, ACCEL_UNIT), (w, GYRO_AXES, GYRO_UNIT))
+        for i, name in enumerate(names)
+    ]
 
     def one(column: np.ndarray) -> AllanCurve:
         column = np.ascontiguousarray(column)
@@ -630,10 +698,11 @@ def characterise(specific_force: np.ndarray, angular_rate: np.ndarray, rate_hz: 
         for what in ("white", "bias_instability", "random_walk"):
             missing = [a for a in axes if not math.isfinite(getattr(terms[a], what).value)]
             if missing and len(missing) < 3:
-                notes.append(f"{label} {what.replace('_', ' ')}: not known on "
-                             f"{', '.join(missing)}; the model takes the largest of the others")  # fmt: skip
-    return Characterisation(curves, terms, reduce_axes(terms, source), float(rate_hz), spans,
-                            notes)  # fmt: skip
+                notes.append(
+                    f"{label} {what.replace('_', ' ')}: not known on "
+                    f"{', '.join(missing)}; the model takes the largest of the others"
+                )
+    return Characterisation(curves, terms, reduce_axes(terms, source), float(rate_hz), spans, notes)
 
 
 # ---- tables and documents ------------------------------------------------------------------------
@@ -660,11 +729,16 @@ def datasheet(name: str, terms: AxisTerms) -> dict[str, float]:
     gyro ARW deg/sqrt(h), B deg/h, K deg/h/sqrt(h)."""
     n, b, k = terms.white.value, terms.bias_instability.value, terms.random_walk.value
     if name in ACCEL_AXES:
-        return {"vrw_m_s_sqrt_h": n * SQRT_HOUR, "bias_instability_ug": b / STANDARD_GRAVITY * 1e6,
-                "random_walk_m_s2_sqrt_h": k * SQRT_HOUR}  # fmt: skip
-    return {"arw_deg_sqrt_h": n * DEG_PER_RAD * SQRT_HOUR,
-            "bias_instability_deg_h": b * DEG_PER_RAD * SECONDS_PER_HOUR,
-            "random_walk_deg_h_sqrt_h": k * DEG_PER_RAD * SECONDS_PER_HOUR * SQRT_HOUR}  # fmt: skip
+        return {
+            "vrw_m_s_sqrt_h": n * SQRT_HOUR,
+            "bias_instability_ug": b / STANDARD_GRAVITY * 1e6,
+            "random_walk_m_s2_sqrt_h": k * SQRT_HOUR,
+        }
+    return {
+        "arw_deg_sqrt_h": n * DEG_PER_RAD * SQRT_HOUR,
+        "bias_instability_deg_h": b * DEG_PER_RAD * SECONDS_PER_HOUR,
+        "random_walk_deg_h_sqrt_h": k * DEG_PER_RAD * SECONDS_PER_HOUR * SQRT_HOUR,
+    }
 
 
 def noise_document(result: Characterisation, record: dict[str, object] | None = None) -> dict:
@@ -674,18 +748,22 @@ def noise_document(result: Characterisation, record: dict[str, object] | None = 
     axes = {}
     for name in AXES:
         t = result.terms[name]
-        axes[name] = {**t.to_dict(), "datasheet": {k: _json_number(v) for k, v in
-                                                   datasheet(name, t).items()}}  # fmt: skip
+        axes[name] = {
+            **t.to_dict(),
+            "datasheet": {k: _json_number(v) for k, v in datasheet(name, t).items()},
+        }
     doc = result.model.to_dict()
-    doc.update({
-        "update_rate": result.rate_hz,
-        "rostopic": "/imu/data_raw",
-        "reduction": "each figure is the largest of the sensor's three axes",
-        "confidence": next(iter(result.curves.values())).confidence,
-        "record": record or {},
-        "axes": axes,
-        "notes": result.notes,
-    })  # fmt: skip
+    doc.update(
+        {
+            "update_rate": result.rate_hz,
+            "rostopic": "/imu/data_raw",
+            "reduction": "each figure is the largest of the sensor's three axes",
+            "confidence": next(iter(result.curves.values())).confidence,
+            "record": record or {},
+            "axes": axes,
+            "notes": result.notes,
+        }
+    )
     return doc
 
 
@@ -719,6 +797,8 @@ def check_record(where: str, stamp_ns: np.ndarray) -> tuple[float, list[str]]:
     notes = []
     gaps = dt > 1.5 * median
     if gaps.any():
-        notes.append(f"{int(gaps.sum())} gap(s) in the IMU stamps (largest {dt.max() / 1e9:.3g} "
-                     f"s): the samples are taken as evenly spaced at {1e9 / median:.4g} Hz")  # fmt: skip
+        notes.append(
+            f"{int(gaps.sum())} gap(s) in the IMU stamps (largest {dt.max() / 1e9:.3g} "
+            f"s): the samples are taken as evenly spaced at {1e9 / median:.4g} Hz"
+        )
     return 1e9 / median, notes

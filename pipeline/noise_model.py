@@ -88,10 +88,15 @@ class NoiseModel:
             value = data.get(name)
             if value is None:
                 continue
-            if isinstance(value, bool) or not isinstance(value, int | float) or value < 0 \
-                    or not math.isfinite(value):  # fmt: skip
-                raise NoiseModelError(where, f"{name} must be a non-negative number or null, "
-                                      f"got {value!r}")  # fmt: skip
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or value < 0
+                or not math.isfinite(value)
+            ):
+                raise NoiseModelError(
+                    where, f"{name} must be a non-negative number or null, got {value!r}"
+                )
             values[name] = float(value)
         if not values:
             raise NoiseModelError(where, f"holds none of the noise figures ({', '.join(FIGURES)})")
@@ -108,8 +113,10 @@ class NoiseModel:
         """
         path = Path(path)
         if path.is_dir():
-            raise NoiseModelError(path, "is a folder, not a noise model file (give the .json "
-                                  "that `imulog noise -o` wrote)")  # fmt: skip
+            raise NoiseModelError(
+                path,
+                "is a folder, not a noise model file (give the .json that `imulog noise -o` wrote)",
+            )
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
         except OSError as err:
@@ -117,8 +124,10 @@ class NoiseModel:
         except (UnicodeDecodeError, ValueError) as err:
             raise NoiseModelError(path, f"is not JSON ({err})") from err
         model = cls.from_dict(data, path)
-        return cls(**{f.name: getattr(model, f.name) for f in fields(cls) if f.name != "source"},
-                   source=str(path))  # fmt: skip
+        return cls(
+            **{f.name: getattr(model, f.name) for f in fields(cls) if f.name != "source"},
+            source=str(path),
+        )
 
     def to_json(self) -> str:
         """:meth:`to_dict` as JSON text (a Kalibr ``imu.yaml`` reads it too: JSON is YAML)."""

@@ -43,9 +43,12 @@ ALLAN_FILE = nz.ALLAN.file_name
 NOISE_FILE = "noise.json"
 #: How the record was chosen (``record["kind"]``).
 WHOLE, LONGEST, ALL_INTERVALS, GIVEN, HOLDS = (
-    "whole session", "longest static interval", "every static interval", "interval given",
+    "whole session",
+    "longest static interval",
+    "every static interval",
+    "interval given",
     "calibration holds",
-)  # fmt: skip
+)
 
 
 @dataclass
@@ -73,8 +76,10 @@ class NoiseRun:
         r = self.record
         span = f"{r['start_s']:.1f}-{r['end_s']:.1f} s"
         many = f", {r['records']} records pooled" if int(r["records"]) > 1 else ""  # type: ignore[call-overload]
-        return (f"{r['session']}: {r['kind']}, {span} ({r['duration_s']:.4g} s{many}, "
-                f"{r['samples']} samples at {r['rate_hz']:.4g} Hz)")  # fmt: skip
+        return (
+            f"{r['session']}: {r['kind']}, {span} ({r['duration_s']:.4g} s{many}, "
+            f"{r['samples']} samples at {r['rate_hz']:.4g} Hz)"
+        )
 
 
 def _speed_reference(session: Session) -> str | None:
@@ -100,10 +105,16 @@ def static_spans(session: Session, params: StaticParams = StaticParams()) -> np.
     return np.column_stack([start, end]).astype(np.int64) if len(start) else np.zeros((0, 2), int)
 
 
-def characterise_session(session: Session, where: str = "", *, start_s: float | None = None,
-                         end_s: float | None = None, all_intervals: bool = False,
-                         params: StaticParams = StaticParams(),  # noqa: B008
-                         confidence: float = nz.CONFIDENCE) -> NoiseRun:  # fmt: skip
+def characterise_session(
+    session: Session,
+    where: str = "",
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    all_intervals: bool = False,
+    params: StaticParams = StaticParams(),  # noqa: B008
+    confidence: float = nz.CONFIDENCE,
+) -> NoiseRun:
     """The noise characterisation of ``session`` (``where`` names it in messages and in the
     model's ``source``): over ``[start_s, end_s]`` (s since its first IMU sample) when either
     is given, else over every static interval pooled (``all_intervals``), else over the longest
@@ -123,15 +134,19 @@ def characterise_session(session: Session, where: str = "", *, start_s: float | 
         a = 0 if start_s is None else int(np.searchsorted(t, start_s, side="left"))
         b = n if end_s is None else int(np.searchsorted(t, end_s, side="right"))
         if b - a < 3:
-            raise PipelineError(where, f"the interval {start_s if start_s is not None else 0:g}-"
-                                f"{end_s if end_s is not None else t[-1]:g} s holds {max(b - a, 0)} "
-                                f"IMU sample(s) (the session spans 0-{t[-1]:.1f} s)")  # fmt: skip
+            raise PipelineError(
+                where,
+                f"the interval {start_s if start_s is not None else 0:g}-"
+                f"{end_s if end_s is not None else t[-1]:g} s holds {max(b - a, 0)} "
+                f"IMU sample(s) (the session spans 0-{t[-1]:.1f} s)",
+            )
         spans, kind = np.array([[a, b]]), GIVEN
     else:
         found = static_spans(session, params)
         if not len(found):
-            raise PipelineError(where, "no static interval found (give --start/--end for the "
-                                "span to use)")  # fmt: skip
+            raise PipelineError(
+                where, "no static interval found (give --start/--end for the span to use)"
+            )
         lengths = found[:, 1] - found[:, 0]
         if all_intervals and len(found) > 1:
             spans, kind = found, ALL_INTERVALS
@@ -148,8 +163,9 @@ def characterise_session(session: Session, where: str = "", *, start_s: float | 
     return _run(session, where, spans, kind, confidence)
 
 
-def noise_from_holds(session: Session, holds: pa.Table, where: str = "",
-                     confidence: float = nz.CONFIDENCE) -> NoiseRun:  # fmt: skip
+def noise_from_holds(
+    session: Session, holds: pa.Table, where: str = "", confidence: float = nz.CONFIDENCE
+) -> NoiseRun:
     """The noise characterisation of a calibration session over its static holds (a
     ``static_intervals`` table, e.g. ``Calibration.holds``), pooled (see the module docstring).
 
@@ -163,8 +179,7 @@ def noise_from_holds(session: Session, holds: pa.Table, where: str = "",
     return _run(session, where, spans.astype(np.int64), HOLDS, confidence)
 
 
-def _run(session: Session, where: str, spans: np.ndarray, kind: str,
-         confidence: float) -> NoiseRun:  # fmt: skip
+def _run(session: Session, where: str, spans: np.ndarray, kind: str, confidence: float) -> NoiseRun:
     imu = session.imu
     notes: list[str] = []
     rates = []
@@ -176,13 +191,24 @@ def _run(session: Session, where: str, spans: np.ndarray, kind: str,
     t = (imu.stamp_ns - imu.stamp_ns[0]) / 1e9
     samples = int(np.sum(spans[:, 1] - spans[:, 0]))
     record: dict[str, object] = {
-        "session": where, "kind": kind, "start_s": float(t[spans[0, 0]]),
-        "end_s": float(t[spans[-1, 1] - 1]), "duration_s": samples / rate,
-        "records": len(spans), "samples": samples, "rate_hz": rate,
-    }  # fmt: skip
+        "session": where,
+        "kind": kind,
+        "start_s": float(t[spans[0, 0]]),
+        "end_s": float(t[spans[-1, 1] - 1]),
+        "duration_s": samples / rate,
+        "records": len(spans),
+        "samples": samples,
+        "rate_hz": rate,
+    }
     try:
-        result = nz.characterise(imu.specific_force, imu.angular_rate, rate,
-                                 [(int(a), int(b)) for a, b in spans], "", confidence)  # fmt: skip
+        result = nz.characterise(
+            imu.specific_force,
+            imu.angular_rate,
+            rate,
+            [(int(a), int(b)) for a, b in spans],
+            "",
+            confidence,
+        )
     except ValueError as err:  # e.g. a NaN sample: said with the session's name
         raise PipelineError(where, str(err)) from err
     run = NoiseRun(result, record, notes)
@@ -202,8 +228,9 @@ def _term_notes(result: nz.Characterisation) -> list[str]:
     return [f"{', '.join(axes)}: {text}" for text, axes in by_text.items()]
 
 
-def write_noise(run: NoiseRun, folder: str | Path,
-                provenance: dict[str, str] | None = None) -> tuple[Path, Path]:  # fmt: skip
+def write_noise(
+    run: NoiseRun, folder: str | Path, provenance: dict[str, str] | None = None
+) -> tuple[Path, Path]:
     """Write ``folder/allan.parquet`` (the curves, :data:`imulog.pipeline.noise.ALLAN`, with the
     document under ``imulog.noise`` and ``provenance`` in its metadata) and ``folder/noise.json``
     (the document), each atomically; return both paths.
@@ -234,8 +261,9 @@ def read_allan(path: str | Path) -> tuple[pa.Table, dict]:
     if meta is None:
         raise NoiseModelError(path, "missing or not a Parquet file")
     if nz.KEY_NOISE not in meta:
-        raise NoiseModelError(path, "is not an Allan table of `imulog noise` (no noise document "
-                              "in its metadata)")  # fmt: skip
+        raise NoiseModelError(
+            path, "is not an Allan table of `imulog noise` (no noise document in its metadata)"
+        )
     try:
         doc = json.loads(meta[nz.KEY_NOISE])
     except ValueError as err:
@@ -261,9 +289,15 @@ def noise_parameters(kind: str, **options: object) -> str:
     return pio.parameters_json({"stage": "noise", "record": kind, **options})
 
 
-def noise_files(path: str | Path, out_dir: str | Path, *, start_s: float | None = None,
-                end_s: float | None = None, all_intervals: bool = False,
-                confidence: float = nz.CONFIDENCE) -> tuple[NoiseRun, pa.Table, dict, list[Path]]:  # fmt: skip
+def noise_files(
+    path: str | Path,
+    out_dir: str | Path,
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    all_intervals: bool = False,
+    confidence: float = nz.CONFIDENCE,
+) -> tuple[NoiseRun, pa.Table, dict, list[Path]]:
     """``imulog noise``: read the session at ``path``, characterise it
     (:func:`characterise_session`) and write ``out_dir/<file stem>/allan.parquet`` and
     ``noise.json`` with provenance; return the run, its table, its document and the paths.
@@ -274,18 +308,34 @@ def noise_files(path: str | Path, out_dir: str | Path, *, start_s: float | None 
     """
     path = Path(path)
     session = read_session(path)
-    run = characterise_session(session, str(path), start_s=start_s, end_s=end_s,
-                               all_intervals=all_intervals, confidence=confidence)  # fmt: skip
-    parameters = noise_parameters(str(run.record["kind"]), start_s=start_s, end_s=end_s,
-                                  all_intervals=all_intervals, confidence=confidence)  # fmt: skip
-    prov = {pio.KEY_INPUT_FILE: str(path), pio.KEY_INPUT_SHA256: pio.sha256_file(path),
-            pio.KEY_PARAMETERS: parameters, pio.KEY_VERSION: imulog_version()}  # fmt: skip
+    run = characterise_session(
+        session,
+        str(path),
+        start_s=start_s,
+        end_s=end_s,
+        all_intervals=all_intervals,
+        confidence=confidence,
+    )
+    parameters = noise_parameters(
+        str(run.record["kind"]),
+        start_s=start_s,
+        end_s=end_s,
+        all_intervals=all_intervals,
+        confidence=confidence,
+    )
+    prov = {
+        pio.KEY_INPUT_FILE: str(path),
+        pio.KEY_INPUT_SHA256: pio.sha256_file(path),
+        pio.KEY_PARAMETERS: parameters,
+        pio.KEY_VERSION: imulog_version(),
+    }
     written = write_noise(run, Path(out_dir) / path.stem, prov)
     return run, nz.allan_table(run.result), run.document(), list(written)
 
 
-def calibration_allan(session: Session, holds: pa.Table | None,
-                      where: str = "") -> tuple[pa.Table, str]:  # fmt: skip
+def calibration_allan(
+    session: Session, holds: pa.Table | None, where: str = ""
+) -> tuple[pa.Table, str]:
     """What ``imulog process`` writes for a calibration session: its ``allan`` table over the
     pooled holds (:func:`noise_from_holds`; the document in its metadata) and the document as
     JSON text. Holds that give no curve give an empty table and a document that says why (the
@@ -294,8 +344,10 @@ def calibration_allan(session: Session, holds: pa.Table | None,
     try:
         run = noise_from_holds(session, holds, where)  # type: ignore[arg-type]
     except (PipelineError, ValueError) as err:
-        doc = {**NoiseModel(source=where).to_dict(),
-               "notes": [f"no noise model: {getattr(err, 'reason', err)}"]}  # fmt: skip
+        doc = {
+            **NoiseModel(source=where).to_dict(),
+            "notes": [f"no noise model: {getattr(err, 'reason', err)}"],
+        }
         text = nz.document_json(doc)
         empty = nz.ALLAN.table({c: [] for c in nz.ALLAN.names}, {nz.KEY_NOISE: text})
         return empty, text

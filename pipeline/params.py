@@ -37,8 +37,13 @@ class StaticParams:
     reference_gap_s: float = 3.0
 
     def __post_init__(self) -> None:
-        if (self.window_s <= 0 or self.factor <= 1 or not 0 < self.quantile < 1
-                or not self.max_rest_speed >= 0 or not self.reference_gap_s >= 0):  # fmt: skip
+        if (
+            self.window_s <= 0
+            or self.factor <= 1
+            or not 0 < self.quantile < 1
+            or not self.max_rest_speed >= 0
+            or not self.reference_gap_s >= 0
+        ):
             raise ValueError(f"invalid static-detector parameters: {self}")
 
 
@@ -91,11 +96,25 @@ class InsParams:
     road_rate_floor: float = 1e-10
 
     def __post_init__(self) -> None:
-        positive = ("epoch_s", "zupt_sigma", "nhc_sigma", "zupt_gate", "acc_bias_rw",
-                    "gyro_bias_rw", "mount_rw", "acc_bias_sigma0", "acc_bias_sigma0_calibrated",
-                    "gyro_bias_sigma0", "gyro_scale_sigma0", "mount_sigma0_deg", "tilt_sigma0_deg",
-                    "body_pitch_sigma_deg", "road_window_s", "road_threshold",
-                    "road_rate_floor")  # fmt: skip
+        positive = (
+            "epoch_s",
+            "zupt_sigma",
+            "nhc_sigma",
+            "zupt_gate",
+            "acc_bias_rw",
+            "gyro_bias_rw",
+            "mount_rw",
+            "acc_bias_sigma0",
+            "acc_bias_sigma0_calibrated",
+            "gyro_bias_sigma0",
+            "gyro_scale_sigma0",
+            "mount_sigma0_deg",
+            "tilt_sigma0_deg",
+            "body_pitch_sigma_deg",
+            "road_window_s",
+            "road_threshold",
+            "road_rate_floor",
+        )
         bad = [name for name in positive if not getattr(self, name) > 0]
         if bad or not self.nhc_lever_m >= 0 or not self.zupt_gate_speed >= 0:
             raise ValueError(f"invalid ins parameters ({', '.join(bad) or 'lever/gate speed'})")

@@ -86,8 +86,11 @@ def drive_quality(
         allowed = np.maximum(NEGATIVE_SPEED, 3.0 * sd if uses_uncertainty else 0.0)
         below = v < -allowed
         if below.any():
-            q.add(UNUSABLE, f"negative speed (down to {v.min() * 3.6:.0f} km/h): the drift is "
-                            f"larger than the motion")  # fmt: skip
+            q.add(
+                UNUSABLE,
+                f"negative speed (down to {v.min() * 3.6:.0f} km/h): the drift is "
+                f"larger than the motion",
+            )
     if stops == 0:
         if uses_uncertainty:
             q.add(DOUBTFUL, "no stop: only the non-holonomic constraint bounds the drift")
@@ -96,8 +99,11 @@ def drive_quality(
         else:
             q.add(DOUBTFUL, "no stop: no zero-velocity update bounds the drift")
     if not calibrated and not uses_uncertainty and stops:
-        q.add(DOUBTFUL, "no calibration: the bias from the drive's own rest only, the scale "
-                        "factor not corrected")  # fmt: skip
+        q.add(
+            DOUBTFUL,
+            "no calibration: the bias from the drive's own rest only, the scale "
+            "factor not corrected",
+        )
     if uses_uncertainty and _finite(distance_std) and abs(distance) > 0:
         relative = distance_std / abs(distance)
         if relative > UNUSABLE_DISTANCE_STD:
@@ -105,11 +111,15 @@ def drive_quality(
         elif relative > DOUBTFUL_DISTANCE_STD:
             q.add(DOUBTFUL, f"the distance is uncertain by {100 * relative:.1f} % (1 sigma)")
     if _finite(odometer_error) and _finite(odometer_resolution):
-        sigma = math.hypot(distance_std if _finite(distance_std) else 0.0,
-                           odometer_resolution / math.sqrt(6.0))  # fmt: skip
+        sigma = math.hypot(
+            distance_std if _finite(distance_std) else 0.0, odometer_resolution / math.sqrt(6.0)
+        )
         if abs(odometer_error) > 3.0 * sigma:
-            q.add(DOUBTFUL, f"the odometer disagrees by {odometer_error:+.0f} m, more than both "
-                            f"allow (3 sigma: {3 * sigma:.0f} m)")  # fmt: skip
+            q.add(
+                DOUBTFUL,
+                f"the odometer disagrees by {odometer_error:+.0f} m, more than both "
+                f"allow (3 sigma: {3 * sigma:.0f} m)",
+            )
     mean_sd = float(np.mean(sd)) if len(sd) else 0.0
     for topic, rmse in (speed_rmse or {}).items():
         res = (speed_resolution or {}).get(topic, 0.0) or 0.0

@@ -115,9 +115,16 @@ def cached_info(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
             and KEY_SENSOR in meta
             and KEY_VEHICLE in meta
         ):
-            return FileInfo(path, drive_id, meta[pio.KEY_INPUT_SHA256], meta[KEY_KIND],
-                            int(meta[KEY_START_NS]), meta[KEY_SENSOR], stat,
-                            meta[KEY_VEHICLE])  # fmt: skip
+            return FileInfo(
+                path,
+                drive_id,
+                meta[pio.KEY_INPUT_SHA256],
+                meta[KEY_KIND],
+                int(meta[KEY_START_NS]),
+                meta[KEY_SENSOR],
+                stat,
+                meta[KEY_VEHICLE],
+            )
     return None
 
 
@@ -150,12 +157,28 @@ def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
                 and KEY_SENSOR in meta
                 and KEY_VEHICLE in meta
             ):
-                return FileInfo(path, drive_id, sha, meta[KEY_KIND], int(meta[KEY_START_NS]),
-                                meta[KEY_SENSOR], stat, meta[KEY_VEHICLE])  # fmt: skip
+                return FileInfo(
+                    path,
+                    drive_id,
+                    sha,
+                    meta[KEY_KIND],
+                    int(meta[KEY_START_NS]),
+                    meta[KEY_SENSOR],
+                    stat,
+                    meta[KEY_VEHICLE],
+                )
         session = read_session(local, head_only=True)  # the kind and start: not the rest
     kind = session.metadata.kind or DRIVE
-    return FileInfo(path, drive_id, sha, kind, _start_ns(session), session.metadata.sensor or "",
-                    stat, session.metadata.vehicle or "")  # fmt: skip
+    return FileInfo(
+        path,
+        drive_id,
+        sha,
+        kind,
+        _start_ns(session),
+        session.metadata.sensor or "",
+        stat,
+        session.metadata.vehicle or "",
+    )
 
 
 def _read_whole(path: str) -> Session:
@@ -170,11 +193,18 @@ def _read_whole(path: str) -> Session:
 def _provenance(
     info: FileInfo, parameters: str, extra: dict[str, str] | None = None
 ) -> dict[str, str]:
-    return {pio.KEY_INPUT_FILE: info.path, pio.KEY_INPUT_SHA256: info.sha256,
-            pio.KEY_PARAMETERS: parameters, pio.KEY_VERSION: imulog_version(),
-            KEY_KIND: info.kind, KEY_START_NS: str(info.start_ns), KEY_SENSOR: info.sensor,
-            KEY_INPUT_STAT: info.stat, KEY_VEHICLE: info.vehicle,
-            **(extra or {})}  # fmt: skip
+    return {
+        pio.KEY_INPUT_FILE: info.path,
+        pio.KEY_INPUT_SHA256: info.sha256,
+        pio.KEY_PARAMETERS: parameters,
+        pio.KEY_VERSION: imulog_version(),
+        KEY_KIND: info.kind,
+        KEY_START_NS: str(info.start_ns),
+        KEY_SENSOR: info.sensor,
+        KEY_INPUT_STAT: info.stat,
+        KEY_VEHICLE: info.vehicle,
+        **(extra or {}),
+    }
 
 
 def _up_to_date(
@@ -184,9 +214,12 @@ def _up_to_date(
     meta = None
     for spec in specs:
         meta = pio.read_metadata(folder / spec.file_name)
-        if (meta is None or meta.get(pio.KEY_INPUT_SHA256) != info.sha256
-                or meta.get(pio.KEY_PARAMETERS) != parameters
-                or meta.get(pio.KEY_VERSION) != imulog_version()):  # fmt: skip
+        if (
+            meta is None
+            or meta.get(pio.KEY_INPUT_SHA256) != info.sha256
+            or meta.get(pio.KEY_PARAMETERS) != parameters
+            or meta.get(pio.KEY_VERSION) != imulog_version()
+        ):
             return None
     return meta
 
@@ -197,8 +230,9 @@ def calibration_parameters(params: Params) -> str:
     )
 
 
-def calibration_job(info: FileInfo, out_dir: str, params: Params,
-                    force: bool = False) -> tuple[Calibration, bool]:  # fmt: skip
+def calibration_job(
+    info: FileInfo, out_dir: str, params: Params, force: bool = False
+) -> tuple[Calibration, bool]:
     """Estimate the calibration of one calibration session and write ``OUT/<id>/`` its
     ``calibration_repetitions``, ``static_intervals`` (the holds) and ``calibration`` tables; or
     load them when they are up to date (then the flag is True).
@@ -252,15 +286,22 @@ def _calibration_noise(calibration: Calibration) -> tuple[NoiseModel | None, lis
         return None, [f"no noise model from the calibration session ({err})"]
 
 
-def drive_parameters(params: Params, calibration: Calibration | None,
-                     noise: NoiseModel | None = None) -> str:  # fmt: skip
+def drive_parameters(
+    params: Params, calibration: Calibration | None, noise: NoiseModel | None = None
+) -> str:
     """The provenance parameters of a drive; the noise model (when there is one) among them, so
     that another noise model processes the drive again."""
-    cal = {"source": calibration.source, "sha256": calibration.source_sha256,
-           "method": calibration.method} if calibration is not None else None  # fmt: skip
+    cal = (
+        {
+            "source": calibration.source,
+            "sha256": calibration.source_sha256,
+            "method": calibration.method,
+        }
+        if calibration is not None
+        else None
+    )
     extra = {"noise": noise.to_dict()} if noise is not None else {}
-    return pio.parameters_json({"stage": "drive", **params.to_dict(), "calibration": cal,
-                                **extra})  # fmt: skip
+    return pio.parameters_json({"stage": "drive", **params.to_dict(), "calibration": cal, **extra})
 
 
 def drive_job(
@@ -281,8 +322,9 @@ def drive_job(
     """
     folder = storage.as_path(out_dir) / info.drive_id
     session = _read_whole(info.path)
-    out = process_drive(session, calibration, params, info.drive_id, info.sha256, notes,
-                        noise=noise)  # fmt: skip
+    out = process_drive(
+        session, calibration, params, info.drive_id, info.sha256, notes, noise=noise
+    )
     out.summary[cols.SOURCE_FILE] = info.path
     parameters = drive_parameters(params, calibration, noise)
     prov = _provenance(info, parameters)
@@ -323,8 +365,9 @@ def _guarded(fn: Callable[..., Any], *args: Any) -> Any:
         raise JobError(str(err)) from None
 
 
-def _run(executor: cf.Executor | None, fn: Callable[..., Any],
-         jobs: list[tuple[Any, tuple]]) -> Iterator[tuple[Any, Any, BaseException | None]]:  # fmt: skip
+def _run(
+    executor: cf.Executor | None, fn: Callable[..., Any], jobs: list[tuple[Any, tuple]]
+) -> Iterator[tuple[Any, Any, BaseException | None]]:
     """Run ``fn(*args)`` for each ``(key, args)``; yield ``(key, result, error)`` as each ends."""
     if executor is None:
         for key, args in jobs:
@@ -355,23 +398,31 @@ def pair_calibration(
     calibration session name a sensor and the names differ (ignoring case and spacing), they do
     not pair; when either name is empty, time alone decides (and a note says so). Returns the
     calibration (``None``: none fits) and notes saying why."""
-    earlier = sorted((c for c in calibrations if c[0].start_ns <= drive.start_ns),
-                     key=lambda c: (c[0].start_ns, c[0].drive_id))  # fmt: skip
-    fits = [c for c in earlier
-            if not drive.sensor or not c[0].sensor or _same_sensor(drive.sensor, c[0].sensor)]  # fmt: skip
+    earlier = sorted(
+        (c for c in calibrations if c[0].start_ns <= drive.start_ns),
+        key=lambda c: (c[0].start_ns, c[0].drive_id),
+    )
+    fits = [
+        c
+        for c in earlier
+        if not drive.sensor or not c[0].sensor or _same_sensor(drive.sensor, c[0].sensor)
+    ]
     if fits:
         info, cal = fits[-1]
         if not drive.sensor or not info.sensor:
             who = "the drive" if not drive.sensor else f"calibration session {info.drive_id}"
-            return cal, [f"calibration {info.drive_id} paired by time only: {who} does not name "
-                         f"its sensor"]  # fmt: skip
+            return cal, [
+                f"calibration {info.drive_id} paired by time only: {who} does not name its sensor"
+            ]
         return cal, []
     if not earlier:
         return None, ["no calibration session recorded before this drive"]
     others = sorted({c[0].sensor for c in earlier})
-    return None, [f"no calibration session of this drive's sensor ({drive.sensor!r}) recorded "
-                  f"before it; the {len(earlier)} earlier one(s) are of "
-                  f"{', '.join(repr(o) for o in others)}"]  # fmt: skip
+    return None, [
+        f"no calibration session of this drive's sensor ({drive.sensor!r}) recorded "
+        f"before it; the {len(earlier)} earlier one(s) are of "
+        f"{', '.join(repr(o) for o in others)}"
+    ]
 
 
 def load_calibration(path: str | Path, params: Params = Params()) -> Calibration:  # noqa: B008
@@ -383,9 +434,12 @@ def load_calibration(path: str | Path, params: Params = Params()) -> Calibration
     """
     path = Path(path)
     if path.is_dir():
-        raise CalibrationError(path, "is a folder, not a calibration file (give a calibration "
-                               "session .mcap, or the .json or .parquet that `imulog calibrate "
-                               "-o` wrote)")  # fmt: skip
+        raise CalibrationError(
+            path,
+            "is a folder, not a calibration file (give a calibration "
+            "session .mcap, or the .json or .parquet that `imulog calibrate "
+            "-o` wrote)",
+        )
     if not path.is_file():
         raise CalibrationError(path, "no such calibration file")
     if path.suffix == ".mcap":
@@ -418,8 +472,11 @@ def _without_recovered_originals(
     ids = {drive_id for _, drive_id in found}
     suffix = ".recovered"
     gone = {i[: -len(suffix)] for i in ids if i.endswith(suffix)} & ids
-    notes = [f"{path}: not processed, {drive_id}{suffix}.mcap (imulog recover) replaces it"
-             for path, drive_id in found if drive_id in gone]  # fmt: skip
+    notes = [
+        f"{path}: not processed, {drive_id}{suffix}.mcap (imulog recover) replaces it"
+        for path, drive_id in found
+        if drive_id in gone
+    ]
     return [f for f in found if f[1] not in gone], notes
 
 
@@ -455,10 +512,14 @@ def process_folder(
     remote = storage.is_url(out) or storage.is_url(input_path)  # a store: no record of the run
     found, replaced_notes = _without_recovered_originals(discover(input_path, out))
     if not found:  # before anything is written: a mistyped folder leaves no empty OUT behind
-        raise PipelineError(str(input_path), "no *.mcap sessions below it: nothing to process "
-                            "(nothing written)")  # fmt: skip
-    key = None if isinstance(calibration, Calibration) or remote else \
-        last_run.run_key(input_path, params, calibration)  # fmt: skip
+        raise PipelineError(
+            str(input_path), "no *.mcap sessions below it: nothing to process (nothing written)"
+        )
+    key = (
+        None
+        if isinstance(calibration, Calibration) or remote
+        else last_run.run_key(input_path, params, calibration)
+    )
     if noise is not None:  # the record of the run does not know the noise model: leave none
         key = None
         noise = noise if isinstance(noise, NoiseModel) else NoiseModel.load(noise)
@@ -501,8 +562,11 @@ def process_folder(
     infos: list[FileInfo] = []
     jobs = []
     # unchanged files are known from their outputs; the rest are hashed
-    cached = [None] * len(found) if force else \
-        _each(_cached_or_none, [(p, i, str(out)) for p, i in found], remote)  # fmt: skip
+    cached = (
+        [None] * len(found)
+        if force
+        else _each(_cached_or_none, [(p, i, str(out)) for p, i in found], remote)
+    )
     for (p, i), known in zip(found, cached, strict=True):
         if known is not None:
             infos.append(known)
@@ -526,8 +590,9 @@ def process_folder(
         jobs = [(i, (i, str(out), params, force)) for i in cal_infos]
         for k, (info, got, err) in enumerate(_run(executor, calibration_job, jobs), 1):
             if isinstance(err, CalibrationSkippedError):  # not a failed file: left out, with why
-                res = FileResult(info.path, info.drive_id, CALIBRATION_KIND, SKIPPED,
-                                 notes=[err.reason])  # fmt: skip
+                res = FileResult(
+                    info.path, info.drive_id, CALIBRATION_KIND, SKIPPED, notes=[err.reason]
+                )
             elif err is not None:
                 res = FileResult(
                     info.path, info.drive_id, CALIBRATION_KIND, FAILED, _reason(err, info.path)
@@ -535,8 +600,13 @@ def process_folder(
             else:
                 cal, cached = got
                 calibrations.append((info, cal))
-                res = FileResult(info.path, info.drive_id, CALIBRATION_KIND,
-                                 SKIPPED if cached else DONE, notes=cal.notes)  # fmt: skip
+                res = FileResult(
+                    info.path,
+                    info.drive_id,
+                    CALIBRATION_KIND,
+                    SKIPPED if cached else DONE,
+                    notes=cal.notes,
+                )
             results.append(res)
             tick("calibrate", k, len(jobs), res)
     noises: dict[str, NoiseModel | None] = {}  # calibration id -> its noise model, if any
@@ -546,31 +616,65 @@ def process_folder(
         load = _noise_in_store if storage.is_url(out) else load_noise_model
         noises = {i.drive_id: load(out / i.drive_id) for i, _ in calibrations}
     elif unused := [i for i in cal_infos if Path(i.path).resolve() not in given]:
-        report_notes.append(f"--calibration given: {len(unused)} other calibration session(s) in "
-                            f"the folder not used")  # fmt: skip
+        report_notes.append(
+            f"--calibration given: {len(unused)} other calibration session(s) in "
+            f"the folder not used"
+        )
 
     # 3. drives
     jobs = []
     done_count = 0
     chosen = []
     for info in drive_infos:
-        cal, pair_notes = (calibration, given_notes) if calibration is not None else \
-            pair_calibration(info, calibrations)  # fmt: skip
-        if calibration is not None and given_sensor and info.sensor and \
-                not _same_sensor(given_sensor, info.sensor):  # fmt: skip
-            pair_notes = [*pair_notes, f"warning: --calibration is of sensor {given_sensor!r}, "
-                          f"this drive's sensor is {info.sensor!r}: applied as given"]  # fmt: skip
-        model = given_noise if given_noise is not None or calibration is not None else \
-            next((noises.get(i.drive_id) for i, c in calibrations if c is cal), None)  # fmt: skip
+        cal, pair_notes = (
+            (calibration, given_notes)
+            if calibration is not None
+            else pair_calibration(info, calibrations)
+        )
+        if (
+            calibration is not None
+            and given_sensor
+            and info.sensor
+            and not _same_sensor(given_sensor, info.sensor)
+        ):
+            pair_notes = [
+                *pair_notes,
+                f"warning: --calibration is of sensor {given_sensor!r}, "
+                f"this drive's sensor is {info.sensor!r}: applied as given",
+            ]
+        model = (
+            given_noise
+            if given_noise is not None or calibration is not None
+            else next((noises.get(i.drive_id) for i, c in calibrations if c is cal), None)
+        )
         chosen.append((info, cal, pair_notes, model))
-    metas = [None] * len(chosen) if force else _each(_up_to_date, [
-        (out / info.drive_id, cols.DRIVE_OUTPUTS, info, drive_parameters(params, cal, model))
-        for info, cal, _, model in chosen], remote)  # fmt: skip
+    metas = (
+        [None] * len(chosen)
+        if force
+        else _each(
+            _up_to_date,
+            [
+                (
+                    out / info.drive_id,
+                    cols.DRIVE_OUTPUTS,
+                    info,
+                    drive_parameters(params, cal, model),
+                )
+                for info, cal, _, model in chosen
+            ],
+            remote,
+        )
+    )
     for (info, cal, pair_notes, model), meta in zip(chosen, metas, strict=True):
         if meta is not None and pio.KEY_SUMMARY in meta:
-            res = FileResult(info.path, info.drive_id, DRIVE, SKIPPED,
-                             summary=json.loads(meta[pio.KEY_SUMMARY]),
-                             notes=json.loads(meta.get(pio.KEY_NOTES, "[]")))  # fmt: skip
+            res = FileResult(
+                info.path,
+                info.drive_id,
+                DRIVE,
+                SKIPPED,
+                summary=json.loads(meta[pio.KEY_SUMMARY]),
+                notes=json.loads(meta.get(pio.KEY_NOTES, "[]")),
+            )
             results.append(res)
             done_count += 1
             tick("process", done_count, len(drive_infos), res)
@@ -586,8 +690,10 @@ def process_folder(
     # 4. summary, the fleet dataset, and the record of this run
     results.sort(key=lambda r: r.drive_id)
     report = RunReport(results, out / cols.SUMMARY.file_name, report_notes)
-    provenance = {pio.KEY_VERSION: imulog_version(),
-                  pio.KEY_PARAMETERS: pio.parameters_json(params.to_dict())}  # fmt: skip
+    provenance = {
+        pio.KEY_VERSION: imulog_version(),
+        pio.KEY_PARAMETERS: pio.parameters_json(params.to_dict()),
+    }
     pio.write_table(report.summary_path, summary_table(report.summary_rows), provenance)
     where = {i.drive_id: (i.vehicle, i.sensor) for i in infos}
     fleet.complete(out, results, where, provenance, lambda fn, calls: _each(fn, calls, remote))
@@ -637,8 +743,13 @@ def _noise_in_store(folder: storage.StorePath) -> NoiseModel | None:
         return None
 
 
-def _record(out: Path, key: str | None, stats: list[list[str]] | None, report: RunReport,
-            where: dict[str, tuple[str, str]] | None = None) -> None:  # fmt: skip
+def _record(
+    out: Path,
+    key: str | None,
+    stats: list[list[str]] | None,
+    report: RunReport,
+    where: dict[str, tuple[str, str]] | None = None,
+) -> None:
     """Write the record of this run (:mod:`imulog.pipeline.last_run`) when no file failed. It is
     only a shortcut: when it cannot be written (or an output has gone meanwhile), there is none,
     and the next run looks at every file."""
@@ -649,9 +760,13 @@ def _record(out: Path, key: str | None, stats: list[list[str]] | None, report: R
         record.unlink(missing_ok=True)
         if key is not None and stats is not None and not report.failed:
             kinds = {DRIVE: cols.DRIVE_OUTPUTS, CALIBRATION_KIND: cols.CALIBRATION_OUTPUTS}
-            outputs = [out / r.drive_id / spec.file_name for r in report.results
-                       for spec in kinds[r.kind]]  # fmt: skip
+            outputs = [
+                out / r.drive_id / spec.file_name for r in report.results for spec in kinds[r.kind]
+            ]
             outputs.append(report.summary_path)
-            outputs += [fleet.part_path(out, *(where or {}).get(r.drive_id, ("", "")), r.drive_id)
-                        for r in report.results if r.kind == DRIVE]  # fmt: skip
+            outputs += [
+                fleet.part_path(out, *(where or {}).get(r.drive_id, ("", "")), r.drive_id)
+                for r in report.results
+                if r.kind == DRIVE
+            ]
             pio.atomic_write_bytes(record, last_run.encode(key, stats, report, outputs, out))

@@ -42,8 +42,11 @@ def segment_spans(stops: np.ndarray) -> list[tuple[int, int]]:
     stops = np.asarray(stops, dtype=bool)
     n = len(stops)
     start, end = runs(~stops)
-    return [(max(int(a) - 1, 0), min(int(b), n - 1)) for a, b in zip(start, end, strict=True)
-            if min(int(b), n - 1) > max(int(a) - 1, 0)]  # fmt: skip
+    return [
+        (max(int(a) - 1, 0), min(int(b), n - 1))
+        for a, b in zip(start, end, strict=True)
+        if min(int(b), n - 1) > max(int(a) - 1, 0)
+    ]
 
 
 def reference_distance(
@@ -61,8 +64,13 @@ def reference_distance(
     return float(cumulative(np.interp(tt, t, v), tt)[-1])
 
 
-def _odometer_delta(t_s: np.ndarray, reading: np.ndarray, resolution: np.ndarray,
-                    start: tuple[float, float], end: tuple[float, float]) -> tuple[float, float]:  # fmt: skip
+def _odometer_delta(
+    t_s: np.ndarray,
+    reading: np.ndarray,
+    resolution: np.ndarray,
+    start: tuple[float, float],
+    end: tuple[float, float],
+) -> tuple[float, float]:
     """The odometer's delta (m) between a reading inside the ``start`` window (s, s) and one
     inside the ``end`` window, the latest of the first and the earliest of the second, and the
     coarser resolution of the two; NaN when a window holds none."""
@@ -114,9 +122,10 @@ def segments_table(
         cols.START_S: ta,
         cols.DURATION_S: tb - ta,
         cols.DISTANCE: est,
-        cols.DISTANCE_STD: np.full(len(spans), np.nan) if distance_std is None
+        cols.DISTANCE_STD: np.full(len(spans), np.nan)
+        if distance_std is None
         else np.asarray(distance_std, dtype=np.float64),
-    }  # fmt: skip
+    }
     for topic, prefix in cols.SEGMENT_REFERENCES:
         r = speed.get(topic)
         ref = np.full(len(spans), np.nan)
@@ -127,13 +136,15 @@ def segments_table(
             gap = max(REFERENCE_GAP_S, 2.0 * float(np.median(np.diff(tr))) if len(tr) > 1 else 0.0)
             for i in range(len(spans)):  # one per segment, not per sample
                 ref[i] = reference_distance(tr, r.speed, ta[i], tb[i], gap)
-                ref_std[i] = (tb[i] - ta[i]) * res / math.sqrt(12.0) if np.isfinite(ref[i]) \
-                    else math.nan  # fmt: skip
+                ref_std[i] = (
+                    (tb[i] - ta[i]) * res / math.sqrt(12.0) if np.isfinite(ref[i]) else math.nan
+                )
         data[f"{prefix}_distance"] = ref
         data[f"{prefix}_distance_std"] = ref_std
         data[f"{prefix}_error"] = est - ref
-        data[f"{prefix}_error_percent"] = np.where(ref > 0, 100.0 * (est - ref) / np.where(
-            ref > 0, ref, 1.0), np.nan)  # fmt: skip
+        data[f"{prefix}_error_percent"] = np.where(
+            ref > 0, 100.0 * (est - ref) / np.where(ref > 0, ref, 1.0), np.nan
+        )
     odo = np.full(len(spans), np.nan)
     odo_res = np.full(len(spans), np.nan)
     if odometer is not None and len(odometer):
@@ -142,9 +153,13 @@ def segments_table(
         gap = REFERENCE_GAP_S
         for i in range(len(spans)):
             before, after = _rest_bounds(*rests, int(a[i]))[0], _rest_bounds(*rests, int(b[i]))[1]
-            odo[i], odo_res[i] = _odometer_delta(to, odometer.distance, odometer.resolution,
-                                                 (t[before] - gap, ta[i] + gap),
-                                                 (tb[i] - gap, t[after] + gap))  # fmt: skip
+            odo[i], odo_res[i] = _odometer_delta(
+                to,
+                odometer.distance,
+                odometer.resolution,
+                (t[before] - gap, ta[i] + gap),
+                (tb[i] - gap, t[after] + gap),
+            )
     data[cols.ODOMETER_DELTA] = odo
     data[cols.ODOMETER_RESOLUTION] = odo_res
     data[cols.ODOMETER_ERROR] = est - odo

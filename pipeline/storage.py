@@ -163,8 +163,9 @@ def filesystem(url: str | StorePath) -> tuple[AbstractFileSystem, str]:
     try:
         import fsspec
     except ImportError:
-        raise StorageError(url, "reading or writing URLs needs fsspec: pip install "
-                                "'imulog[fleet]'") from None  # fmt: skip
+        raise StorageError(
+            url, "reading or writing URLs needs fsspec: pip install 'imulog[fleet]'"
+        ) from None
     try:
         return fsspec.core.url_to_fs(url, use_listings_cache=False)
     except ImportError:
@@ -194,8 +195,9 @@ def _stat_text(info: dict[str, Any]) -> str:
     return f"{info.get('size')}:"
 
 
-def find_sessions(url: str, out_dir: str | os.PathLike[str] | StorePath | None = None
-                  ) -> list[tuple[str, str]]:  # fmt: skip
+def find_sessions(
+    url: str, out_dir: str | os.PathLike[str] | StorePath | None = None
+) -> list[tuple[str, str]]:
     """``(url, drive_id)`` of every ``*.mcap`` below the folder (prefix) ``url``, or the object
     itself, sorted; as :func:`imulog.pipeline.discover.discover` does for a local folder. Keys
     inside ``out_dir`` are skipped. One listing; the size and version of each session are kept

@@ -46,11 +46,13 @@ def exp_so3(phi: np.ndarray) -> np.ndarray:
     else:
         a = math.sqrt(a2)
         s, c = math.sin(a) / a, (1.0 - math.cos(a)) / a2
-    return np.array([
-        [1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
-        [c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x],
-        [c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)],
-    ])  # fmt: skip
+    return np.array(
+        [
+            [1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
+            [c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x],
+            [c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)],
+        ]
+    )
 
 
 def rotate(rotvec: np.ndarray, vectors: np.ndarray) -> np.ndarray:
@@ -110,16 +112,30 @@ def preintegrate(
     frame, less ``rate_bias`` (3,) rad/s (see the module docstring for the formulas). Done
     :data:`BLOCK_EPOCHS` at a time."""
     bias = np.zeros(3) if rate_bias is None else np.asarray(rate_bias, dtype=np.float64)
-    parts = [_preintegrate_block(t_s, specific_force, angular_rate, edges[j : j + BLOCK_EPOCHS + 1],
-                                 bias)
-             for j in range(0, len(edges) - 1, BLOCK_EPOCHS)]  # fmt: skip
-    return Increments(*(np.concatenate(field) for field in zip(*(
-        (p.dtheta, p.dv, p.duration, p.mean_rate, p.dv_by_rate_bias) for p in parts),
-        strict=True)))  # fmt: skip
+    parts = [
+        _preintegrate_block(
+            t_s, specific_force, angular_rate, edges[j : j + BLOCK_EPOCHS + 1], bias
+        )
+        for j in range(0, len(edges) - 1, BLOCK_EPOCHS)
+    ]
+    return Increments(
+        *(
+            np.concatenate(field)
+            for field in zip(
+                *((p.dtheta, p.dv, p.duration, p.mean_rate, p.dv_by_rate_bias) for p in parts),
+                strict=True,
+            )
+        )
+    )
 
 
-def _preintegrate_block(t_s: np.ndarray, specific_force: np.ndarray, angular_rate: np.ndarray,
-                        edges: np.ndarray, bias: np.ndarray) -> Increments:  # fmt: skip
+def _preintegrate_block(
+    t_s: np.ndarray,
+    specific_force: np.ndarray,
+    angular_rate: np.ndarray,
+    edges: np.ndarray,
+    bias: np.ndarray,
+) -> Increments:
     lo, hi = int(edges[0]), int(edges[-1])
     t = np.asarray(t_s[lo : hi + 1], dtype=np.float64)
     f = np.asarray(specific_force[lo : hi + 1], dtype=np.float64)

@@ -59,34 +59,93 @@ from imulog.schemas.version import imulog_version
 MAPPING_FORMAT = "imulog.csv-mapping/1"
 
 # ---- units: name -> factor to SI -----------------------------------------------------------------
-ACCEL_UNITS = {"m/s^2": 1.0, "m/s2": 1.0, "mps2": 1.0, "g": STANDARD_GRAVITY,
-               "mg": STANDARD_GRAVITY / 1000}  # fmt: skip
-GYRO_UNITS = {"rad/s": 1.0, "radps": 1.0, "mrad/s": 1e-3, "deg/s": math.pi / 180,
-              "dps": math.pi / 180}  # fmt: skip
-MAG_UNITS = {"T": 1.0, "mT": 1e-3, "uT": 1e-6, "µT": 1e-6, "nT": 1e-9, "G": 1e-4, "gauss": 1e-4,
-             "mG": 1e-7}  # fmt: skip
-SPEED_UNITS = {"m/s": 1.0, "mps": 1.0, "km/h": 1 / 3.6, "kmh": 1 / 3.6, "kph": 1 / 3.6,
-               "knots": 1852 / 3600, "kn": 1852 / 3600, "mph": 0.44704}  # fmt: skip
+ACCEL_UNITS = {
+    "m/s^2": 1.0,
+    "m/s2": 1.0,
+    "mps2": 1.0,
+    "g": STANDARD_GRAVITY,
+    "mg": STANDARD_GRAVITY / 1000,
+}
+GYRO_UNITS = {
+    "rad/s": 1.0,
+    "radps": 1.0,
+    "mrad/s": 1e-3,
+    "deg/s": math.pi / 180,
+    "dps": math.pi / 180,
+}
+MAG_UNITS = {
+    "T": 1.0,
+    "mT": 1e-3,
+    "uT": 1e-6,
+    "µT": 1e-6,
+    "nT": 1e-9,
+    "G": 1e-4,
+    "gauss": 1e-4,
+    "mG": 1e-7,
+}
+SPEED_UNITS = {
+    "m/s": 1.0,
+    "mps": 1.0,
+    "km/h": 1 / 3.6,
+    "kmh": 1 / 3.6,
+    "kph": 1 / 3.6,
+    "knots": 1852 / 3600,
+    "kn": 1852 / 3600,
+    "mph": 0.44704,
+}
 DISTANCE_UNITS = {"m": 1.0, "km": 1000.0, "mi": 1609.344, "ft": 0.3048}
 #: Time units: name -> nanoseconds per unit (integers, so the conversion is exact).
 TIME_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "µs": 1_000, "ns": 1}
 
-SPEED_TOPIC_NAMES = {"speedometer": topics.SPEEDOMETER, "obd": topics.OBD_SPEED,
-                     "gps": topics.GPS_SPEED}  # fmt: skip
+SPEED_TOPIC_NAMES = {
+    "speedometer": topics.SPEEDOMETER,
+    "obd": topics.OBD_SPEED,
+    "gps": topics.GPS_SPEED,
+}
 DISTANCE_TOPIC_NAMES = {"odometer": topics.ODOMETER}
 
 _AXIS = {"x": 0, "y": 1, "z": 2}
 _KINDS = ("drive", "calibration")
 
-_SESSION_KEYS = {"kind", "vehicle", "sensor", "protocol", "latitude_deg", "height_m", "notes",
-                 "source", "licence", "license", "started_at"}  # fmt: skip
+_SESSION_KEYS = {
+    "kind",
+    "vehicle",
+    "sensor",
+    "protocol",
+    "latitude_deg",
+    "height_m",
+    "notes",
+    "source",
+    "licence",
+    "license",
+    "started_at",
+}
 _TIME_KEYS = {"column", "unit", "utc_offset_s"}
-_STREAM_KEYS = {"file", "columns", "unit", "scale", "offset", "time_column", "time_unit",
-                "utc_offset_s", "delimiter", "header", "drop_empty"}  # fmt: skip
+_STREAM_KEYS = {
+    "file",
+    "columns",
+    "unit",
+    "scale",
+    "offset",
+    "time_column",
+    "time_unit",
+    "utc_offset_s",
+    "delimiter",
+    "header",
+    "drop_empty",
+}
 _IMU_KEYS = {"axes", "rotation", "match_tolerance_s", "accel", "gyro"}
 _REF_KEYS = (_STREAM_KEYS - {"columns"}) | {"column", "topic", "resolution", "source", "where"}
-_TOP_KEYS = {"format", "session", "time", "imu", "mag", "speed", "distance",
-             "allow_outside_data_folder"}  # fmt: skip
+_TOP_KEYS = {
+    "format",
+    "session",
+    "time",
+    "imu",
+    "mag",
+    "speed",
+    "distance",
+    "allow_outside_data_folder",
+}
 #: Bounds of the numbers a mapping gives (beyond them a number cannot be meant): a UTC offset in
 #: s (int64 ns stamps reach +-9.2e9 s), the accelerometer/gyro match tolerance in s, a scale or
 #: offset, a height in m.
@@ -181,8 +240,13 @@ class _Text:
                         if key is None:
                             return no
                 continue
-            if found_header is not None and current == table and count == index and key and \
-                    re.match(rf"^\s*\"?{re.escape(key)}\"?\s*=", raw):  # fmt: skip
+            if (
+                found_header is not None
+                and current == table
+                and count == index
+                and key
+                and re.match(rf"^\s*\"?{re.escape(key)}\"?\s*=", raw)
+            ):
                 return no
             if (
                 table == ""
@@ -209,8 +273,9 @@ def _is_num(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _number(text: _Text, table: str, doc: dict, key: str, low: float, high: float,
-            what: str, index: int = 0) -> float:  # fmt: skip
+def _number(
+    text: _Text, table: str, doc: dict, key: str, low: float, high: float, what: str, index: int = 0
+) -> float:
     """``doc[key]``, a finite number within ``[low, high]``.
 
     Raises:
@@ -218,16 +283,21 @@ def _number(text: _Text, table: str, doc: dict, key: str, low: float, high: floa
     """
     value = doc[key]
     if not _is_num(value) or not low <= value <= high:
-        raise text.error(table, key, f"expected {what} (a finite number within {low:g} .. "
-                                     f"{high:g}), got {value!r}", index)  # fmt: skip
+        raise text.error(
+            table,
+            key,
+            f"expected {what} (a finite number within {low:g} .. {high:g}), got {value!r}",
+            index,
+        )
     return float(value)
 
 
 def _check_keys(text: _Text, table: str, doc: dict, allowed: set[str], index: int = 0) -> None:
     for key in doc:
         if key not in allowed:
-            raise text.error(table, key, f"unknown key (expected one of: "
-                                         f"{', '.join(sorted(allowed))})", index)  # fmt: skip
+            raise text.error(
+                table, key, f"unknown key (expected one of: {', '.join(sorted(allowed))})", index
+            )
 
 
 def _unit(text: _Text, table: str, doc: dict, units: dict[str, float], index: int = 0) -> float:
@@ -241,20 +311,30 @@ def _unit(text: _Text, table: str, doc: dict, units: dict[str, float], index: in
     return units[name]
 
 
-def _per_column(text: _Text, table: str, doc: dict, key: str, k: int, default: float,
-                index: int = 0) -> np.ndarray:  # fmt: skip
+def _per_column(
+    text: _Text, table: str, doc: dict, key: str, k: int, default: float, index: int = 0
+) -> np.ndarray:
     value = doc.get(key, default)
     if _is_num(value):
         out = np.full(k, float(value))
     elif isinstance(value, list) and len(value) == k and all(_is_num(v) for v in value):
         out = np.array(value, dtype=np.float64)
     else:
-        raise text.error(table, key, f"expected a finite number or a list of {k} finite numbers, "
-                                     f"got {_short(value)}", index)  # fmt: skip
+        raise text.error(
+            table,
+            key,
+            f"expected a finite number or a list of {k} finite numbers, got {_short(value)}",
+            index,
+        )
     if (np.abs(out) > MAX_SCALE).any() or (key == "scale" and (out == 0).any()):
-        raise text.error(table, key, f"expected numbers within +-{MAX_SCALE:g}"
-                                     + (", not 0" if key == "scale" else "") + f", got {_short(value)}",
-                         index)  # fmt: skip
+        raise text.error(
+            table,
+            key,
+            f"expected numbers within +-{MAX_SCALE:g}"
+            + (", not 0" if key == "scale" else "")
+            + f", got {_short(value)}",
+            index,
+        )
     return out
 
 
@@ -269,33 +349,48 @@ def _offset_ns(value: object) -> int:
     return int((Decimal(repr(float(value))) * 1_000_000_000).to_integral_value())
 
 
-def _time_spec(text: _Text, table: str, doc: dict, default: TimeSpec | None,
-               index: int = 0) -> TimeSpec:  # fmt: skip
+def _time_spec(
+    text: _Text, table: str, doc: dict, default: TimeSpec | None, index: int = 0
+) -> TimeSpec:
     column = doc.get("time_column", default.column if default else None)
     if column is None:
         raise text.error(table, None, "no time column: give [time] column or time_column", index)
     unit = doc.get("time_unit")
     if unit is not None and unit not in TIME_UNITS:
-        raise text.error(table, "time_unit", f"unknown unit {unit!r} (one of: "
-                                             f"{', '.join(TIME_UNITS)})", index)  # fmt: skip
+        raise text.error(
+            table, "time_unit", f"unknown unit {unit!r} (one of: {', '.join(TIME_UNITS)})", index
+        )
     ns = TIME_UNITS[unit] if unit else (default.ns_per_unit if default else TIME_UNITS["s"])
     if "utc_offset_s" in doc:
-        offset = _number(text, table, doc, "utc_offset_s", -MAX_UTC_OFFSET_S, MAX_UTC_OFFSET_S,
-                         "a number of seconds", index)  # fmt: skip
+        offset = _number(
+            text,
+            table,
+            doc,
+            "utc_offset_s",
+            -MAX_UTC_OFFSET_S,
+            MAX_UTC_OFFSET_S,
+            "a number of seconds",
+            index,
+        )
         return TimeSpec(column, ns, _offset_ns(offset), True)
     if default is not None:
         return TimeSpec(column, ns, default.utc_offset_ns, default.utc_known)
     return TimeSpec(column, ns, 0, False)
 
 
-def _file(text: _Text, table: str, doc: dict, base: Path, index: int = 0,
-          outside: bool = False) -> Path:  # fmt: skip
+def _file(
+    text: _Text, table: str, doc: dict, base: Path, index: int = 0, outside: bool = False
+) -> Path:
     """The CSV path of a stream: inside the data folder ``base`` (symlinks resolved), unless
     the mapping sets ``allow_outside_data_folder = true``."""
     name = doc.get("file")
     if not isinstance(name, str) or not name or "\x00" in name:
-        raise text.error(table, "file" if "file" in doc else None,
-                         "missing or empty key 'file' (a CSV path)", index)  # fmt: skip
+        raise text.error(
+            table,
+            "file" if "file" in doc else None,
+            "missing or empty key 'file' (a CSV path)",
+            index,
+        )
     path = base / name
     if not outside:
         try:
@@ -303,14 +398,20 @@ def _file(text: _Text, table: str, doc: dict, base: Path, index: int = 0,
         except (OSError, RuntimeError):
             inside = False
         if not inside:
-            raise text.error(table, "file", f"{_short(name)} is outside the data folder "
-                                            f"{base} (set allow_outside_data_folder = true at "
-                                            f"the top of the mapping to allow it)", index)  # fmt: skip
+            raise text.error(
+                table,
+                "file",
+                f"{_short(name)} is outside the data folder "
+                f"{base} (set allow_outside_data_folder = true at "
+                f"the top of the mapping to allow it)",
+                index,
+            )
     return path
 
 
-def _columns(text: _Text, table: str, doc: dict, k: int, header: bool,
-             index: int = 0) -> tuple[str | int, ...]:  # fmt: skip
+def _columns(
+    text: _Text, table: str, doc: dict, k: int, header: bool, index: int = 0
+) -> tuple[str | int, ...]:
     key = "columns" if k > 1 else "column"
     value = doc.get(key)
     if value is None:
@@ -327,8 +428,17 @@ def _columns(text: _Text, table: str, doc: dict, k: int, header: bool,
     return tuple(cols)
 
 
-def _stream(text: _Text, table: str, doc: object, k: int, units: dict[str, float], base: Path,
-            time: TimeSpec | None, allowed: set[str], index: int = 0) -> Stream:  # fmt: skip
+def _stream(
+    text: _Text,
+    table: str,
+    doc: object,
+    k: int,
+    units: dict[str, float],
+    base: Path,
+    time: TimeSpec | None,
+    allowed: set[str],
+    index: int = 0,
+) -> Stream:
     if not isinstance(doc, dict):
         raise text.error(table, None, "expected a table", index)
     _check_keys(text, table, doc, allowed, index)
@@ -340,20 +450,33 @@ def _stream(text: _Text, table: str, doc: object, k: int, units: dict[str, float
         raise text.error(table, "delimiter", "expected one character", index)
     spec = _time_spec(text, table, doc, time, index)
     if isinstance(spec.column, int) == header:
-        raise text.error(table, "time_column", "give a column name (or a 1-based number with "
-                                               "header = false)", index)  # fmt: skip
+        raise text.error(
+            table,
+            "time_column",
+            "give a column name (or a 1-based number with header = false)",
+            index,
+        )
     where: list[tuple[str | int, str]] = []
     given = doc.get("where", {})
     if not isinstance(given, dict):
-        raise text.error(table, "where", f'expected a table like {{ column = "value" }}, got '
-                                         f"{_short(given)}", index)  # fmt: skip
+        raise text.error(
+            table,
+            "where",
+            f'expected a table like {{ column = "value" }}, got {_short(given)}',
+            index,
+        )
     for col, value in given.items():
         if not isinstance(value, str | int | float) or isinstance(value, bool):
-            raise text.error(table, "where", f"the value of {col!r} must be text or a number",
-                             index)  # fmt: skip
+            raise text.error(
+                table, "where", f"the value of {col!r} must be text or a number", index
+            )
         if not header and not col.isdigit():
-            raise text.error(table, "where", f"{col!r}: give a 1-based column number (the file "
-                                             f"has no header)", index)  # fmt: skip
+            raise text.error(
+                table,
+                "where",
+                f"{col!r}: give a 1-based column number (the file has no header)",
+                index,
+            )
         where.append((col if header else int(col), str(value)))
     return Stream(
         label=table,
@@ -431,17 +554,28 @@ def _rotation(text: _Text, table: str, doc: dict) -> np.ndarray:
     return np.eye(3)
 
 
-def _reference(text: _Text, table: str, doc: object, index: int, base: Path, time: TimeSpec,
-               names: dict[str, str], units: dict[str, float]) -> Reference:  # fmt: skip
+def _reference(
+    text: _Text,
+    table: str,
+    doc: object,
+    index: int,
+    base: Path,
+    time: TimeSpec,
+    names: dict[str, str],
+    units: dict[str, float],
+) -> Reference:
     if not isinstance(doc, dict):
         raise text.error(table, None, "expected a table", index)
     _check_keys(text, table, doc, _REF_KEYS, index)
     topic = doc.get("topic")
     full = names.get(topic, topic if topic in names.values() else None)  # type: ignore[arg-type]
     if full is None:
-        raise text.error(table, "topic" if "topic" in doc else None,
-                         f"topic must be one of {', '.join(names)} (or the full topic name), "
-                         f"got {topic!r}", index)  # fmt: skip
+        raise text.error(
+            table,
+            "topic" if "topic" in doc else None,
+            f"topic must be one of {', '.join(names)} (or the full topic name), got {topic!r}",
+            index,
+        )
     stream = _stream(text, table, doc, 1, units, base, time, _REF_KEYS, index)
     resolution = doc.get("resolution", 0.0)
     if not _is_num(resolution) or not 0 <= resolution <= MAX_SCALE:
@@ -520,18 +654,32 @@ def _load(path: Path, doc: dict, text: _Text, base: Path) -> Mapping:
     _check_keys(text, "time", tdoc, _TIME_KEYS)
     time = None
     if "unit" in tdoc and tdoc["unit"] not in TIME_UNITS:
-        raise text.error("time", "unit", f"unknown unit {tdoc['unit']!r} (one of: "
-                                         f"{', '.join(TIME_UNITS)})")  # fmt: skip
+        raise text.error(
+            "time", "unit", f"unknown unit {tdoc['unit']!r} (one of: {', '.join(TIME_UNITS)})"
+        )
     if "utc_offset_s" in tdoc:
-        _number(text, "time", tdoc, "utc_offset_s", -MAX_UTC_OFFSET_S, MAX_UTC_OFFSET_S,
-                "a number of seconds")  # fmt: skip
+        _number(
+            text,
+            "time",
+            tdoc,
+            "utc_offset_s",
+            -MAX_UTC_OFFSET_S,
+            MAX_UTC_OFFSET_S,
+            "a number of seconds",
+        )
     if "column" in tdoc and not isinstance(tdoc["column"], str | int):
         raise text.error("time", "column", "expected a column name (or a 1-based number)")
     if tdoc:
-        time = _time_spec(text, "time", {"time_column": tdoc.get("column"),
-                                         "time_unit": tdoc.get("unit"),
-                                         **({"utc_offset_s": tdoc["utc_offset_s"]}
-                                            if "utc_offset_s" in tdoc else {})}, None)  # fmt: skip
+        time = _time_spec(
+            text,
+            "time",
+            {
+                "time_column": tdoc.get("column"),
+                "time_unit": tdoc.get("unit"),
+                **({"utc_offset_s": tdoc["utc_offset_s"]} if "utc_offset_s" in tdoc else {}),
+            },
+            None,
+        )
 
     imu = doc.get("imu")
     if not isinstance(imu, dict):
@@ -545,22 +693,38 @@ def _load(path: Path, doc: dict, text: _Text, base: Path) -> Mapping:
     rotation = _rotation(text, "imu", imu)
     tol = 0.0
     if "match_tolerance_s" in imu:
-        tol = _number(text, "imu", imu, "match_tolerance_s", 0.0, MAX_MATCH_TOLERANCE_S,
-                      "a number of seconds >= 0")  # fmt: skip
+        tol = _number(
+            text,
+            "imu",
+            imu,
+            "match_tolerance_s",
+            0.0,
+            MAX_MATCH_TOLERANCE_S,
+            "a number of seconds >= 0",
+        )
 
     mapping = Mapping(path, dict(session), accel, gyro, rotation, _offset_ns(tol))
     if "mag" in doc:
         mag = doc["mag"]
         if not isinstance(mag, dict):
             raise text.error("mag", None, "expected a table")
-        mapping.mag = _stream(text, "mag", {k: v for k, v in mag.items() if k not in
-                                            ("axes", "rotation")}, 3, MAG_UNITS, base, time,
-                              _STREAM_KEYS)  # fmt: skip
-        mapping.mag_rotation = _rotation(text, "mag", mag) if ("axes" in mag or "rotation" in mag) \
-            else rotation  # fmt: skip
-    for key, names, units, out in (("speed", SPEED_TOPIC_NAMES, SPEED_UNITS, mapping.speed),
-                                   ("distance", DISTANCE_TOPIC_NAMES, DISTANCE_UNITS,
-                                    mapping.distance)):  # fmt: skip
+        mapping.mag = _stream(
+            text,
+            "mag",
+            {k: v for k, v in mag.items() if k not in ("axes", "rotation")},
+            3,
+            MAG_UNITS,
+            base,
+            time,
+            _STREAM_KEYS,
+        )
+        mapping.mag_rotation = (
+            _rotation(text, "mag", mag) if ("axes" in mag or "rotation" in mag) else rotation
+        )
+    for key, names, units, out in (
+        ("speed", SPEED_TOPIC_NAMES, SPEED_UNITS, mapping.speed),
+        ("distance", DISTANCE_TOPIC_NAMES, DISTANCE_UNITS, mapping.distance),
+    ):
         entries = doc.get(key, [])
         if not isinstance(entries, list):
             raise text.error("", key, f"expected [[{key}]] tables")
@@ -594,14 +758,17 @@ def _name(stream: Stream, col: str | int) -> str:
     return f"column {col!r}" if stream.header else f"column {col}"
 
 
-def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | int],
-                time_int: bool) -> tuple[pa.Table, list[str]]:  # fmt: skip
+def _read_table(
+    stream: Stream, numeric: list[str | int], text_cols: list[str | int], time_int: bool
+) -> tuple[pa.Table, list[str]]:
     """Read the needed columns of the stream's file; numeric columns as float64 (the time column
     as int64 when ``time_int``). Returns the table (columns keyed by str) and the keys in order."""
     path = stream.file
     if not path.is_file():
-        raise _CsvFileMissingError(str(path), f"CSV file not found (named in [{stream.label}] "
-                                              f"file; looked in {path.parent})")  # fmt: skip
+        raise _CsvFileMissingError(
+            str(path),
+            f"CSV file not found (named in [{stream.label}] file; looked in {path.parent})",
+        )
     invalid: list[pcsv.InvalidRow] = []
 
     def on_invalid(row: pcsv.InvalidRow) -> str:
@@ -613,8 +780,9 @@ def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | 
     try:
         header = pcsv.open_csv(path, read_options=read, parse_options=parse).schema.names
     except pa.ArrowInvalid as err:  # its text quotes the file: not shown
-        raise InputError(f"{path}:1", "cannot read a CSV header (not a CSV file, or another "
-                                      "delimiter?)") from err  # fmt: skip
+        raise InputError(
+            f"{path}:1", "cannot read a CSV header (not a CSV file, or another delimiter?)"
+        ) from err
     except OSError as err:
         raise InputError(f"{path}:1", f"cannot read CSV ({err.strerror or 'read error'})") from err
     invalid.clear()
@@ -622,8 +790,11 @@ def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | 
     key = _key
     for col in [stream.time.column, *numeric, *text_cols]:
         if key(col) not in header:
-            what = f"no column {col!r} among its {len(header)} columns" if stream.header else \
-                f"no column {col}: the file has {len(header)} columns"  # fmt: skip
+            what = (
+                f"no column {col!r} among its {len(header)} columns"
+                if stream.header
+                else f"no column {col}: the file has {len(header)} columns"
+            )
             raise InputError(f"{path}:1", f"{what} (named in [{stream.label}])")
     types = {key(c): pa.float64() for c in numeric}
     types[key(stream.time.column)] = pa.int64() if time_int else pa.float64()
@@ -632,9 +803,12 @@ def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | 
     wanted = list(
         dict.fromkeys([key(stream.time.column), *map(key, numeric), *map(key, text_cols)])
     )
-    convert = pcsv.ConvertOptions(include_columns=wanted, column_types=types,
-                                  null_values=["", "NA", "N/A", "null", "NULL", "None"],
-                                  strings_can_be_null=False)  # fmt: skip
+    convert = pcsv.ConvertOptions(
+        include_columns=wanted,
+        column_types=types,
+        null_values=["", "NA", "N/A", "null", "NULL", "None"],
+        strings_can_be_null=False,
+    )
     try:
         table = pcsv.read_csv(path, read_options=read, parse_options=parse, convert_options=convert)
     except pa.ArrowInvalid as err:
@@ -650,8 +824,9 @@ def _read_table(stream: Stream, numeric: list[str | int], text_cols: list[str | 
             lines = fh.read().decode("utf-8", "replace").splitlines()
         line = next((i + 1 for i, s in enumerate(lines) if s == raw), None)
         where = f"{path}:{line}" if line else str(path)
-        raise InputError(where, f"expected {invalid[0].expected_columns} fields, got "
-                                f"{invalid[0].actual_columns}")  # fmt: skip
+        raise InputError(
+            where, f"expected {invalid[0].expected_columns} fields, got {invalid[0].actual_columns}"
+        )
     return table, wanted
 
 
@@ -659,11 +834,15 @@ def _diagnose(stream: Stream, wanted: list[str], names: dict[str, str | int]) ->
     """Raise the InputError naming the first value of ``wanted`` columns that is not a number."""
     read = pcsv.ReadOptions(autogenerate_column_names=not stream.header)
     parse = pcsv.ParseOptions(delimiter=stream.delimiter, invalid_row_handler=lambda r: "skip")
-    convert = pcsv.ConvertOptions(include_columns=wanted,
-                                  column_types={k: pa.string() for k in wanted},
-                                  null_values=[], strings_can_be_null=False)  # fmt: skip
-    table = pcsv.read_csv(stream.file, read_options=read, parse_options=parse,
-                          convert_options=convert)  # fmt: skip
+    convert = pcsv.ConvertOptions(
+        include_columns=wanted,
+        column_types={k: pa.string() for k in wanted},
+        null_values=[],
+        strings_can_be_null=False,
+    )
+    table = pcsv.read_csv(
+        stream.file, read_options=read, parse_options=parse, convert_options=convert
+    )
     nulls = {"", "NA", "N/A", "null", "NULL", "None"}
     for k in wanted:
         col = table[k]
@@ -674,8 +853,9 @@ def _diagnose(stream: Stream, wanted: list[str], names: dict[str, str | int]) ->
             line = _data_lines(stream.file, stream.header)[row]
             value = str(col[row].as_py())
             shown = f"{value!r} is" if len(value) <= 16 and value.isprintable() else "the value is"
-            raise InputError(f"{stream.file}:{line}", f"{_name(stream, names.get(k, k))}: "
-                                                      f"{shown} not a number")  # fmt: skip
+            raise InputError(
+                f"{stream.file}:{line}", f"{_name(stream, names.get(k, k))}: {shown} not a number"
+            )
 
 
 def _fail_at(stream: Stream, row: int, col: str | int, reason: str) -> InputError:
@@ -699,8 +879,11 @@ def to_stamp_ns(values: np.ndarray, ns_per_unit: int, offset_ns: int) -> np.ndar
     if values.dtype.kind in "iu":
         return values.astype(np.int64) * ns_per_unit + offset_ns
     whole = np.floor(values)
-    return (whole.astype(np.int64) * ns_per_unit
-            + np.round((values - whole) * ns_per_unit).astype(np.int64) + offset_ns)  # fmt: skip
+    return (
+        whole.astype(np.int64) * ns_per_unit
+        + np.round((values - whole) * ns_per_unit).astype(np.int64)
+        + offset_ns
+    )
 
 
 def read_stream(stream: Stream) -> _Read:
@@ -727,13 +910,16 @@ def read_stream(stream: Stream) -> _Read:
     bad = empty & keep[:, None]
     if bad.any():
         row, j = np.argwhere(bad)[0]
-        raise _fail_at(stream, int(row), names[j], "empty value (set drop_empty = true to skip "
-                                                   "such rows)")  # fmt: skip
+        raise _fail_at(
+            stream, int(row), names[j], "empty value (set drop_empty = true to skip such rows)"
+        )
     rows = np.flatnonzero(keep)
     if not len(rows):
-        raise InputError(str(stream.file), f"no rows left for [{stream.label}]"
-                                           + (f" after where {dict(stream.where)}" if stream.where
-                                              else ""))  # fmt: skip
+        raise InputError(
+            str(stream.file),
+            f"no rows left for [{stream.label}]"
+            + (f" after where {dict(stream.where)}" if stream.where else ""),
+        )
     t = table[tkey].to_numpy(zero_copy_only=False)[rows]
     raw = np.column_stack([table[c].to_numpy(zero_copy_only=False) for c in value_keys])[rows]
     finite = np.isfinite(raw)
@@ -748,22 +934,33 @@ def read_stream(stream: Stream) -> _Read:
     ns = t.astype(np.float64) * stream.time.ns_per_unit + stream.time.utc_offset_ns
     out = np.flatnonzero(~(np.abs(ns) < 0.99 * _MAX_NS))
     if len(out):
-        raise _fail_at(stream, int(rows[out[0]]), stream.time.column,
-                       "time out of range (beyond what int64 nanoseconds hold, with "
-                       "utc_offset_s)")  # fmt: skip
+        raise _fail_at(
+            stream,
+            int(rows[out[0]]),
+            stream.time.column,
+            "time out of range (beyond what int64 nanoseconds hold, with utc_offset_s)",
+        )
     stamp = to_stamp_ns(t, stream.time.ns_per_unit, stream.time.utc_offset_ns)
     back = np.flatnonzero(np.diff(stamp) <= 0)
     if len(back):
         r = int(back[0]) + 1
-        raise _fail_at(stream, int(rows[r]), stream.time.column,
-                       f"time does not increase ({t[r]!r} after {t[r - 1]!r})")  # fmt: skip
+        raise _fail_at(
+            stream,
+            int(rows[r]),
+            stream.time.column,
+            f"time does not increase ({t[r]!r} after {t[r - 1]!r})",
+        )
     with np.errstate(over="ignore", invalid="ignore"):
         values = (raw - stream.offset) * stream.scale * stream.factor
     bad = ~np.isfinite(values)
     if bad.any():
         r, j = np.argwhere(bad)[0]
-        raise _fail_at(stream, int(rows[r]), stream.columns[j], "not a finite number after "
-                                                              "offset, scale and unit")  # fmt: skip
+        raise _fail_at(
+            stream,
+            int(rows[r]),
+            stream.columns[j],
+            "not a finite number after offset, scale and unit",
+        )
     return _Read(stamp, values, rows)
 
 
@@ -779,8 +976,11 @@ def match_stamps(
         return ia, ib
     if not len(a_ns) or not len(b_ns):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    j = np.clip(np.searchsorted(b_ns, a_ns), 1, len(b_ns) - 1) if len(b_ns) > 1 else \
-        np.zeros(len(a_ns), np.int64)  # fmt: skip
+    j = (
+        np.clip(np.searchsorted(b_ns, a_ns), 1, len(b_ns) - 1)
+        if len(b_ns) > 1
+        else np.zeros(len(a_ns), np.int64)
+    )
     if len(b_ns) > 1:
         left = j - 1
         j = np.where(np.abs(b_ns[left] - a_ns) <= np.abs(b_ns[j] - a_ns), left, j)
@@ -803,8 +1003,11 @@ def _iso(ns: int) -> str:
 
 def _merge_imu(mapping: Mapping, notes: list[str]) -> ImuFrames:
     acc = read_stream(mapping.accel)
-    if mapping.gyro.file == mapping.accel.file and mapping.gyro.time == mapping.accel.time and \
-            mapping.gyro.where == mapping.accel.where:  # fmt: skip
+    if (
+        mapping.gyro.file == mapping.accel.file
+        and mapping.gyro.time == mapping.accel.time
+        and mapping.gyro.where == mapping.accel.where
+    ):
         gyr = read_stream(mapping.gyro)
         if not np.array_equal(acc.rows, gyr.rows):
             ia, ig = match_stamps(acc.stamp_ns, gyr.stamp_ns)
@@ -822,22 +1025,30 @@ def _merge_imu(mapping: Mapping, notes: list[str]) -> ImuFrames:
             )
         lost_a, lost_g = len(acc.stamp_ns) - len(ia), len(gyr.stamp_ns) - len(ig)
         if lost_a or lost_g:
-            notes.append(f"accelerometer and gyro merged by timestamp (tolerance "
-                         f"{mapping.match_tolerance_ns / 1e9:g} s): dropped {lost_a} accelerometer "
-                         f"and {lost_g} gyro samples without a partner")  # fmt: skip
+            notes.append(
+                f"accelerometer and gyro merged by timestamp (tolerance "
+                f"{mapping.match_tolerance_ns / 1e9:g} s): dropped {lost_a} accelerometer "
+                f"and {lost_g} gyro samples without a partner"
+            )
         if len(ia) < 0.5 * min(len(acc.stamp_ns), len(gyr.stamp_ns)):
-            raise InputError(str(mapping.path), f"[imu] only {len(ia)} of {len(acc.stamp_ns)} "
-                                                f"accelerometer stamps match a gyro stamp: the "
-                                                f"files do not share timestamps (set "
-                                                f"match_tolerance_s)")  # fmt: skip
+            raise InputError(
+                str(mapping.path),
+                f"[imu] only {len(ia)} of {len(acc.stamp_ns)} "
+                f"accelerometer stamps match a gyro stamp: the "
+                f"files do not share timestamps (set "
+                f"match_tolerance_s)",
+            )
         shift = np.abs(gyr.stamp_ns[ig] - acc.stamp_ns[ia]).max() if len(ia) else 0
         if shift:
-            notes.append(f"gyro stamps differ from the accelerometer's by up to {shift / 1e3:.1f} "
-                         f"us; the accelerometer's stamps are kept")  # fmt: skip
+            notes.append(
+                f"gyro stamps differ from the accelerometer's by up to {shift / 1e3:.1f} "
+                f"us; the accelerometer's stamps are kept"
+            )
     R = mapping.rotation
     if len(ia) < 2:
-        raise InputError(str(mapping.path), f"[imu] only {len(ia)} IMU sample(s): a session "
-                                            f"needs at least 2")  # fmt: skip
+        raise InputError(
+            str(mapping.path), f"[imu] only {len(ia)} IMU sample(s): a session needs at least 2"
+        )
     return ImuFrames(acc.stamp_ns[ia], acc.values[ia] @ R.T, gyr.values[ig] @ R.T)
 
 
@@ -861,8 +1072,9 @@ def import_mapping(mapping: Mapping) -> Session:
     distance: dict[str, DistanceReadings] = {}
     for ref in mapping.distance:
         r = read_stream(ref.stream)
-        distance[ref.topic] = DistanceReadings(r.stamp_ns, r.values[:, 0], ref.resolution,
-                                               ref.source)  # fmt: skip
+        distance[ref.topic] = DistanceReadings(
+            r.stamp_ns, r.values[:, 0], ref.resolution, ref.source
+        )
     s = mapping.metadata
     if not mapping.accel.time.utc_known:
         notes.append("the mapping gives no utc_offset_s: stamps are the log's own clock, not UTC")
@@ -899,7 +1111,7 @@ def import_mapping(mapping: Mapping) -> Session:
             k: str(v)
             for k, v in (("attribution.source", s.get("source")), ("attribution.licence", licence))
             if v
-        },  # fmt: skip
+        },
     )
     return Session(metadata, imu, mag, speed, distance)
 
@@ -921,6 +1133,9 @@ def import_csv(mapping_path: str | Path, data_dir: str | Path | None = None) -> 
     except _CsvFileMissingError as err:
         if data_dir is not None:
             raise
-        raise InputError(err.where, f"{err.reason}: the mapping's paths are relative to its own "
-                                    f"folder; give --data-dir FOLDER if the CSV files are "
-                                    f"elsewhere") from None  # fmt: skip
+        raise InputError(
+            err.where,
+            f"{err.reason}: the mapping's paths are relative to its own "
+            f"folder; give --data-dir FOLDER if the CSV files are "
+            f"elsewhere",
+        ) from None

@@ -222,10 +222,18 @@ def check_link(link: Path) -> None:
         return
     if link.is_symlink() and os.readlink(link).startswith(PTY_DIRS):
         return
-    what = "a folder" if link.is_dir() else "a symlink to something else" if link.is_symlink() \
-        else "a file"  # fmt: skip
-    raise DeviceError(str(link), f"exists and is {what}, not an emulator's symlink to a "
-                                 f"pseudo-terminal: it is left as it is (choose another --link)")  # fmt: skip
+    what = (
+        "a folder"
+        if link.is_dir()
+        else "a symlink to something else"
+        if link.is_symlink()
+        else "a file"
+    )
+    raise DeviceError(
+        str(link),
+        f"exists and is {what}, not an emulator's symlink to a "
+        f"pseudo-terminal: it is left as it is (choose another --link)",
+    )
 
 
 def _own_link(link: Path, target: str) -> bool:

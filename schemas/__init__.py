@@ -16,11 +16,23 @@ _EXPORTS = {
     "ImulogError": "errors",
     "SessionFileError": "errors",
     "read_session": "reader",
-    **dict.fromkeys(("DistanceReadings", "Events", "ImuFrames", "MagFrames", "RawByteBlocks",
-                     "ReadLoss", "Session", "SessionMetadata", "SpeedReadings"), "session"),
+    **dict.fromkeys(
+        (
+            "DistanceReadings",
+            "Events",
+            "ImuFrames",
+            "MagFrames",
+            "RawByteBlocks",
+            "ReadLoss",
+            "Session",
+            "SessionMetadata",
+            "SpeedReadings",
+        ),
+        "session",
+    ),
     "SessionWriter": "writer",
     "write_session": "writer",
-}  # fmt: skip
+}
 
 
 def __getattr__(name: str) -> Any:

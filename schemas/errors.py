@@ -14,11 +14,11 @@ def one_line(text: str) -> str:
     if text.isprintable():
         return text
     return "".join(
-        c if c.isprintable() else _ESCAPES.get(c) or (
-            f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}"
-        )
+        c
+        if c.isprintable()
+        else _ESCAPES.get(c) or (f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}")
         for c in text
-    )  # fmt: skip
+    )
 
 
 class ImulogError(Exception):

@@ -82,8 +82,14 @@ _KNOWN_TABLE = np.zeros(256, dtype=bool)
 _KNOWN_TABLE[list(_KNOWN)] = True
 #: Bytes of a message record before its data: opcode, length, channel, sequence, log, publish time.
 _MSG_PREFIX = 1 + 8 + 2 + 4 + 8 + 8
-_MSG_PREFIX_DTYPE = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                     ("log_time", "<u8"), ("publish_time", "<u8")]  # fmt: skip
+_MSG_PREFIX_DTYPE = [
+    ("opcode", "u1"),
+    ("length", "<u8"),
+    ("channel", "<u2"),
+    ("sequence", "<u4"),
+    ("log_time", "<u8"),
+    ("publish_time", "<u8"),
+]
 _PREFIX = np.dtype(_MSG_PREFIX_DTYPE)
 _INT64_MAX = (1 << 63) - 1
 #: Zeros after the chunks of a group, so that fixed-size reads near the end stay inside.
@@ -145,8 +151,11 @@ class _Channel:
 
     def same(self, other: _Channel) -> bool:
         return (self.topic, self.schema_name, self.schema_data, self.encoding) == (
-            other.topic, other.schema_name, other.schema_data, other.encoding
-        )  # fmt: skip
+            other.topic,
+            other.schema_name,
+            other.schema_data,
+            other.encoding,
+        )
 
 
 #: Low-rate topics read one message at a time.
@@ -241,8 +250,9 @@ def _chunk_head(mm: Any, pos: int, end: int) -> _ChunkHead | None:
         start_time, end_time, usize, crc, n, name, clen = _ZSTD_CHUNK.unpack_from(mm, body)
         data_start = body + _ZSTD_CHUNK.size
         if n == 4 and name == b"zstd" and clen <= end - data_start:
-            return _ChunkHead(pos, start_time, end_time, usize, crc, "zstd", data_start,
-                              data_start + clen)  # fmt: skip
+            return _ChunkHead(
+                pos, start_time, end_time, usize, crc, "zstd", data_start, data_start + clen
+            )
     if body + _CHUNK_FIXED.size > end:
         return None
     start_time, end_time, usize, crc, n = _CHUNK_FIXED.unpack_from(mm, body)
@@ -256,8 +266,9 @@ def _chunk_head(mm: Any, pos: int, end: int) -> _ChunkHead | None:
     data_start = p + n + 8
     if clen > end - data_start:
         return None
-    return _ChunkHead(pos, start_time, end_time, usize, crc, name.decode(), data_start,
-                      data_start + clen)  # fmt: skip
+    return _ChunkHead(
+        pos, start_time, end_time, usize, crc, name.decode(), data_start, data_start + clen
+    )
 
 
 def _body_fits(opcode: int, mm: Any, body: int, end: int) -> bool:
@@ -451,8 +462,11 @@ class _Report:
         self.notes: collections.Counter[str] = collections.Counter()
 
     def region(self, start: int, stop: int, reason: str) -> None:
-        if self.regions and self.regions[-1][0] + self.regions[-1][1] == start and \
-                self.regions[-1][2] == reason:  # fmt: skip
+        if (
+            self.regions
+            and self.regions[-1][0] + self.regions[-1][1] == start
+            and self.regions[-1][2] == reason
+        ):
             offset, n, _ = self.regions.pop()
             start = offset
         self.regions.append((start, stop - start, reason))
@@ -463,10 +477,15 @@ class _Report:
         regions = sorted(self.regions)
         first = regions[0] if regions else (size, 0, "")
         return ReadLoss(
-            offset=first[0], lost_bytes=sum(n for _, n, _ in regions), complete_chunks=chunks,
-            reason=first[2], regions=regions, dropped=dict(self.dropped), missing=self.missing,
+            offset=first[0],
+            lost_bytes=sum(n for _, n, _ in regions),
+            complete_chunks=chunks,
+            reason=first[2],
+            regions=regions,
+            dropped=dict(self.dropped),
+            missing=self.missing,
             notes=[f"{n} x {text}" if n > 1 else text for text, n in self.notes.items()],
-        )  # fmt: skip
+        )
 
 
 class _SessionReader:
@@ -511,8 +530,11 @@ class _SessionReader:
         if footer < len(MAGIC) or mm[size - len(MAGIC) : size] != MAGIC or mm[footer] != _OP_FOOTER:
             return {}
         start, _offsets, crc = struct.unpack_from("<QQI", mm, footer + 9)
-        if not crc or not len(MAGIC) <= start < footer or \
-                zlib.crc32(mm[start : footer + 9 + 16]) != crc:  # fmt: skip
+        if (
+            not crc
+            or not len(MAGIC) <= start < footer
+            or zlib.crc32(mm[start : footer + 9 + 16]) != crc
+        ):
             return {}
         scratch = _SessionReader(self.path)
         pos = start
@@ -577,10 +599,13 @@ class _SessionReader:
                 if opcode == _OP_CHUNK or opcode not in _KNOWN or end > size:
                     head, end = self._chunk_at(mm, pos, end, size)
                     if head is None:
-                        reason = (f"not an MCAP record (opcode 0x{opcode:02x})"
-                                  if opcode not in _KNOWN else
-                                  "incomplete record (the chunk in progress when it stopped)"
-                                  if end > size else "malformed chunk record")  # fmt: skip
+                        reason = (
+                            f"not an MCAP record (opcode 0x{opcode:02x})"
+                            if opcode not in _KNOWN
+                            else "incomplete record (the chunk in progress when it stopped)"
+                            if end > size
+                            else "malformed chunk record"
+                        )
                         nxt = self._skip(mm, pos, size, reason)
                         if in_index and len(group):  # its indexes may be cut: walk it instead
                             group.unindexed.add(len(group) - 1)
@@ -652,8 +677,9 @@ class _SessionReader:
             return head, own
         return None, end
 
-    def _skip(self, mm: mmap.mmap, pos: int, size: int, reason: str,
-              resync: bool = True) -> int | None:  # fmt: skip
+    def _skip(
+        self, mm: mmap.mmap, pos: int, size: int, reason: str, resync: bool = True
+    ) -> int | None:
         """Report the bytes from ``pos`` to the next plausible record (or to the end) as lost;
         return where the walk goes on (None: nowhere)."""
         nxt = self._resync(mm, pos + 1, size) if resync else None
@@ -730,8 +756,12 @@ class _SessionReader:
         try:
             self._record(opcode, mm, body, end, in_chunk=False)
         except (_MalformedError, struct.error):
-            names = {_OP_SCHEMA: "schema", _OP_CHANNEL: "channel", _OP_METADATA: "metadata",
-                     _OP_MESSAGE: "message"}  # fmt: skip
+            names = {
+                _OP_SCHEMA: "schema",
+                _OP_CHANNEL: "channel",
+                _OP_METADATA: "metadata",
+                _OP_MESSAGE: "message",
+            }
             if opcode in names:
                 self.report.region(body - 9, end, f"malformed {names[opcode]} record")
 
@@ -883,8 +913,9 @@ class _SessionReader:
             last = np.r_[k[1:] != k[:-1], True]
             empty = usable & covered & ~walk
             empty[k] = False  # chunks whose indexes list nothing: one gap, the whole chunk
-            g_start = np.concatenate([np.where(first, starts[k], np.r_[0, e[:-1]]), e[last],
-                                      starts[:-1][empty]])  # fmt: skip
+            g_start = np.concatenate(
+                [np.where(first, starts[k], np.r_[0, e[:-1]]), e[last], starts[:-1][empty]]
+            )
             g_stop = np.concatenate([o, starts[k[last] + 1], starts[1:][empty]])
             g_chunk = np.concatenate([k, k[last], np.flatnonzero(empty)])
             # the gaps and the chunks to walk whole, in file order: a schema record must be
@@ -917,8 +948,9 @@ class _SessionReader:
             if any(not walk[kk] for kk in extra):
                 self.report.notes["a message index left out messages its chunk holds"] += 1
             if bad.any():
-                self.report.notes["a message index disagreed with its chunk (the chunk's own "
-                                  "records were read)"] += int(bad.sum())  # fmt: skip
+                self.report.notes[
+                    "a message index disagreed with its chunk (the chunk's own records were read)"
+                ] += int(bad.sum())
         kept = [got for kk, got in extra.items() if not walk[kk]]
         for got in [*kept, *whole.values()]:
             for cid, off in got:
@@ -933,8 +965,9 @@ class _SessionReader:
                 self.counts[cid] += len(offsets)
         return buf, by_channel
 
-    def _walk(self, buf: np.ndarray, start: int, stop: int,
-              partial: bool = False) -> list[tuple[int, int]] | None:  # fmt: skip
+    def _walk(
+        self, buf: np.ndarray, start: int, stop: int, partial: bool = False
+    ) -> list[tuple[int, int]] | None:
         """Read the records of ``buf[start:stop]`` (inside a chunk) one by one: schemas and
         channels are registered; returns ``(channel, offset)`` of the message records. When the
         records do not tile the range: None, or with ``partial`` the messages before the fault
@@ -1176,8 +1209,9 @@ def _sorted(stamp: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
     return (stamp, *columns)
 
 
-def _dedupe(report: _Report, topic: str, stamp: np.ndarray,
-            *columns: np.ndarray) -> tuple[np.ndarray, ...]:  # fmt: skip
+def _dedupe(
+    report: _Report, topic: str, stamp: np.ndarray, *columns: np.ndarray
+) -> tuple[np.ndarray, ...]:
     """Drop rows equal to the row before them in every column (a message read twice), sorted by
     stamp; count them."""
     if len(stamp) < 2:
@@ -1212,10 +1246,17 @@ def _open_regular(path: Path) -> tuple[int, int]:
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            kind = ("a folder" if stat.S_ISDIR(st.st_mode) else
-                    "a FIFO" if stat.S_ISFIFO(st.st_mode) else
-                    "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else
-                    "a socket" if stat.S_ISSOCK(st.st_mode) else "not a file")  # fmt: skip
+            kind = (
+                "a folder"
+                if stat.S_ISDIR(st.st_mode)
+                else "a FIFO"
+                if stat.S_ISFIFO(st.st_mode)
+                else "a device"
+                if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                else "a socket"
+                if stat.S_ISSOCK(st.st_mode)
+                else "not a file"
+            )
             raise SessionFileError(path, f"is {kind}, not a regular session file")
         os.set_blocking(fd, True)
     except BaseException:
@@ -1266,28 +1307,40 @@ def read_session(
 def _assemble(reader: _SessionReader, raw_bytes: bool, require_imu: bool = True) -> Session:
     path = reader.path
     report = reader.report
-    imu_channels = [c for c in (*reader.channels.values(), *reader.spare.values())
-                    if c.topic == topics.IMU]  # fmt: skip
+    imu_channels = [
+        c for c in (*reader.channels.values(), *reader.spare.values()) if c.topic == topics.IMU
+    ]
     if not imu_channels and require_imu:
         extra = "" if reader.chunks else " and no complete chunk"
         loss = report.loss(reader.chunks, reader.size)
         lost = f" ({loss.describe()})" if loss is not None and loss.lost_bytes else ""
         raise SessionFileError(path, f"no {topics.IMU} topic{extra} (not an imulog session?){lost}")
     imu_f = reader.fixed[topics.IMU]
-    stamp, log, sf, gyro = _dedupe(report, topics.IMU, *_sorted(
-        _concat(imu_f.stamp, (0,), np.int64), _concat(imu_f.log, (0,), np.int64),
-        _concat(imu_f.a, (0, 3), np.float64), _concat(imu_f.b, (0, 3), np.float64),
-    ))  # fmt: skip
+    stamp, log, sf, gyro = _dedupe(
+        report,
+        topics.IMU,
+        *_sorted(
+            _concat(imu_f.stamp, (0,), np.int64),
+            _concat(imu_f.log, (0,), np.int64),
+            _concat(imu_f.a, (0, 3), np.float64),
+            _concat(imu_f.b, (0, 3), np.float64),
+        ),
+    )
     if len(stamp) == 0 and require_imu:
         loss = report.loss(reader.chunks, reader.size)
         raise SessionFileError(
             path, f"no {topics.IMU} messages" + (f" ({loss.describe()})" if loss else "")
         )
     mag_f = reader.fixed[topics.MAG]
-    mstamp, mlog, field_ = _dedupe(report, topics.MAG, *_sorted(
-        _concat(mag_f.stamp, (0,), np.int64), _concat(mag_f.log, (0,), np.int64),
-        _concat(mag_f.a, (0, 3), np.float64),
-    ))  # fmt: skip
+    mstamp, mlog, field_ = _dedupe(
+        report,
+        topics.MAG,
+        *_sorted(
+            _concat(mag_f.stamp, (0,), np.int64),
+            _concat(mag_f.log, (0,), np.int64),
+            _concat(mag_f.a, (0, 3), np.float64),
+        ),
+    )
     session = Session(
         metadata=SessionMetadata.from_record(reader.metadata or {}),
         imu=ImuFrames(stamp, sf, gyro, log),
@@ -1322,8 +1375,9 @@ def _assemble(reader: _SessionReader, raw_bytes: bool, require_imu: bool = True)
     return session
 
 
-def _columns(channel: _Channel, items: list[tuple[int, bytes]],
-             report: _Report) -> list[np.ndarray] | None:  # fmt: skip
+def _columns(
+    channel: _Channel, items: list[tuple[int, bytes]], report: _Report
+) -> list[np.ndarray] | None:
     """``[stamp_ns, log_ns, *fields]`` of a low-rate topic's messages, sorted by stamp; messages
     that do not decode are dropped and counted (None when none is left)."""
     rows = []

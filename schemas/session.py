@@ -283,16 +283,20 @@ class ReadLoss:
     def describe(self) -> str:
         """One line: what was lost, dropped and repaired."""
         if self.truncated:
-            text = (f"truncated: read {self.complete_chunks} complete chunks; lost "
-                    f"{self.lost_bytes} bytes from offset {self.offset} ({self.reason})")  # fmt: skip
+            text = (
+                f"truncated: read {self.complete_chunks} complete chunks; lost "
+                f"{self.lost_bytes} bytes from offset {self.offset} ({self.reason})"
+            )
         else:
             text = f"damaged: read {self.complete_chunks} complete chunks"
             places = [r for r in self.regions if r[1]]
             if places:
                 shown = "; ".join(f"{n} at offset {o}: {why}" for o, n, why in places[:3])
                 more = f"; {len(places) - 3} more" if len(places) > 3 else ""
-                text += (f"; lost {self.lost_bytes} bytes in {len(places)} "
-                         f"place{'s' if len(places) > 1 else ''} ({shown}{more})")  # fmt: skip
+                text += (
+                    f"; lost {self.lost_bytes} bytes in {len(places)} "
+                    f"place{'s' if len(places) > 1 else ''} ({shown}{more})"
+                )
             ends = [why for _, n, why in self.regions if not n]
             if ends:
                 text += f"; {ends[0]}"

@@ -182,8 +182,12 @@ _END_NS = re.compile(r"\bend=(\d{16,20})\b")
 
 def _stamps(session: Session) -> list[np.ndarray]:
     """The stamps of every topic of ``session`` that has any (ns)."""
-    out = [session.imu.stamp_ns, session.mag.stamp_ns, session.events.stamp_ns,
-           session.raw_bytes.stamp_ns]  # fmt: skip
+    out = [
+        session.imu.stamp_ns,
+        session.mag.stamp_ns,
+        session.events.stamp_ns,
+        session.raw_bytes.stamp_ns,
+    ]
     out += [r.stamp_ns for r in (*session.speed.values(), *session.distance.values())]
     return [s for s in out if len(s)]
 
@@ -191,8 +195,13 @@ def _stamps(session: Session) -> list[np.ndarray]:
 def _event_row(stamp: int, kind: str, label: str, text: str, start_ns: int) -> dict[str, Any]:
     """One event for ``describe``: its time in s from the start and as ISO UTC; an ``end=<ns>``
     in its text also as ``end_s`` (s from the start) and ``end`` (ISO)."""
-    row: dict[str, Any] = {"at_s": round((stamp - start_ns) / 1e9, 3), "at": iso_utc(stamp),
-                           "kind": kind, "label": label, "text": text}  # fmt: skip
+    row: dict[str, Any] = {
+        "at_s": round((stamp - start_ns) / 1e9, 3),
+        "at": iso_utc(stamp),
+        "kind": kind,
+        "label": label,
+        "text": text,
+    }
     found = _END_NS.search(text)
     if found:
         end = int(found.group(1))

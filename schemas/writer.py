@@ -130,9 +130,14 @@ class SessionWriter:
         self._add_rows(topics.MAG, rows, stamps, _log_ns(stamps, log_ns))
 
     def _write_readings(
-        self, topic: str, stamp_ns: object, value: object, resolution: object, source: object,
+        self,
+        topic: str,
+        stamp_ns: object,
+        value: object,
+        resolution: object,
+        source: object,
         log_ns: object | None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         stamps = _as_ns(stamp_ns)
         n = len(stamps)
         values = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,))
@@ -147,18 +152,28 @@ class SessionWriter:
             self._add(channel_id, int(stamps[i]), int(logs[i]), data)
 
     def write_speed(
-        self, topic: str, stamp_ns: object, speed: object, resolution: object, source: object,
+        self,
+        topic: str,
+        stamp_ns: object,
+        speed: object,
+        resolution: object,
+        source: object,
         log_ns: object | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """Speed reading(s) on ``topic`` (one of ``topics.SPEED_TOPICS``): m/s, resolution m/s."""
         if topics.TOPIC_TYPES.get(topic) != topics.SPEED_TYPE:
             raise ValueError(f"{topic} is not a speed topic")
         self._write_readings(topic, stamp_ns, speed, resolution, source, log_ns)
 
     def write_distance(
-        self, topic: str, stamp_ns: object, distance: object, resolution: object, source: object,
+        self,
+        topic: str,
+        stamp_ns: object,
+        distance: object,
+        resolution: object,
+        source: object,
         log_ns: object | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """Odometer reading(s) on ``topic``: m, resolution m."""
         if topics.TOPIC_TYPES.get(topic) != topics.DISTANCE_TYPE:
             raise ValueError(f"{topic} is not a distance topic")

@@ -105,8 +105,9 @@ def save_ins_drive(data_dir: Path, tmp: Path, rrd: Path) -> bool:
         return False
     data = drive.load_drive_folder(tmp / "ins_out" / "vehsense")
     layout = dataclasses.replace(data.layout(), window_s=INS_WINDOW_S)
-    with Output(Target.save(rrd), drive.APPLICATION_ID, data.drive_id,
-                drive_blueprint(layout)) as out:  # fmt: skip
+    with Output(
+        Target.save(rrd), drive.APPLICATION_ID, data.drive_id, drive_blueprint(layout)
+    ) as out:
         drive.log_drive(out.rec, data)
     return True
 
@@ -137,11 +138,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--samples", type=Path, default=REPO / "samples")
     parser.add_argument("--drive", default="drive_40kmh", help="drive id below the samples")
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "images")
-    parser.add_argument("--realdata", type=Path, default=REPO.parent / "shared" / "realdata",
-                        help="folder holding the real drive of ins_drive_view.png")  # fmt: skip
-    parser.add_argument("--only", action="append", metavar="NAME",
-                        help="make only this screenshot (its file name without .png; again for "
-                             "more)")  # fmt: skip
+    parser.add_argument(
+        "--realdata",
+        type=Path,
+        default=REPO.parent / "shared" / "realdata",
+        help="folder holding the real drive of ins_drive_view.png",
+    )
+    parser.add_argument(
+        "--only",
+        action="append",
+        metavar="NAME",
+        help="make only this screenshot (its file name without .png; again for more)",
+    )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="imulog-screenshot-") as tmp:
         results = Path(tmp) / "out"
@@ -150,8 +158,10 @@ def main(argv: list[str] | None = None) -> int:
         if report.failed:
             print(f"error: {report.failed[0].path}: {report.failed[0].reason}", file=sys.stderr)
             return 1
-        shots = [(results / args.drive, args.out / "drive_view.png"),
-                 (results, args.out / "folder_view.png")]  # fmt: skip
+        shots = [
+            (results / args.drive, args.out / "drive_view.png"),
+            (results, args.out / "folder_view.png"),
+        ]
         files = []
         wanted = set(args.only or ())
 

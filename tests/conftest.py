@@ -37,24 +37,44 @@ def make_session(n: int = 600, rate_hz: float = 60.0, seed: int = 0) -> Session:
     log = stamp + rng.integers(1_000_000, 5_000_000, n)
     k = max(n // 60, 2)
     return Session(
-        metadata=SessionMetadata(kind="drive", vehicle="test car", sensor="test", protocol="test",
-                                 rate_hz=rate_hz, latitude_deg=56.95, height_m=12.0,
-                                 started_at="2024-06-15T12:30:45.500Z", notes="made by a test"),
-        imu=ImuFrames(stamp, rng.normal([0.1, 0.2, 9.8], 0.05, (n, 3)), rng.normal(0, 0.01, (n, 3)), log),
+        metadata=SessionMetadata(
+            kind="drive",
+            vehicle="test car",
+            sensor="test",
+            protocol="test",
+            rate_hz=rate_hz,
+            latitude_deg=56.95,
+            height_m=12.0,
+            started_at="2024-06-15T12:30:45.500Z",
+            notes="made by a test",
+        ),
+        imu=ImuFrames(
+            stamp, rng.normal([0.1, 0.2, 9.8], 0.05, (n, 3)), rng.normal(0, 0.01, (n, 3)), log
+        ),
         mag=MagFrames(stamp, rng.normal([2e-5, 1e-6, -4.5e-5], 1e-7, (n, 3)), log),
         speed={
-            topics.SPEEDOMETER: SpeedReadings(stamp[::60], rng.uniform(0, 30, len(stamp[::60])),
-                                              1 / 3.6, "operator", log[::60]),
-            topics.GPS_SPEED: SpeedReadings(stamp[5::30], rng.uniform(0, 30, len(stamp[5::30])),
-                                            0.0, "nmea"),
+            topics.SPEEDOMETER: SpeedReadings(
+                stamp[::60], rng.uniform(0, 30, len(stamp[::60])), 1 / 3.6, "operator", log[::60]
+            ),
+            topics.GPS_SPEED: SpeedReadings(
+                stamp[5::30], rng.uniform(0, 30, len(stamp[5::30])), 0.0, "nmea"
+            ),
         },
-        distance={topics.ODOMETER: DistanceReadings(stamp[[0, -1]], [12_345_600.0, 12_346_300.0],
-                                                    100.0, "operator")},
-        events=Events(stamp[:: n // 4][:4], ["phase", "phase", "note", "gap"],
-                      ["static", "accelerate", "", "disconnect"], ["", "", "text é", "1.5 s"]),
-        raw_bytes=RawByteBlocks(stamp[::k], "/dev/ttyUSB0",
-                                [rng.bytes(int(rng.integers(0, 50))) for _ in stamp[::k]]),
-    )  # fmt: skip
+        distance={
+            topics.ODOMETER: DistanceReadings(
+                stamp[[0, -1]], [12_345_600.0, 12_346_300.0], 100.0, "operator"
+            )
+        },
+        events=Events(
+            stamp[:: n // 4][:4],
+            ["phase", "phase", "note", "gap"],
+            ["static", "accelerate", "", "disconnect"],
+            ["", "", "text é", "1.5 s"],
+        ),
+        raw_bytes=RawByteBlocks(
+            stamp[::k], "/dev/ttyUSB0", [rng.bytes(int(rng.integers(0, 50))) for _ in stamp[::k]]
+        ),
+    )
 
 
 #: CI sets this (``.ci/run`` runs the README's test command with ``IMULOG_CI=1``): there a check
@@ -76,5 +96,6 @@ def conformance(paths: list[Path]) -> subprocess.CompletedProcess:
         skip_unless_ci("node/npm not installed: mcap-conformance needs them")
     if not CONFORMANCE.exists():
         skip_unless_ci(f"{CONFORMANCE} not found (shared/ is not beside the repository)")
-    return subprocess.run(["bash", str(CONFORMANCE), *map(str, paths)], capture_output=True,
-                          text=True, timeout=600)  # fmt: skip
+    return subprocess.run(
+        ["bash", str(CONFORMANCE), *map(str, paths)], capture_output=True, text=True, timeout=600
+    )

@@ -39,13 +39,17 @@ def folder_with_bad_file(tmp_path: Path) -> Path:
 def _process(folder: Path, out: Path, *args: str, **kw: object) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "imulog.cli", "process", str(folder), "-o", str(out), *args],
-        capture_output=True, text=True, timeout=300, **kw,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=300,
+        **kw,
+    )
 
 
 @pytest.mark.parametrize("jobs", ["1", "2"])
-def test_one_bad_file_does_not_stop_the_batch(folder_with_bad_file: Path, tmp_path: Path,
-                                              jobs: str) -> None:  # fmt: skip
+def test_one_bad_file_does_not_stop_the_batch(
+    folder_with_bad_file: Path, tmp_path: Path, jobs: str
+) -> None:
     """Items 1 and 3: the unreadable file is reported in one line, the others are processed;
     the one with a damaged message index reads completely and says so in a note."""
     out = tmp_path / f"out{jobs}"
@@ -93,8 +97,10 @@ def test_sigkill_of_a_parallel_run_leaves_no_worker_and_no_temporary(tmp_path: P
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [sys.executable, "-m", "imulog.cli", "process", str(root), "-o", str(out), "-j", "2"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-    )  # fmt: skip
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 60
         while len(_session_processes(proc.pid)) < 4 and time.monotonic() < deadline:

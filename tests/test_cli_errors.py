@@ -21,27 +21,47 @@ PROG = "python -m imulog.cli"
 
 #: (case id, arguments, command named in the line, what the line must say)
 CASES = [
-    ("missing-path", ["process", "nope"], "process",
-     "Invalid value for 'FOLDER': Path 'nope' does not exist."),
+    (
+        "missing-path",
+        ["process", "nope"],
+        "process",
+        "Invalid value for 'FOLDER': Path 'nope' does not exist.",
+    ),
     ("jobs-0", ["process", "-j", "0", str(SAMPLES)], "process", "'-j' / '--jobs': 0 is not in"),
-    ("no-such-option", ["process", "--bogus", str(SAMPLES)], "process",
-     "No such option '--bogus'"),
+    ("no-such-option", ["process", "--bogus", str(SAMPLES)], "process", "No such option '--bogus'"),
     ("missing-argument", ["calibrate"], "calibrate", "Missing argument 'SESSION'."),
-    ("negative-duration", ["record", "--duration", "-5", "x.mcap"], "record",
-     "Invalid value for '--duration': -5"),
-    ("bad-choice", ["process", "--method", "foo", str(SAMPLES)], "process",
-     "Invalid value for '--method': 'foo' is not one of"),
-    ("port-too-big", ["view", "--port", "99999", DRIVE], "view",
-     "Invalid value for '--port': 99999 is not in the range 1<=x<=65535."),
+    (
+        "negative-duration",
+        ["record", "--duration", "-5", "x.mcap"],
+        "record",
+        "Invalid value for '--duration': -5",
+    ),
+    (
+        "bad-choice",
+        ["process", "--method", "foo", str(SAMPLES)],
+        "process",
+        "Invalid value for '--method': 'foo' is not one of",
+    ),
+    (
+        "port-too-big",
+        ["view", "--port", "99999", DRIVE],
+        "view",
+        "Invalid value for '--port': 99999 is not in the range 1<=x<=65535.",
+    ),
     ("web-port-0", ["view", "--web-port", "0", DRIVE], "view", "'--web-port': 0 is not in"),
     ("no-such-command", ["frob"], "", "No such command 'frob'."),
     ("group-option", ["--bogus"], "", "No such option '--bogus'"),
-]  # fmt: skip
+]
 
 
 def _python_m(args: list[str], cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "imulog.cli", *args], cwd=cwd, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    return subprocess.Popen(
+        [sys.executable, "-m", "imulog.cli", *args],
+        cwd=cwd,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +79,9 @@ def ran(tmp_path_factory) -> dict[str, tuple[int, str, str]]:
     return out
 
 
-@pytest.mark.parametrize(("name", "command", "says"), [(c[0], c[2], c[3]) for c in CASES],
-                         ids=[c[0] for c in CASES])  # fmt: skip
+@pytest.mark.parametrize(
+    ("name", "command", "says"), [(c[0], c[2], c[3]) for c in CASES], ids=[c[0] for c in CASES]
+)
 def test_usage_error_is_one_line(ran, name: str, command: str, says: str) -> None:
     code, stdout, stderr = ran[name]
     assert code == EXIT_USER_ERROR, stderr

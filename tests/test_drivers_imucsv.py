@@ -136,8 +136,13 @@ def test_plain_csv_rejects_what_no_sensor_reports() -> None:
     any MEMS part's 32 g) or a sudden 50 g step from one sample to the next (beyond the 8 g a
     sensor's own bandwidth allows) is rejected and counted, the samples around it are kept."""
     p = CsvParser("ax=0,ay=1,az=2,gx=3,gy=4,gz=5")
-    lines = [b"0.1,0.2,9.8,0.01,0,0\n", b"0.1,0.2,9800,0.01,0,0\n", b"0.1,0.2,9.8,0.01,0,0\n",
-             b"500,0.2,9.8,0.01,0,0\n", b"0.1,0.2,9.8,0.01,0,0\n"]  # fmt: skip
+    lines = [
+        b"0.1,0.2,9.8,0.01,0,0\n",
+        b"0.1,0.2,9800,0.01,0,0\n",
+        b"0.1,0.2,9.8,0.01,0,0\n",
+        b"500,0.2,9.8,0.01,0,0\n",
+        b"0.1,0.2,9.8,0.01,0,0\n",
+    ]
     out = p.feed(b"".join(lines), 0)
     assert len(out) == 3 and all(s.specific_force[2] == pytest.approx(9.8) for s in out)
     assert p.stats.implausible == 2 and p.stats.rejected_frames == 2

@@ -41,11 +41,16 @@ def _have(module: str) -> bool:
     return True
 
 
-def _process(folder: str | Path, out: str | Path, *args: str,
-             env: dict[str, str] | None = None) -> subprocess.CompletedProcess:  # fmt: skip
-    return subprocess.run([sys.executable, "-m", "imulog.cli", "process", str(folder), "-o",
-                           str(out), *args], capture_output=True, text=True, timeout=300,
-                          env=env)  # fmt: skip
+def _process(
+    folder: str | Path, out: str | Path, *args: str, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "imulog.cli", "process", str(folder), "-o", str(out), *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
 
 
 def _errors(stderr: str) -> list[str]:
@@ -63,11 +68,19 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root.mkdir()
     shutil.copy(SAMPLES / "calibration.mcap", root / "calibration.mcap")
     for k in range(DRIVES):
-        opts = DriveOptions(seed=k, speed_kmh=60.0, distance_m=8000.0, static_s=30.0, stops=2,
-                            mag_rate_hz=None, started_at=f"2010-05-1{k + 1}T10:00:00Z")  # fmt: skip
+        opts = DriveOptions(
+            seed=k,
+            speed_kmh=60.0,
+            distance_m=8000.0,
+            static_s=30.0,
+            stops=2,
+            mag_rate_hz=None,
+            started_at=f"2010-05-1{k + 1}T10:00:00Z",
+        )
         sim = simulate_drive(opts, name=f"drive_{k}")
-        sim.session.metadata = dataclasses.replace(sim.session.metadata,
-                                                   vehicle=("car A", "car B")[k % 2])  # fmt: skip
+        sim.session.metadata = dataclasses.replace(
+            sim.session.metadata, vehicle=("car A", "car B")[k % 2]
+        )
         write_simulation(sim, root / f"car{k % 2}" / f"drive_{k}.mcap")
     (root / BAD).write_bytes(b"\x89MCAP0\r\n" + os.urandom(3000))
     return root
@@ -98,8 +111,7 @@ def _moved(table: Any, old: str, new: str) -> Any:
     return table
 
 
-def _assert_same_outputs(out: Path, reference: Path,
-                         moved: tuple[str, str] | None = None) -> None:  # fmt: skip
+def _assert_same_outputs(out: Path, reference: Path, moved: tuple[str, str] | None = None) -> None:
     """Every output of ``reference`` is in ``out`` and holds the same table, key-value metadata
     included, and ``out`` has no other file and no temporary. ``moved = (url, folder)``: the
     sessions were at ``url``, not in ``folder``: the columns that name them say so, and the
@@ -131,11 +143,17 @@ def s3_env() -> Iterator[dict[str, str] | None]:
         yield None
         return
     port = _free_port()
-    server = subprocess.Popen([sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p",
-                               str(port)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)  # fmt: skip
-    env = {"AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}", "AWS_ACCESS_KEY_ID": "testing",
-           "AWS_SECRET_ACCESS_KEY": "testing", "AWS_DEFAULT_REGION": "us-east-1"}  # fmt: skip
+    server = subprocess.Popen(
+        [sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    env = {
+        "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}",
+        "AWS_ACCESS_KEY_ID": "testing",
+        "AWS_SECRET_ACCESS_KEY": "testing",
+        "AWS_DEFAULT_REGION": "us-east-1",
+    }
     deadline = time.monotonic() + 60
     while True:  # wait until it answers
         try:
@@ -167,8 +185,7 @@ def cluster(s3_env: dict[str, str] | None) -> Iterator[Any]:
         skip_unless_ci("distributed is not installed (pip install -e '.[fleet,fleet-test]')")
     from distributed import Client, LocalCluster
 
-    local = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                         dashboard_address=None)  # fmt: skip
+    local = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
     client = Client(local)
     try:
         yield client
@@ -211,16 +228,30 @@ def _executing(dask_worker: Any) -> list[str]:
     return [str(ts.key) for ts in dask_worker.state.executing]
 
 
-def test_a_worker_killed_mid_job(cluster: Any, folder: Path, reference: Path,
-                                 tmp_path: Path) -> None:  # fmt: skip
+def test_a_worker_killed_mid_job(
+    cluster: Any, folder: Path, reference: Path, tmp_path: Path
+) -> None:
     """A worker process killed (SIGKILL, by its PID) while it processes a drive: Dask runs that
     job again on another worker, the run ends as if nothing happened (every output complete,
     equal to -j 1, no temporary left)."""
     out = tmp_path / "out"
     address = cluster.scheduler.address
-    run = subprocess.Popen([sys.executable, "-m", "imulog.cli", "process", str(folder), "-o",
-                            str(out), "--scheduler", address], stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True)  # fmt: skip
+    run = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "imulog.cli",
+            "process",
+            str(folder),
+            "-o",
+            str(out),
+            "--scheduler",
+            address,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     killed = None
     deadline = time.monotonic() + 120
     try:
@@ -260,10 +291,15 @@ def test_progress_as_each_future_completes(cluster: Any, folder: Path, tmp_path:
     from imulog.pipeline.runner import process_folder
 
     ticks: list[tuple[str, int, int, str | None]] = []
-    report = process_folder(folder, tmp_path / "out", Params(method="zupt"),
-                            executor=DaskExecutor(cluster),
-                            progress=lambda phase, done, total, res: ticks.append(
-                                (phase, done, total, res and res.drive_id)))  # fmt: skip
+    report = process_folder(
+        folder,
+        tmp_path / "out",
+        Params(method="zupt"),
+        executor=DaskExecutor(cluster),
+        progress=lambda phase, done, total, res: ticks.append(
+            (phase, done, total, res and res.drive_id)
+        ),
+    )
     for phase, n in (("inspect", DRIVES + 2), ("calibrate", 1), ("process", DRIVES)):
         got = [t for t in ticks if t[0] == phase]
         assert [(t[1], t[2]) for t in got] == [(k, n) for k in range(1, n + 1)], ticks
@@ -299,8 +335,9 @@ def test_a_job_that_kills_every_worker_is_reported(cluster: Any) -> None:
 
 
 # ---- object storage ------------------------------------------------------------------------------
-def test_s3_in_and_out_on_the_cluster(cluster: Any, s3_env: dict[str, str] | None, folder: Path,
-                                      reference: Path, tmp_path: Path) -> None:  # fmt: skip
+def test_s3_in_and_out_on_the_cluster(
+    cluster: Any, s3_env: dict[str, str] | None, folder: Path, reference: Path, tmp_path: Path
+) -> None:
     """Sessions read from and results written to s3:// (a real S3 API), on the cluster's
     workers: the same tables as -j 1 on the local folder (less the columns that name the
     session's place), no temporary key left, a stale one from a killed run removed; a re-run is
@@ -309,8 +346,9 @@ def test_s3_in_and_out_on_the_cluster(cluster: Any, s3_env: dict[str, str] | Non
     fs.mkdir("fleet-test")
     fs.put(str(folder) + "/", "fleet-test/in/", recursive=True)
     fs.pipe_file("fleet-test/out/car0/drive_0/.comparison.parquet.dead.tmp", b"half")
-    proc = _process("s3://fleet-test/in", "s3://fleet-test/out", "--scheduler",
-                    cluster.scheduler.address)  # fmt: skip
+    proc = _process(
+        "s3://fleet-test/in", "s3://fleet-test/out", "--scheduler", cluster.scheduler.address
+    )
     assert proc.returncode == 1, proc.stderr
     errors = _errors(proc.stderr)
     assert len(errors) == 1 and f"s3://fleet-test/in/{BAD}: " in errors[0], proc.stderr
@@ -329,8 +367,11 @@ def test_s3_in_and_out_on_the_cluster(cluster: Any, s3_env: dict[str, str] | Non
     again = _process("s3://fleet-test/in", "s3://fleet-test/out", "-j", "1")
     assert f"(0 processed, {DRIVES} up to date)" in again.stdout, again.stdout + again.stderr
     after = fs.find("fleet-test/out", detail=True)
-    changed = [k for k in keys if k != "fleet-test/out/summary.parquet"
-               and after[k]["ETag"] != keys[k]["ETag"]]  # fmt: skip
+    changed = [
+        k
+        for k in keys
+        if k != "fleet-test/out/summary.parquet" and after[k]["ETag"] != keys[k]["ETag"]
+    ]
     assert changed == [] and sorted(after) == sorted(keys)
 
 
@@ -350,8 +391,11 @@ def test_s3_errors_are_one_line(s3_env: dict[str, str] | None, tmp_path: Path) -
     assert nowhere.returncode == 2 and "Traceback" not in nowhere.stderr
     assert "s3://no-such-bucket/results: cannot write there" in nowhere.stderr, nowhere.stderr
     env = {k: v for k, v in os.environ.items() if not k.startswith("AWS_")}
-    env.update(AWS_ENDPOINT_URL=s3_env["AWS_ENDPOINT_URL"], AWS_CONFIG_FILE=os.devnull,
-               AWS_SHARED_CREDENTIALS_FILE=os.devnull)  # fmt: skip
+    env.update(
+        AWS_ENDPOINT_URL=s3_env["AWS_ENDPOINT_URL"],
+        AWS_CONFIG_FILE=os.devnull,
+        AWS_SHARED_CREDENTIALS_FILE=os.devnull,
+    )
     anonymous = _process("s3://fleet-test/in", tmp_path / "out", "-j", "1", env=env)
     assert anonymous.returncode == 2 and "Traceback" not in anonymous.stderr
     assert len(_errors(anonymous.stderr)) == 1 and "credentials" in anonymous.stderr.lower(), (

@@ -25,8 +25,9 @@ def _process(folder: Path, out: Path, *args: str):
 
     from imulog.cli.main import cli
 
-    return CliRunner().invoke(cli, ["process", str(folder), "-o", str(out), "-j", "1",
-                                    "--method", "zupt", *args])  # fmt: skip
+    return CliRunner().invoke(
+        cli, ["process", str(folder), "-o", str(out), "-j", "1", "--method", "zupt", *args]
+    )
 
 
 def _day(root: Path, *names: str) -> Path:
@@ -65,8 +66,10 @@ def test_across_runs(tmp_path: Path) -> None:
         (REAL_VEHICLE, "comma EON dashcam IMU (phone-class), Android-calibrated gyro", REAL),
     ]
     part = out / "fleet" / "vehicle=simulated" / "sensor=simulated%20MotionNode"
-    assert sorted(p.name for p in part.iterdir()) == ["part-drive_40kmh.parquet",
-                                                      "part-drive_60kmh.parquet"]  # fmt: skip
+    assert sorted(p.name for p in part.iterdir()) == [
+        "part-drive_40kmh.parquet",
+        "part-drive_60kmh.parquet",
+    ]
     row = pq.read_table(part / "part-drive_60kmh.parquet")
     assert row.column_names == list(cols.SUMMARY.names)
     assert row.to_pylist() == summary.to_pylist()
@@ -102,8 +105,10 @@ def test_a_folder_made_before_the_dataset_joins_it(tmp_path: Path) -> None:
     shutil.rmtree(out / "fleet")
     again = _process(day, out)
     assert "0 processed, 2 up to date" in again.output
-    assert _query(out, "SELECT drive_id FROM FLEET ORDER BY 1") == [("drive_40kmh",),
-                                                                    ("drive_75kmh",)]  # fmt: skip
+    assert _query(out, "SELECT drive_id FROM FLEET ORDER BY 1") == [
+        ("drive_40kmh",),
+        ("drive_75kmh",),
+    ]
 
 
 def test_polars_reads_it(tmp_path: Path) -> None:
@@ -122,9 +127,14 @@ def test_polars_reads_it(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("value", "expected"),
-    [("simulated", "simulated"), ("car 7", "car%207"), ("a/b=c%", "a%2Fb%3Dc%25"),
-     ("", fleet.NULL_PARTITION), ("Škoda", "%C5%A0koda")],
-)  # fmt: skip
+    [
+        ("simulated", "simulated"),
+        ("car 7", "car%207"),
+        ("a/b=c%", "a%2Fb%3Dc%25"),
+        ("", fleet.NULL_PARTITION),
+        ("Škoda", "%C5%A0koda"),
+    ],
+)
 def test_partition_values(value: str, expected: str) -> None:
     """Partition values as Hive writes them: percent-encoded UTF-8, empty as its null value."""
     assert fleet.partition_value(value) == expected

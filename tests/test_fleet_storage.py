@@ -19,10 +19,14 @@ from tests.conftest import SAMPLES, skip_unless_ci
 
 def _imulog(*args: str, block: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
     """``imulog ARGS`` in a new interpreter in which importing each of ``block`` fails."""
-    code = ("import sys\n" + "".join(f"sys.modules[{m!r}] = None\n" for m in block)
-            + "from imulog.cli.main import cli\ncli()\n")  # fmt: skip
-    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
-                          timeout=120)  # fmt: skip
+    code = (
+        "import sys\n"
+        + "".join(f"sys.modules[{m!r}] = None\n" for m in block)
+        + "from imulog.cli.main import cli\ncli()\n"
+    )
+    return subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120
+    )
 
 
 @pytest.fixture()
@@ -57,8 +61,10 @@ def test_file_urls_equal_local_paths(day: Path, tmp_path: Path) -> None:
     for name in names:
         ref = pq.read_table(local / name).replace_schema_metadata(None).to_pylist()
         out = pq.read_table(remote / name).replace_schema_metadata(None).to_pylist()
-        moved = [{k: v.replace(url, str(day)) if isinstance(v, str) else v for k, v in r.items()}
-                 for r in out]  # fmt: skip
+        moved = [
+            {k: v.replace(url, str(day)) if isinstance(v, str) else v for k, v in r.items()}
+            for r in out
+        ]
         assert moved == ref, name
     again = _imulog("process", url, "-o", f"file://{remote}", "-j", "1", "--method", "zupt")
     assert "0 processed, 2 up to date" in again.stdout, again.stdout + again.stderr
@@ -68,24 +74,43 @@ def test_missing_packages_are_one_line(day: Path, tmp_path: Path) -> None:
     """Without distributed, fsspec or a store's package: one line naming the option or URL and
     what to install, exit code 2."""
     cases = [
-        (("process", str(day), "-o", str(tmp_path / "o"), "--scheduler", "local:2"),
-         ("distributed",),
-         "imulog: error: --scheduler local:2: needs the distributed package: pip install "
-         "'imulog[fleet]'"),
-        (("process", "s3://bucket/drives", "-o", str(tmp_path / "o")), ("fsspec",),
-         "imulog: error: s3://bucket/drives: reading or writing URLs needs fsspec: pip install "
-         "'imulog[fleet]'"),
-        (("process", str(day), "-o", "s3://bucket/results"), ("s3fs",),
-         "imulog: error: s3://bucket/results: s3:// URLs need s3fs: pip install 'imulog[fleet]'"),
-        (("process", "gs://bucket/drives", "-o", str(tmp_path / "o")), ("gcsfs",),
-         "imulog: error: gs://bucket/drives: gs:// URLs need gcsfs: pip install gcsfs"),
-    ]  # fmt: skip
+        (
+            ("process", str(day), "-o", str(tmp_path / "o"), "--scheduler", "local:2"),
+            ("distributed",),
+            "imulog: error: --scheduler local:2: needs the distributed package: pip install "
+            "'imulog[fleet]'",
+        ),
+        (
+            ("process", "s3://bucket/drives", "-o", str(tmp_path / "o")),
+            ("fsspec",),
+            "imulog: error: s3://bucket/drives: reading or writing URLs needs fsspec: pip install "
+            "'imulog[fleet]'",
+        ),
+        (
+            ("process", str(day), "-o", "s3://bucket/results"),
+            ("s3fs",),
+            "imulog: error: s3://bucket/results: s3:// URLs need s3fs: pip install 'imulog[fleet]'",
+        ),
+        (
+            ("process", "gs://bucket/drives", "-o", str(tmp_path / "o")),
+            ("gcsfs",),
+            "imulog: error: gs://bucket/drives: gs:// URLs need gcsfs: pip install gcsfs",
+        ),
+    ]
     try:
         import fsspec  # noqa: F401
     except ImportError:  # then every URL says that first
-        cases = [(args, block, line if block != ("s3fs",) and block != ("gcsfs",) else
-                  f"{': '.join(line.split(': ')[:3])}: reading or writing URLs needs "
-                  "fsspec: pip install 'imulog[fleet]'") for args, block, line in cases]  # fmt: skip
+        cases = [
+            (
+                args,
+                block,
+                line
+                if block != ("s3fs",) and block != ("gcsfs",)
+                else f"{': '.join(line.split(': ')[:3])}: reading or writing URLs needs "
+                "fsspec: pip install 'imulog[fleet]'",
+            )
+            for args, block, line in cases
+        ]
     for args, block, line in cases:
         proc = _imulog(*args, block=block)
         assert proc.returncode == 2, (args, proc.stdout, proc.stderr)

@@ -40,9 +40,15 @@ def test_mutated_samples_never_crash_hang_or_invent() -> None:
     hold, no duplicate, no loss without a report, and a bit flip in chunk data costs one
     chunk at most."""
     outcomes = fuzz.run_in_process(fuzz.cases(CI_FILES, seed=2024), timeout_s=30)
-    bad = [(o.case, o.status, o.detail, o.wrong, o.duplicates, o.silent_loss) for o in outcomes
-           if o.status in ("crash", "hang", "memory") or o.wrong or o.duplicates
-           or o.silent_loss or not o.one_line]  # fmt: skip
+    bad = [
+        (o.case, o.status, o.detail, o.wrong, o.duplicates, o.silent_loss)
+        for o in outcomes
+        if o.status in ("crash", "hang", "memory")
+        or o.wrong
+        or o.duplicates
+        or o.silent_loss
+        or not o.one_line
+    ]
     assert bad == []
     flips = [o for o in outcomes if o.case.kind == "bitflip_chunk_data"]
     assert flips and all(o.status == "ok" and o.imu_total - o.imu_kept <= 120 for o in flips)
@@ -112,9 +118,10 @@ def _memory_bounded_read(path: Path, limit_mb: int = 1500) -> subprocess.Complet
         "from imulog.schemas import read_session\n"
         "s = read_session(sys.argv[1])\n"
         "print(len(s.imu), s.loss.describe() if s.loss else '')\n"
-    )  # fmt: skip
-    return subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True,
-                          timeout=60)  # fmt: skip
+    )
+    return subprocess.run(
+        [sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=60
+    )
 
 
 @pytest.mark.parametrize("frame_id_length", [2_000_000_000, 2**32 - 1])
@@ -240,8 +247,12 @@ def test_a_fifo_is_refused_at_once(tmp_path, command):
     os.mkfifo(fifo)
     args = [str(tmp_path / "out.mcap") if a == "OUT" else a for a in command]
     # a read that blocked on the FIFO would never end: the timeout fails the test then
-    proc = subprocess.run([sys.executable, "-m", "imulog.cli", args[0], str(fifo), *args[1:]],
-                          capture_output=True, text=True, timeout=60)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "imulog.cli", args[0], str(fifo), *args[1:]],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "FIFO" in lines[0] and str(fifo) in lines[0], proc.stderr
@@ -257,8 +268,11 @@ def test_truncated_copy_of_every_sample_reads(tmp_path):
 
 
 # ---- every parser under random bytes ---------------------------------------------------------------
-_FULL_SCALE = {"witmotion": (16 * 9.80665, np.radians(2000)), "vectornav": (16 * 9.80665,
-               np.radians(2000)), "imucsv": (32 * 9.80665, np.radians(4000))}  # fmt: skip
+_FULL_SCALE = {
+    "witmotion": (16 * 9.80665, np.radians(2000)),
+    "vectornav": (16 * 9.80665, np.radians(2000)),
+    "imucsv": (32 * 9.80665, np.radians(4000)),
+}
 
 
 def _chunked(data: bytes, cuts: list[int]) -> list[bytes]:
@@ -306,8 +320,16 @@ def test_parsers_survive_random_and_damaged_bytes(protocol, noise, flips, cuts, 
         )
     st_ = parser.stats
     assert st_.samples == len(out) or protocol == "witmotion"
-    assert min(st_.frames, st_.rejected_frames, st_.checksum_errors, st_.skipped_bytes,
-               st_.dropped_samples) >= 0  # fmt: skip
+    assert (
+        min(
+            st_.frames,
+            st_.rejected_frames,
+            st_.checksum_errors,
+            st_.skipped_bytes,
+            st_.dropped_samples,
+        )
+        >= 0
+    )
     for s in out:
         for v in (s.specific_force, s.angular_rate, s.magnetic_field):
             assert v is None or all(np.isfinite(v))

@@ -20,8 +20,13 @@ from tests.conftest import SAMPLES, make_session
 
 
 def imulog(*args: str, timeout: float = 120, **kw: object) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "imulog.cli", *args], capture_output=True,
-                          text=True, timeout=timeout, **kw)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "imulog.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        **kw,
+    )
 
 
 def one_error_line(proc: subprocess.CompletedProcess) -> str:
@@ -59,12 +64,29 @@ unit = "rad/s"
 """
 
 
-def mapping(tmp_path: Path, *, offset="1.7e9", tolerance="0.0", file="imu.csv", scale="1.0",
-            offset_value="0.0", extra="", csv=IMU_CSV) -> Path:  # fmt: skip
+def mapping(
+    tmp_path: Path,
+    *,
+    offset="1.7e9",
+    tolerance="0.0",
+    file="imu.csv",
+    scale="1.0",
+    offset_value="0.0",
+    extra="",
+    csv=IMU_CSV,
+) -> Path:
     (tmp_path / "imu.csv").write_text(csv)
     path = tmp_path / "m.toml"
-    path.write_text(MAPPING.format(offset=offset, tolerance=tolerance, file=file, scale=scale,
-                                   offset_value=offset_value, extra=extra))  # fmt: skip
+    path.write_text(
+        MAPPING.format(
+            offset=offset,
+            tolerance=tolerance,
+            file=file,
+            scale=scale,
+            offset_value=offset_value,
+            extra=extra,
+        )
+    )
     return path
 
 
@@ -149,8 +171,17 @@ def test_serve_link_refuses_to_replace_what_is_not_its_own(tmp_path, kind):
     else:
         (tmp_path / "target").write_text("precious")
         link.symlink_to(tmp_path / "target")
-    proc = imulog("simulate", "drive", "--serve", "imucsv", "--link", str(link),
-                  "--speedup", "max", timeout=60)  # fmt: skip
+    proc = imulog(
+        "simulate",
+        "drive",
+        "--serve",
+        "imucsv",
+        "--link",
+        str(link),
+        "--speedup",
+        "max",
+        timeout=60,
+    )
     line = one_error_line(proc)
     assert str(link) in line
     assert "not an emulator's symlink" in line or kind == "folder"  # click refuses a folder
@@ -207,12 +238,23 @@ def test_serve_web_listens_on_loopback_unless_told(tmp_path, bind):
     """Item 8: by default both the web viewer and the data server listen on 127.0.0.1 only
     (and the printed address is that one); --bind 0.0.0.0 shares them, with a warning."""
     web, grpc = _free_port(), _free_port()
-    args = [sys.executable, "-m", "imulog.cli", "view", str(SAMPLES / "drive_40kmh.mcap"),
-            "--serve-web", "--port", str(grpc), "--web-port", str(web)]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "imulog.cli",
+        "view",
+        str(SAMPLES / "drive_40kmh.mcap"),
+        "--serve-web",
+        "--port",
+        str(grpc),
+        "--web-port",
+        str(web),
+    ]
     if bind:
         args += ["--bind", bind]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # fmt: skip
+    proc = subprocess.Popen(
+        args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         announced = proc.stdout.readline()
         assert "serving rerun's web viewer" in announced, proc.stderr.read()
@@ -243,8 +285,12 @@ def test_serve_web_listens_on_loopback_unless_told(tmp_path, bind):
 def test_info_escapes_control_characters_of_the_metadata(tmp_path):
     """Item 11: metadata holding a terminal escape sequence and a newline is printed escaped."""
     s = make_session(n=120)
-    s.metadata = SessionMetadata(kind="drive", vehicle="car\x1b[2J\x1b]0;owned\x07",
-                                 notes="line one\nline two", sensor="x\u202ey")  # fmt: skip
+    s.metadata = SessionMetadata(
+        kind="drive",
+        vehicle="car\x1b[2J\x1b]0;owned\x07",
+        notes="line one\nline two",
+        sensor="x\u202ey",
+    )
     path = tmp_path / "meta.mcap"
     write_session(path, s)
     proc = imulog("info", str(path))
@@ -258,9 +304,13 @@ def test_info_escapes_control_characters_of_the_metadata(tmp_path):
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("scale_factor", [-1.0, 0.0, 0.0]), ("scale_factor", [1e308, 0.0, 0.0]),
-     ("bias", [None, 0.1, 0.1]), ("bias", ["nan", 0.0, 0.0])],
-)  # fmt: skip
+    [
+        ("scale_factor", [-1.0, 0.0, 0.0]),
+        ("scale_factor", [1e308, 0.0, 0.0]),
+        ("bias", [None, 0.1, 0.1]),
+        ("bias", ["nan", 0.0, 0.0]),
+    ],
+)
 def test_an_unusable_calibration_json_is_refused_at_load(tmp_path, field, value):
     """Item 11: scale factor -1 or 1e308, or a NaN bias: one line naming the file and the value,
     before any drive is processed."""
@@ -278,8 +328,16 @@ def test_an_unusable_calibration_json_is_refused_at_load(tmp_path, field, value)
     line = one_error_line(imulog("process", str(drive), "-o", str(out), "--calibration", str(bad)))
     assert str(bad) in line and field.split("_")[0] in line
     assert not (out / "summary.parquet").exists()
-    line = one_error_line(imulog("view", str(drive / "d.mcap"), "--calibration", str(bad),
-                                 "--save", str(tmp_path / "v.rrd")))  # fmt: skip
+    line = one_error_line(
+        imulog(
+            "view",
+            str(drive / "d.mcap"),
+            "--calibration",
+            str(bad),
+            "--save",
+            str(tmp_path / "v.rrd"),
+        )
+    )
     assert str(bad) in line
 
 

@@ -28,8 +28,9 @@ def _with_damage(protocol: str) -> tuple[list[tuple[int, bytes]], int]:
         if protocol == "witmotion":  # a jump to 16 g, beyond what one sample can change
             bad = drivers.encode_witmotion((156.0, -156.0, 156.0), (0.1, 0.1, 0.1), (0, 0, 0))
         elif protocol == "vectornav":  # 80 rad/s: beyond the VN-100's 2000 deg/s
-            bad = drivers.encode_vectornav_ymr((0, 0, 0), (0, 0, 0), (0.1, 0.2, 9.8),
-                                               (80.0, 0.0, 0.0))  # fmt: skip
+            bad = drivers.encode_vectornav_ymr(
+                (0, 0, 0), (0, 0, 0), (0.1, 0.2, 9.8), (80.0, 0.0, 0.0)
+            )
         elif i % 80 == 20:  # $IMU: 9.65e6 m/s^2, beyond any MEMS full scale
             bad = drivers.encode_imucsv(i, (t + 1) // 1000, (9.65e6, 0.0, 0.0), (0, 0, 0))
         else:  # $IMU: a counter that jumps 50,000 ahead while t_us moves one sample

@@ -26,8 +26,12 @@ def simulated_drive(mount: np.ndarray, seed: int = 0):
     phases = [(10, 0.0, 0.0), (8, 1.2, 0.0), (10, 0.0, 0.1), (8, -1.2, 0.0), (10, 0.0, 0.0)] * 2
     a = np.concatenate([np.full(int(d * RATE), acc) for d, acc, _ in phases])
     yaw = np.concatenate([np.full(int(d * RATE), r) for d, _, r in phases])
-    static = np.concatenate([np.full(int(d * RATE), acc == 0 and r == 0 and k % 5 in (0, 4))
-                             for k, (d, acc, r) in enumerate(phases)])  # fmt: skip
+    static = np.concatenate(
+        [
+            np.full(int(d * RATE), acc == 0 and r == 0 and k % 5 in (0, 4))
+            for k, (d, acc, r) in enumerate(phases)
+        ]
+    )
     n = len(a)
     t = np.arange(n) / RATE
     v = np.cumsum(a) / RATE

@@ -167,8 +167,9 @@ def test_match_stamps_exact_and_tolerance() -> None:
 
 def test_separate_files_merged_by_timestamp(tmp_path: Path) -> None:
     acc = "t,x,y,z\n" + "".join(f"{k * 0.005:.6f},0,0,9.8\n" for k in range(10))
-    gyr = "t,x,y,z\n" + "".join(f"{k * 0.005 + (0.00002 if k == 4 else 0):.6f},0,0,0.1\n"
-                                for k in range(11))  # fmt: skip
+    gyr = "t,x,y,z\n" + "".join(
+        f"{k * 0.005 + (0.00002 if k == 4 else 0):.6f},0,0,0.1\n" for k in range(11)
+    )
     (tmp_path / "acc.csv").write_text(acc)
     (tmp_path / "gyr.csv").write_text(gyr)
     base = """[time]
@@ -198,8 +199,10 @@ unit = "rad/s"
 
 
 def test_raw_counts_scale_and_offset(tmp_path: Path) -> None:
-    (tmp_path / "raw.csv").write_text("t_s,a1,a2,a3,g1,g2,g3\n0.0,32768,36768,28768,32768,32768,39026\n"
-                                      "0.01,32768,32768,32768,32768,32768,32768\n")  # fmt: skip
+    (tmp_path / "raw.csv").write_text(
+        "t_s,a1,a2,a3,g1,g2,g3\n0.0,32768,36768,28768,32768,32768,39026\n"
+        "0.01,32768,32768,32768,32768,32768,32768\n"
+    )
     (tmp_path / "m.toml").write_text("""[time]
 column = "t_s"
 [imu.accel]

@@ -29,8 +29,16 @@ def random_rotation() -> np.ndarray:
 
 def inject(x: np.ndarray, C, M, v, ba, bg, ks=0.0, road=0.0, s=0.0):
     """The nominal state moved by the error ``x`` exactly as the filter does it."""
-    return (exp_so3(x[ins.PHI]) @ C, exp_so3(np.array([0.0, x[12], x[13]])) @ M, v + x[ins.V],
-            ba + x[ins.BA], bg + x[ins.BG], ks + x[ins.GS], road + x[ins.RD], s + x[ins.S])  # fmt: skip
+    return (
+        exp_so3(x[ins.PHI]) @ C,
+        exp_so3(np.array([0.0, x[12], x[13]])) @ M,
+        v + x[ins.V],
+        ba + x[ins.BA],
+        bg + x[ins.BG],
+        ks + x[ins.GS],
+        road + x[ins.RD],
+        s + x[ins.S],
+    )
 
 
 def numeric_jacobian(func, n_out: int) -> np.ndarray:
@@ -86,9 +94,13 @@ def test_forward_speed_jacobian_is_the_derivative(state) -> None:
 
 def _epoch(T: float = 0.5) -> Increments:
     """One epoch of a car: turning 0.1 rad, 1 m/s^2 forward and g up, in the sensor frame."""
-    return Increments(np.array([[0.01, -0.02, 0.1]]), np.array([[0.5, 0.1, 9.8 * T]]),
-                      np.array([T]), np.zeros((1, 3)),
-                      np.array([[0.5 * T * T / 2, 0.0, 9.8 * T * T / 2]]))  # fmt: skip
+    return Increments(
+        np.array([[0.01, -0.02, 0.1]]),
+        np.array([[0.5, 0.1, 9.8 * T]]),
+        np.array([T]),
+        np.zeros((1, 3)),
+        np.array([[0.5 * T * T / 2, 0.0, 9.8 * T * T / 2]]),
+    )
 
 
 def test_transition_is_the_derivative_of_the_prediction(state) -> None:
@@ -111,8 +123,9 @@ def test_transition_is_the_derivative_of_the_prediction(state) -> None:
     C1, _, v1, _, _, _, _, _ = step(np.zeros(ins.N_STATE))
     dvn = C @ (inc.dv[0] - ba * T + np.cross(inc.dv_by_rate_bias[0], bg))
     h0 = ins.forward_speed_jacobians(v[None], C[None], M[None])[0]  # exact at the start here
-    Phi, _, _ = ins.propagation_one(C, C1, v, v1, dvn, inc.dv_by_rate_bias[0],
-                                    float(inc.dtheta[0] @ M[2]), M, T, noise, 0.0, h0)  # fmt: skip
+    Phi, _, _ = ins.propagation_one(
+        C, C1, v, v1, dvn, inc.dv_by_rate_bias[0], float(inc.dtheta[0] @ M[2]), M, T, noise, 0.0, h0
+    )
 
     def error_after(x):
         Cx, Mx, vx, bax, bgx, ksx, road, s = step(x)
@@ -138,9 +151,20 @@ def test_one_epoch_and_batch_transitions_are_equal(state) -> None:
     h0 = RNG.normal(size=(n, ins.N_STATE))
     Phi, Q = ins.propagation(C0, C1, v0, v1, dvn, by_bias, yaw, M, T, noise, q, h0)
     for k in range(n):
-        Phi1, Q1, _ = ins.propagation_one(C0[k], C1[k], v0[k], v1[k], dvn[k], by_bias[k],
-                                          float(yaw[k]), M[k], float(T[k]), noise, float(q[k]),
-                                          h0[k])  # fmt: skip
+        Phi1, Q1, _ = ins.propagation_one(
+            C0[k],
+            C1[k],
+            v0[k],
+            v1[k],
+            dvn[k],
+            by_bias[k],
+            float(yaw[k]),
+            M[k],
+            float(T[k]),
+            noise,
+            float(q[k]),
+            h0[k],
+        )
         np.testing.assert_allclose(Phi1, Phi[k], rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(Q1, Q[k], rtol=1e-12, atol=1e-24)
 
@@ -175,9 +199,14 @@ def test_smoother_equals_batch_least_squares() -> None:
         rec_P.append(P.copy())
         rec_dx.append(dx)
     rec_x = np.array(rec_x)
-    sm = smooth(lambda k: rec_P[k], lambda lo, hi: (np.repeat(Phi[None], hi - lo, 0),
-                                                    np.repeat(Q[None], hi - lo, 0)),
-                np.array(rec_dx), np.tile([0.0, 1.0], (K + 1, 1)), [(5, 25)], 0)  # fmt: skip
+    sm = smooth(
+        lambda k: rec_P[k],
+        lambda lo, hi: (np.repeat(Phi[None], hi - lo, 0), np.repeat(Q[None], hi - lo, 0)),
+        np.array(rec_dx),
+        np.tile([0.0, 1.0], (K + 1, 1)),
+        [(5, 25)],
+        0,
+    )
     # batch: minimise |x_0|^2_P0 + sum |x_k+1 - Phi x_k|^2_Q + sum |z - x|^2_r
     n = 2 * (K + 1)
     info = np.zeros((n, n))
@@ -208,19 +237,28 @@ def test_preintegration_follows_a_noise_free_drive() -> None:
     0.002 deg, is two orders under what the sensor noise does in the same time."""
     opts = road_case("hills", seed=1)
     quiet = dataclasses.replace(
-        opts.sensor, noise_density=0.0, gyro_noise_density=0.0, engine_vibration=0.0,
-        road_vibration_per_speed=0.0, bias=(0.0, 0.0, 0.0), scale_factor=(0.0, 0.0, 0.0),
-        gyro_bias=(0.0, 0.0, 0.0), gyro_turn_on_sigma=0.0, turn_on_bias_sigma=(0.0, 0.0, 0.0),
-        bias_random_walk=0.0, gyro_scale_factor=(0.0, 0.0, 0.0),
-    )  # fmt: skip
+        opts.sensor,
+        noise_density=0.0,
+        gyro_noise_density=0.0,
+        engine_vibration=0.0,
+        road_vibration_per_speed=0.0,
+        bias=(0.0, 0.0, 0.0),
+        scale_factor=(0.0, 0.0, 0.0),
+        gyro_bias=(0.0, 0.0, 0.0),
+        gyro_turn_on_sigma=0.0,
+        turn_on_bias_sigma=(0.0, 0.0, 0.0),
+        bias_random_walk=0.0,
+        gyro_scale_factor=(0.0, 0.0, 0.0),
+    )
     sim = simulate_drive(dataclasses.replace(opts, sensor=quiet, rate_hz=100.0))
     imu, truth = sim.session.imu, {c: sim.truth[c].to_numpy() for c in sim.truth.column_names}
     g = json.loads(sim.truth.schema.metadata[b"imulog.truth"])["gravity"]
     t = (imu.stamp_ns - imu.stamp_ns[0]) / 1e9
 
     def attitude(i):
-        return Rotation.from_euler("ZYX", [truth["yaw"][i], -truth["vehicle_pitch"][i],
-                                           truth["vehicle_roll"][i]]).as_matrix()  # fmt: skip
+        return Rotation.from_euler(
+            "ZYX", [truth["yaw"][i], -truth["vehicle_pitch"][i], truth["vehicle_roll"][i]]
+        ).as_matrix()
 
     def velocity(i):
         return attitude(i) @ [truth[f"vehicle_velocity_{a}"][i] for a in "xyz"]
@@ -231,8 +269,17 @@ def test_preintegration_follows_a_noise_free_drive() -> None:
     inc = preintegrate(t, imu.specific_force, imu.angular_rate, edges)
     C, v = attitude(i0), velocity(i0)
     for k in range(len(edges) - 1):
-        C, v, _ = ins.predict(C, v, np.zeros(3), np.zeros(3), 0.0, np.array([0.0, 0.0, 1.0]),
-                              inc, k, np.array([0.0, 0.0, -g]))  # fmt: skip
+        C, v, _ = ins.predict(
+            C,
+            v,
+            np.zeros(3),
+            np.zeros(3),
+            0.0,
+            np.array([0.0, 0.0, 1.0]),
+            inc,
+            k,
+            np.array([0.0, 0.0, -g]),
+        )
     j = edges[-1]
     assert np.linalg.norm(v - velocity(j)) < 0.005
     assert np.degrees(Rotation.from_matrix(C @ attitude(j).T).magnitude()) < 0.002

@@ -37,8 +37,9 @@ def vehsense():
             f"{VEHSENSE} not found: the shared real recordings are not beside the repository"
         )
     session = import_csv(MAPPING, VEHSENSE)
-    return session, {m: process_drive(session, None, Params(method=m, align="mount"))
-                     for m in (INS, "zupt")}  # fmt: skip
+    return session, {
+        m: process_drive(session, None, Params(method=m, align="mount")) for m in (INS, "zupt")
+    }
 
 
 def _obd_distance(session, ta: float, tb: float) -> float:
@@ -62,9 +63,9 @@ def test_vehsense_each_drive_against_obd(vehsense) -> None:
     session, out = vehsense
     assert out[INS].summary[cols.ALIGN_METHOD] == "ins"
     assert out[INS].summary[cols.REFUSED_STOPS] == 0
-    for (a, b), (prev_end, next_start) in zip(DRIVES, [(0.0, 310.0), (350.0, 445.0),
-                                                       (446.0, 515.0), (516.0, 577.0)],
-                                              strict=True):  # fmt: skip
+    for (a, b), (prev_end, next_start) in zip(
+        DRIVES, [(0.0, 310.0), (350.0, 445.0), (446.0, 515.0), (516.0, 577.0)], strict=True
+    ):
         ta, tb = max(a - 2.0, prev_end), min(b + 2.0, next_start)
         obd = _obd_distance(session, ta, tb)
         ins_error = _estimate_over(out[INS], session, ta, tb) / obd - 1.0
@@ -98,9 +99,10 @@ def test_vehsense_segments_table(vehsense) -> None:
 @pytest.fixture(scope="module")
 def comma():
     session = read_session(COMMA)
-    return session, {road: process_drive(session, None, Params(method=INS,
-                                                               ins=InsParams(road_state=road)))
-                     for road in (True, False)}  # fmt: skip
+    return session, {
+        road: process_drive(session, None, Params(method=INS, ins=InsParams(road_state=road)))
+        for road in (True, False)
+    }
 
 
 def test_comma2k19_without_a_stop(comma) -> None:

@@ -49,8 +49,9 @@ def _calibration(seed: int, sensor):
     its holds, as ``imulog process`` makes them; one per seed and sensor."""
     key = (seed, repr(sensor))
     if key not in _CALIBRATIONS:
-        sim = simulate_calibration(CalibrationOptions(seed=seed, sensor=sensor, repetitions=2,
-                                                      hold_s=20.0))  # fmt: skip
+        sim = simulate_calibration(
+            CalibrationOptions(seed=seed, sensor=sensor, repetitions=2, hold_s=20.0)
+        )
         cal = calibrate_session(sim.session)
         _CALIBRATIONS[key] = cal, noise_from_holds(sim.session, cal.holds, "calibration").model
     return _CALIBRATIONS[key]
@@ -86,9 +87,14 @@ def segment_errors(sim, out) -> list[tuple[float, float, float]]:
 # just over); the seeds below are fixed ones, and the spread over many seeds is held by
 # test_standard_deviations_are_honest.
 ROAD_BOUNDS = [
-    ("grade_1", 1.0), ("grade_3", 1.0), ("hills", 1.0), ("twenty_minutes", 1.0),
-    ("phone_mount", 1.0), ("grade_step_1", 2.5), ("grade_step_3", 2.5),
-]  # fmt: skip
+    ("grade_1", 1.0),
+    ("grade_3", 1.0),
+    ("hills", 1.0),
+    ("twenty_minutes", 1.0),
+    ("phone_mount", 1.0),
+    ("grade_step_1", 2.5),
+    ("grade_step_3", 2.5),
+]
 
 
 @pytest.mark.parametrize(("name", "bound"), ROAD_BOUNDS, ids=[n for n, _ in ROAD_BOUNDS])
@@ -150,8 +156,11 @@ def test_paper_drives_within_0_3_percent(name: str) -> None:
 def _honesty_drives():
     """24 drives of different seeds: 10 hilly (2 segments each), 8 phone mounts (2), 6 of twenty
     minutes (3): 54 segments."""
-    return ([("hills", s) for s in range(10, 20)] + [("phone_mount", s) for s in range(10, 18)]
-            + [("twenty_minutes", s) for s in range(10, 16)])  # fmt: skip
+    return (
+        [("hills", s) for s in range(10, 20)]
+        + [("phone_mount", s) for s in range(10, 18)]
+        + [("twenty_minutes", s) for s in range(10, 16)]
+    )
 
 
 def test_standard_deviations_are_honest() -> None:
@@ -221,8 +230,12 @@ def test_segments_table_names_every_reference() -> None:
     # whole km/h readings at 5 Hz: the reference itself within 1 % of the truth here
     np.testing.assert_allclose(obd, true, rtol=0.01)
     # its bound: duration x (1 km/h) / sqrt(12)
-    np.testing.assert_allclose(segs["obd_distance_std"].to_numpy(),
-                               segs[cols.DURATION_S].to_numpy() / 3.6 / math.sqrt(12), rtol=1e-9)  # fmt: skip
-    np.testing.assert_allclose(segs["obd_error"].to_numpy(),
-                               segs[cols.DISTANCE].to_numpy() - obd, rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        segs["obd_distance_std"].to_numpy(),
+        segs[cols.DURATION_S].to_numpy() / 3.6 / math.sqrt(12),
+        rtol=1e-9,
+    )
+    np.testing.assert_allclose(
+        segs["obd_error"].to_numpy(), segs[cols.DISTANCE].to_numpy() - obd, rtol=1e-12
+    )
     assert np.isfinite(segs[cols.ODOMETER_DELTA].to_numpy(zero_copy_only=False)).all()

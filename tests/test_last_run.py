@@ -32,14 +32,22 @@ def originals(tmp_path_factory) -> Path:
     """A calibration session and two short drives after it."""
     root = tmp_path_factory.mktemp("originals")
     sims = {
-        "cal.mcap": simulate_calibration(CalibrationOptions(
-            seed=1, started_at="2024-05-01T08:00:00Z", repetitions=2, hold_s=10.0,
-            rotation_s=2.0)),
-        "drive_a.mcap": simulate_drive(DriveOptions(
-            seed=2, started_at="2024-05-01T09:00:00Z", **DRIVE)),
-        "drive_b.mcap": simulate_drive(DriveOptions(
-            seed=3, started_at="2024-05-01T10:00:00Z", **DRIVE)),
-    }  # fmt: skip
+        "cal.mcap": simulate_calibration(
+            CalibrationOptions(
+                seed=1,
+                started_at="2024-05-01T08:00:00Z",
+                repetitions=2,
+                hold_s=10.0,
+                rotation_s=2.0,
+            )
+        ),
+        "drive_a.mcap": simulate_drive(
+            DriveOptions(seed=2, started_at="2024-05-01T09:00:00Z", **DRIVE)
+        ),
+        "drive_b.mcap": simulate_drive(
+            DriveOptions(seed=3, started_at="2024-05-01T10:00:00Z", **DRIVE)
+        ),
+    }
     for name, sim in sims.items():
         write_simulation(sim, root / name)
     return root
@@ -71,8 +79,19 @@ def _mtimes(out: Path) -> dict[str, int]:
 def test_unchanged_rerun_answers_from_the_record_without_numpy_or_pyarrow(processed):
     folder, out = processed
     before = _mtimes(out)
-    cmd = [sys.executable, "-X", "importtime", "-m", "imulog.cli", "process", str(folder),
-           "-o", str(out), "-j", "2"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-X",
+        "importtime",
+        "-m",
+        "imulog.cli",
+        "process",
+        str(folder),
+        "-o",
+        str(out),
+        "-j",
+        "2",
+    ]
     fast = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     assert fast.returncode == 0, fast.stderr[-2000:]
     imported = {line.split("|")[-1].strip() for line in fast.stderr.splitlines() if "|" in line}
@@ -120,15 +139,18 @@ def _garbage_record(folder: Path, out: Path) -> None:
     (out / last_run.FILE_NAME).write_bytes(b"{not json")
 
 
-@pytest.mark.parametrize(("change", "processed_after"), [
-    (_touch, 0),  # same content: the provenance's SHA-256 says it is up to date
-    (_add, 1),
-    (_remove, 0),
-    (_delete_output, 1),
-    (_rewrite_output, 0),
-    (_delete_summary, 0),
-    (_garbage_record, 0),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("change", "processed_after"),
+    [
+        (_touch, 0),  # same content: the provenance's SHA-256 says it is up to date
+        (_add, 1),
+        (_remove, 0),
+        (_delete_output, 1),
+        (_rewrite_output, 0),
+        (_delete_summary, 0),
+        (_garbage_record, 0),
+    ],
+)
 def test_any_change_sends_the_run_through_the_pipeline(processed, change, processed_after):
     folder, out = processed
     assert _unchanged(folder, out) is not None

@@ -28,8 +28,12 @@ def parked():
     s = simulate_static(StaticOptions(static_s=120.0, rate_hz=RATE)).session
     t0 = int(s.imu.stamp_ns[0])
     typed = SpeedReadings([t0 + 2_400_000_000], [50 / 3.6], [1 / 3.6], ["operator"])
-    return replace(s, speed={topics.SPEEDOMETER: typed}, events=Events.empty(),
-                   metadata=replace(s.metadata, kind="drive"))  # fmt: skip
+    return replace(
+        s,
+        speed={topics.SPEEDOMETER: typed},
+        events=Events.empty(),
+        metadata=replace(s.metadata, kind="drive"),
+    )
 
 
 @pytest.mark.parametrize("method", ["zupt", "paper"])

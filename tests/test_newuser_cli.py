@@ -31,10 +31,22 @@ def test_record_view_without_a_display_names_its_own_option(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     out = tmp_path / "drive.mcap"
     run = subprocess.run(
-        imulog_command("record", "-o", str(out), "--device", str(tmp_path / "ttyNONE"),
-                       "--protocol", "witmotion", "--view", "--no-keyboard"),
-        capture_output=True, text=True, timeout=60, env=env,
-    )  # fmt: skip
+        imulog_command(
+            "record",
+            "-o",
+            str(out),
+            "--device",
+            str(tmp_path / "ttyNONE"),
+            "--protocol",
+            "witmotion",
+            "--view",
+            "--no-keyboard",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
     assert run.returncode == 2
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1, lines
@@ -52,8 +64,9 @@ def test_calibrate_checks_the_output_before_printing_anything(tmp_path):
     """-o afile/cal.json where afile is a file: exit 2, one line naming it, no table."""
     afile = tmp_path / "afile"
     afile.write_text("not a folder")
-    result = CliRunner().invoke(calibrate, [str(SAMPLES / "calibration.mcap"), "-o",
-                                            str(afile / "cal.json")])  # fmt: skip
+    result = CliRunner().invoke(
+        calibrate, [str(SAMPLES / "calibration.mcap"), "-o", str(afile / "cal.json")]
+    )
     assert result.exit_code == 2
     assert result.output.strip().splitlines() == [
         f"imulog: error: {afile / 'cal.json'}: cannot write there: {afile} is a file, not a folder"
@@ -64,8 +77,9 @@ def test_calibrate_json(tmp_path):
     """--json: the calibration as one JSON object (the paper's Table 1 values, SI), and -o is
     written too."""
     out = tmp_path / "cal.json"
-    result = CliRunner().invoke(calibrate, [str(SAMPLES / "calibration.mcap"), "--json", "-o",
-                                            str(out)])  # fmt: skip
+    result = CliRunner().invoke(
+        calibrate, [str(SAMPLES / "calibration.mcap"), "--json", "-o", str(out)]
+    )
     assert result.exit_code == 0, result.output
     doc = json.loads(result.output)
     assert doc["method"] == "six-position" and doc["output"] == str(out)

@@ -43,11 +43,19 @@ def test_device_clock_without_device_time_warns_once_naming_the_host_clock(tmp_p
     session = synthetic_session(n=60 * 8, seed=4)
     emu = emulator_for("witmotion", session, rate=4.0)
     stream = _Lines()
-    config = RecordConfig(output=tmp_path / "w.mcap", device=emu.address, protocol="witmotion",
-                          device_clock=True, fsync=False)  # fmt: skip
+    config = RecordConfig(
+        output=tmp_path / "w.mcap",
+        device=emu.address,
+        protocol="witmotion",
+        device_clock=True,
+        fsync=False,
+    )
     try:
-        recorder = _record(config, Console(stream=stream),
-                           lambda r: wait_until(emu.done.is_set, 30, "the whole stream"))  # fmt: skip
+        recorder = _record(
+            config,
+            Console(stream=stream),
+            lambda r: wait_until(emu.done.is_set, 30, "the whole stream"),
+        )
     finally:
         emu.stop()
     said = [line for line in stream.lines() if "--clock device" in line]
@@ -65,8 +73,14 @@ def test_events_typed_with_the_device_clock_are_on_the_samples_clock(tmp_path):
     session = synthetic_session(n=60 * 120, seed=6)  # 120 s of session: 15 s at 8x
     emu = emulator_for("imucsv", session, rate=8.0)
     master, slave = os.openpty()
-    config = RecordConfig(output=tmp_path / "d.mcap", device=emu.address, protocol="imucsv",
-                          device_clock=True, keyboard_fd=slave, fsync=False)  # fmt: skip
+    config = RecordConfig(
+        output=tmp_path / "d.mcap",
+        device=emu.address,
+        protocol="imucsv",
+        device_clock=True,
+        keyboard_fd=slave,
+        fsync=False,
+    )
     marks: list[tuple[int, int]] = []  # frames written before and after each key
     stream = _Lines()
 

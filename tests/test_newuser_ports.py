@@ -56,11 +56,21 @@ def test_second_record_on_the_same_port_stops_with_one_line_and_steals_nothing(t
         wait_until(recording_started(first_out), 20, "the first recording's first chunk")
         second = subprocess.run(
             imulog_command(
-                "record", "-o", str(second_out), "--device", emu.address, "--protocol", "imucsv",
-                "--no-keyboard", "--duration", "2",
+                "record",
+                "-o",
+                str(second_out),
+                "--device",
+                emu.address,
+                "--protocol",
+                "imucsv",
+                "--no-keyboard",
+                "--duration",
+                "2",
             ),
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         first.send_signal(signal.SIGINT)
         _, first_err = first.communicate(timeout=20)
     finally:

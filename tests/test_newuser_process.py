@@ -43,8 +43,15 @@ def _process(*args: str):
 def drive_file(tmp_path_factory) -> Path:
     """A short simulated drive (its sensor: the simulator's MotionNode), recorded in 2024."""
     path = tmp_path_factory.mktemp("drive") / "drive.mcap"
-    sim = simulate_drive(DriveOptions(seed=5, started_at="2024-05-01T09:00:00Z", static_s=15.0,
-                                      end_static_s=8.0, distance_m=300.0))  # fmt: skip
+    sim = simulate_drive(
+        DriveOptions(
+            seed=5,
+            started_at="2024-05-01T09:00:00Z",
+            static_s=15.0,
+            end_static_s=8.0,
+            distance_m=300.0,
+        )
+    )
     write_simulation(sim, path)
     return path
 
@@ -66,8 +73,10 @@ def test_multiposition_calibration_in_the_folder_is_calibrated_not_failed(tmp_pa
     assert result.exit_code == 0, result.output
     assert "0 failed" in result.output
     assert "no complete x_up/x_down pair" not in result.output.split("note: xsens:")[0]
-    assert ("note: xsens: not a six-position session (no complete x_up/x_down pair" in
-            result.output and "calibrated with the multi-position method" in result.output)  # fmt: skip
+    assert (
+        "note: xsens: not a six-position session (no complete x_up/x_down pair" in result.output
+        and "calibrated with the multi-position method" in result.output
+    )
     assert "multi-position (Tedaldi et al. 2014): 38 poses" in result.output
     assert (out / "xsens" / "calibration.parquet").is_file()
     again = _process(str(folder), "-o", str(out))
@@ -77,17 +86,23 @@ def test_multiposition_calibration_in_the_folder_is_calibrated_not_failed(tmp_pa
 def _two_positions(path: Path) -> None:
     """A six-position calibration cut after its x_up and x_down holds: neither method can use
     it (one axis, two poses)."""
-    sim = simulate_calibration(CalibrationOptions(seed=2, repetitions=1, hold_s=10.0,
-                                                  rotation_s=2.0,
-                                                  started_at="2024-04-01T08:00:00Z"))  # fmt: skip
+    sim = simulate_calibration(
+        CalibrationOptions(
+            seed=2, repetitions=1, hold_s=10.0, rotation_s=2.0, started_at="2024-04-01T08:00:00Z"
+        )
+    )
     s = sim.session
     ev = s.events
     y_up = int(ev.stamp_ns[list(ev.label).index("y_up")])
     keep = s.imu.stamp_ns < y_up
     imu = ImuFrames(s.imu.stamp_ns[keep], s.imu.specific_force[keep], s.imu.angular_rate[keep])
     sel = ev.stamp_ns < y_up
-    events = Events(ev.stamp_ns[sel], np.asarray(ev.kind)[sel], np.asarray(ev.label)[sel],
-                    np.asarray(ev.text)[sel])  # fmt: skip
+    events = Events(
+        ev.stamp_ns[sel],
+        np.asarray(ev.kind)[sel],
+        np.asarray(ev.label)[sel],
+        np.asarray(ev.text)[sel],
+    )
     write_session(path, replace(s, imu=imu, mag=MagFrames.empty(), events=events))
 
 
@@ -126,8 +141,9 @@ def test_printed_table_shows_the_quality_flag(tmp_path):
 def test_a_summary_row_without_quality_still_prints():
     """Outputs written before the quality column existed: the table shows '-' there."""
     row = {cols.DRIVE_ID: "old_drive", cols.METHOD: "zupt", cols.DISTANCE: 749.6}
-    report = RunReport([FileResult("old.mcap", "old_drive", DRIVE, DONE, summary=row)],
-                       Path("summary.parquet"))  # fmt: skip
+    report = RunReport(
+        [FileResult("old.mcap", "old_drive", DRIVE, DONE, summary=row)], Path("summary.parquet")
+    )
     header, line = summary_lines(report)
     assert header.split()[-1] == "quality"
     assert line.split()[-1] == "-" and "749.6" in line
@@ -155,8 +171,9 @@ def test_no_sessions_is_exit_2_and_nothing_created(tmp_path):
     out = tmp_path / "results"
     result = _process(str(empty), "-o", str(out))
     assert result.exit_code == 2
-    assert result.output.strip() == (f"imulog: error: {empty}: no *.mcap sessions below it: "
-                                     f"nothing to process (nothing written)")  # fmt: skip
+    assert result.output.strip() == (
+        f"imulog: error: {empty}: no *.mcap sessions below it: nothing to process (nothing written)"
+    )
     assert not out.exists()
 
 
@@ -167,8 +184,9 @@ def test_a_file_for_a_folder_is_one_line(tmp_path):
     result = _process(str(notes), "-o", str(out))
     assert result.exit_code == 2
     lines = result.output.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"imulog: error: {notes}: is a file, not a "
-                                                   "folder of sessions")  # fmt: skip
+    assert len(lines) == 1 and lines[0].startswith(
+        f"imulog: error: {notes}: is a file, not a folder of sessions"
+    )
     assert not out.exists()
 
 
@@ -183,23 +201,29 @@ def test_a_recovered_copy_replaces_its_original(tmp_path, drive_file):
     assert result.exit_code == 0, result.output
     assert "1 drive(s)" in result.output
     assert result.output.splitlines()[1].startswith("drive.recovered ")
-    assert (f"note: {folder / 'drive.mcap'}: not processed, drive.recovered.mcap (imulog "
-            f"recover) replaces it") in result.output  # fmt: skip
+    assert (
+        f"note: {folder / 'drive.mcap'}: not processed, drive.recovered.mcap (imulog "
+        f"recover) replaces it"
+    ) in result.output
 
 
 def test_a_calibration_of_another_sensor_is_applied_with_a_warning(tmp_path, drive_file):
     """--calibration of a session whose sensor is not the drive's: a warning naming both."""
     cal = tmp_path / "cal.mcap"
-    sim = simulate_calibration(CalibrationOptions(seed=3, repetitions=1, hold_s=10.0,
-                                                  rotation_s=2.0))  # fmt: skip
+    sim = simulate_calibration(
+        CalibrationOptions(seed=3, repetitions=1, hold_s=10.0, rotation_s=2.0)
+    )
     meta = replace(sim.session.metadata, sensor="WitMotion WT901")
     write_session(cal, replace(sim.session, metadata=meta))
     folder = tmp_path / "s"
     folder.mkdir()
     shutil.copy(drive_file, folder / "drive.mcap")
-    result = _process(str(folder), "-o", str(tmp_path / "out"), "--calibration", str(cal),
-                      "--method", "zupt")  # fmt: skip
+    result = _process(
+        str(folder), "-o", str(tmp_path / "out"), "--calibration", str(cal), "--method", "zupt"
+    )
     assert result.exit_code == 0, result.output
     drive_sensor = read_session(drive_file).metadata.sensor
-    assert (f"note: drive: warning: --calibration is of sensor 'WitMotion WT901', this drive's "
-            f"sensor is {drive_sensor!r}: applied as given") in result.output  # fmt: skip
+    assert (
+        f"note: drive: warning: --calibration is of sensor 'WitMotion WT901', this drive's "
+        f"sensor is {drive_sensor!r}: applied as given"
+    ) in result.output

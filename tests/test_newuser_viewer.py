@@ -72,8 +72,11 @@ def test_events_are_a_table_with_whole_times_and_texts(results, tmp_path):
     found = read_rrd(rrd)
     (batch,) = found[ent.EVENTS_TABLE]  # static: one document
     text = str(batch.column("TextDocument:text").to_pylist()[0][0])
-    for row in ("| 0:00.0 | phase | static |", "| 1:00.0 | phase | accelerate |",
-                "| 1:10.0 | phase | cruise |"):  # fmt: skip
+    for row in (
+        "| 0:00.0 | phase | static |",
+        "| 1:00.0 | phase | accelerate |",
+        "| 1:10.0 | phase | cruise |",
+    ):
         assert row in text
     data = load_drive_folder(results / "drive_40kmh")
     layout = data.layout()
@@ -114,9 +117,11 @@ def test_phase_marks_are_in_one_legend(results):
     layout = load_drive_folder(results / "drive_40kmh").layout()
     assert set(layout.marks) >= {"static", "accelerate", "cruise", "brake"}
     bp = drive_blueprint(layout)
-    marked = [str(v.origin) for v in _views(bp.root_container)
-              if any("/events/" in str(k) for k in (getattr(v, "visualizer_overrides", None)
-                                                    or {}))]  # fmt: skip
+    marked = [
+        str(v.origin)
+        for v in _views(bp.root_container)
+        if any("/events/" in str(k) for k in (getattr(v, "visualizer_overrides", None) or {}))
+    ]
     assert marked == [ent.FORWARD]
 
 
@@ -129,8 +134,11 @@ def test_the_legends_sit_above_the_curves_on_the_real_drive(results):
     low, high = layout.velocity_range
     comparison = data.table(columns.COMPARISON)
     quantity = comparison[cols.QUANTITY].to_pylist()
-    speeds = [r for r, q in zip(comparison[cols.REFERENCE].to_pylist(), quantity, strict=True)
-              if q == "speed" and r is not None]  # fmt: skip
+    speeds = [
+        r
+        for r, q in zip(comparison[cols.REFERENCE].to_pylist(), quantity, strict=True)
+        if q == "speed" and r is not None
+    ]
     assert high >= max(speeds) * 3.6 - 1e-9
     axis = _view(drive_blueprint(layout), ent.VELOCITY).properties["ScalarAxis"]
     top = axis.range.as_arrow_array().to_pylist()[0][1]
@@ -162,9 +170,13 @@ def test_the_folder_view_marks_flagged_drives(results):
     assert flags == {"real/comma2k19_rav4_seg40": "unusable"}
     bp = folder_blueprint(list(data.drives), folder_view.longest_s(data), flags=flags)
     velocity = _view(bp, ent.VELOCITY)
-    names = [name for o in velocity.visualizer_overrides.values() for batch in o.overrides
-             if str(batch.component_descriptor()).endswith(":names")
-             for name in batch.as_arrow_array().to_pylist()]  # fmt: skip
+    names = [
+        name
+        for o in velocity.visualizer_overrides.values()
+        for batch in o.overrides
+        if str(batch.component_descriptor()).endswith(":names")
+        for name in batch.as_arrow_array().to_pylist()
+    ]
     assert "real/comma2k19_rav4_seg40 (unusable)" in names and "drive_40kmh" in names
 
 
@@ -188,8 +200,11 @@ def test_live_view_first_minute_shows_from_the_start_and_says_why_velocity_waits
     assert "starts after the first 10 s at rest" in str(_view(first, ent.VELOCITY).name)
     step = 6
     for k in range(0, len(imu), step):
-        live.add_frames(imu.stamp_ns[k : k + step], imu.specific_force[k : k + step],
-                        imu.angular_rate[k : k + step])  # fmt: skip
+        live.add_frames(
+            imu.stamp_ns[k : k + step],
+            imu.specific_force[k : k + step],
+            imu.angular_rate[k : k + step],
+        )
         live.flush()
         if (imu.stamp_ns[k] - imu.stamp_ns[0]) / 1e9 > 61.0:
             break
@@ -198,5 +213,6 @@ def test_live_view_first_minute_shows_from_the_start_and_says_why_velocity_waits
     live.close()
     found = read_rrd(rrd)
     texts = [t for b in found[ent.EVENTS_TABLE] for t in b.column("TextDocument:text").to_pylist()]
-    assert any("| 0:00.0 | note | velocity | starts after the first 10 s at rest" in str(t)
-               for t in texts)  # fmt: skip
+    assert any(
+        "| 0:00.0 | note | velocity | starts after the first 10 s at rest" in str(t) for t in texts
+    )

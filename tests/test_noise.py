@@ -38,10 +38,16 @@ SEEDS = (0, 1, 2)
 
 
 def _options(seed: int, hours: float = HOURS) -> StaticOptions:
-    return with_sensor(StaticOptions(static_s=hours * 3600.0, rate_hz=RATE, seed=seed),
-                       noise_density=ACC_N, bias_random_walk=ACC_K, gyro_noise_density=GYRO_N,
-                       gyro_bias_random_walk=GYRO_K, bias_instability=0.0,
-                       gyro_bias_instability=0.0, bias_random_walk_step_s=0.0)  # fmt: skip
+    return with_sensor(
+        StaticOptions(static_s=hours * 3600.0, rate_hz=RATE, seed=seed),
+        noise_density=ACC_N,
+        bias_random_walk=ACC_K,
+        gyro_noise_density=GYRO_N,
+        gyro_bias_random_walk=GYRO_K,
+        bias_instability=0.0,
+        gyro_bias_instability=0.0,
+        bias_random_walk_step_s=0.0,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -101,8 +107,9 @@ def test_theory_curve_inside_the_confidence_intervals(characterised) -> None:
 def test_theory_formula_against_its_definition() -> None:
     """IEEE 952 Annex C: each term alone, at the tau where it is read."""
     assert nz.theory_deviation(np.array([1.0]), white=2e-3)[0] == pytest.approx(2e-3)
-    assert nz.theory_deviation(np.array([7.0]), bias_instability=1e-3)[0] == \
-        pytest.approx(0.6643e-3, rel=1e-4)  # fmt: skip
+    assert nz.theory_deviation(np.array([7.0]), bias_instability=1e-3)[0] == pytest.approx(
+        0.6643e-3, rel=1e-4
+    )
     assert nz.theory_deviation(np.array([3.0]), random_walk=5e-5)[0] == pytest.approx(5e-5)
 
 
@@ -130,8 +137,10 @@ def test_sigma_equals_allantools_oadev(case: int) -> None:
 def test_pooled_records_are_the_terms_of_each() -> None:
     """Several records: sigma^2 = sum n_h sigma_h^2 / sum n_h, with allantools on each record."""
     rng = np.random.default_rng(3)
-    records = [rng.standard_normal(n) * 0.01 + offset for n, offset in
-               ((3000, 9.8), (2000, -9.8), (1500, 0.0))]  # fmt: skip
+    records = [
+        rng.standard_normal(n) * 0.01 + offset
+        for n, offset in ((3000, 9.8), (2000, -9.8), (1500, 0.0))
+    ]
     curve = nz.allan_deviation(records, 60.0)
     for i, tau in enumerate(curve.tau):
         num = den = 0.0
@@ -151,8 +160,9 @@ def test_confidence_interval_is_allantools_for_the_noise_type() -> None:
     curve = nz.allan_deviation(y, rate, confidence=0.9)
     for i, tau in enumerate(curve.tau):
         m = int(round(tau * rate))
-        edf = allantools.edf_greenhall(alpha=int(curve.alpha[i]), d=2, m=m, N=len(y) + 1,
-                                       overlapping=True, modified=False)  # fmt: skip
+        edf = allantools.edf_greenhall(
+            alpha=int(curve.alpha[i]), d=2, m=m, N=len(y) + 1, overlapping=True, modified=False
+        )
         lo, hi = allantools.confidence_interval(curve.sigma[i], edf, 0.9)
         assert curve.edf[i] == pytest.approx(edf, rel=1e-12)
         assert (curve.sigma_lo[i], curve.sigma_hi[i]) == pytest.approx((lo, hi), rel=1e-12)
@@ -164,9 +174,11 @@ def test_noise_id_equals_allantools(kind: str) -> None:
     (frequency data, d_max = 1) noise type, and the right one for the simulated noise."""
     rng = np.random.default_rng(5)
     n = 4096
-    y = {"white": rng.standard_normal(n),
-         "flicker": sm.flicker_noise(rng, n, 1.0, 1.0)[:, 0],
-         "walk": np.cumsum(rng.standard_normal(n))}[kind]  # fmt: skip
+    y = {
+        "white": rng.standard_normal(n),
+        "flicker": sm.flicker_noise(rng, n, 1.0, 1.0)[:, 0],
+        "walk": np.cumsum(rng.standard_normal(n)),
+    }[kind]
     expected = {"white": 0, "flicker": -1, "walk": -2}[kind]
     for m in (1, 2, 4, 8):
         ours = nz.acf_noise_id(y, m)
@@ -225,9 +237,14 @@ def test_model_is_the_largest_axis() -> None:
     def axis(n: float, k: float) -> nz.AxisTerms:
         return nz.AxisTerms(nz.Term(n), nz.Term(), nz.Term(k))
 
-    terms = {"acc_x": axis(1.0, math.nan), "acc_y": axis(3.0, 2.0), "acc_z": axis(2.0, 5.0),
-             "gyro_x": axis(0.1, math.nan), "gyro_y": axis(0.3, math.nan),
-             "gyro_z": axis(0.2, math.nan)}  # fmt: skip
+    terms = {
+        "acc_x": axis(1.0, math.nan),
+        "acc_y": axis(3.0, 2.0),
+        "acc_z": axis(2.0, 5.0),
+        "gyro_x": axis(0.1, math.nan),
+        "gyro_y": axis(0.3, math.nan),
+        "gyro_z": axis(0.2, math.nan),
+    }
     model = nz.reduce_axes(terms, "here")
     assert model.accelerometer_noise_density == 3.0
     assert model.accelerometer_random_walk == 5.0
@@ -237,13 +254,21 @@ def test_model_is_the_largest_axis() -> None:
 
 
 def test_model_json_round_trip_in_kalibr_keys(tmp_path) -> None:
-    model = NoiseModel(accelerometer_noise_density=2.6e-3, gyroscope_noise_density=3.9e-4,
-                       gyroscope_random_walk=4.5e-5, source="bench")  # fmt: skip
+    model = NoiseModel(
+        accelerometer_noise_density=2.6e-3,
+        gyroscope_noise_density=3.9e-4,
+        gyroscope_random_walk=4.5e-5,
+        source="bench",
+    )
     path = tmp_path / "noise.json"
     path.write_text(model.to_json())
     data = json.loads(path.read_text())
-    kalibr = ("accelerometer_noise_density", "accelerometer_random_walk",
-              "gyroscope_noise_density", "gyroscope_random_walk")  # fmt: skip
+    kalibr = (
+        "accelerometer_noise_density",
+        "accelerometer_random_walk",
+        "gyroscope_noise_density",
+        "gyroscope_random_walk",
+    )
     for key in kalibr:  # Kalibr's imu.yaml keys
         assert key in data
     assert data["accelerometer_random_walk"] is None  # unknown: null, not NaN
@@ -254,13 +279,16 @@ def test_model_json_round_trip_in_kalibr_keys(tmp_path) -> None:
     assert loaded.source == str(path)
 
 
-@pytest.mark.parametrize(("content", "match"), [
-    ("not json", "is not JSON"),
-    ("[1, 2]", "not a JSON object"),
-    ('{"format": "x"}', "holds none of the noise figures"),
-    ('{"gyroscope_noise_density": -1}', "non-negative number"),
-    ('{"gyroscope_noise_density": "big"}', "non-negative number"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("content", "match"),
+    [
+        ("not json", "is not JSON"),
+        ("[1, 2]", "not a JSON object"),
+        ('{"format": "x"}', "holds none of the noise figures"),
+        ('{"gyroscope_noise_density": -1}', "non-negative number"),
+        ('{"gyroscope_noise_density": "big"}', "non-negative number"),
+    ],
+)
 def test_bad_model_files_name_the_file(tmp_path, content: str, match: str) -> None:
     path = tmp_path / "bad.json"
     path.write_text(content)

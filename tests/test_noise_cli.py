@@ -40,8 +40,9 @@ ACC_N, GYRO_N = 2.6e-3, 3.873e-4
 
 @pytest.fixture(scope="module")
 def static_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    opts = with_sensor(StaticOptions(static_s=1200.0, seed=4), noise_density=ACC_N,
-                       gyro_noise_density=GYRO_N)  # fmt: skip
+    opts = with_sensor(
+        StaticOptions(static_s=1200.0, seed=4), noise_density=ACC_N, gyro_noise_density=GYRO_N
+    )
     path = tmp_path_factory.mktemp("noise") / "bench.mcap"
     write_session(path, simulate_static(opts).session)
     return path
@@ -82,8 +83,11 @@ def test_noise_writes_the_table_the_json_and_the_allan_table(static_file, tmp_pa
 
 
 def test_the_longest_static_interval_of_a_drive_is_named(tmp_path) -> None:
-    sim = simulate_drive(DriveOptions(speed_kmh=30.0, distance_m=200.0, static_s=40.0,
-                                      end_static_s=15.0, rate_hz=100.0))  # fmt: skip
+    sim = simulate_drive(
+        DriveOptions(
+            speed_kmh=30.0, distance_m=200.0, static_s=40.0, end_static_s=15.0, rate_hz=100.0
+        )
+    )
     path = tmp_path / "drive.mcap"
     write_session(path, sim.session)
     result = _run("noise", str(path), "--out-dir", str(tmp_path / "out"))
@@ -95,14 +99,17 @@ def test_the_longest_static_interval_of_a_drive_is_named(tmp_path) -> None:
     assert "rate random walk not seen" in result.output
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["missing.mcap"], "does not exist"),
-    (["{s}", "-o", "{t}/model.txt"], "must end in .json"),
-    (["{s}", "--start", "10", "--end", "5"], "--end (5) must be after --start (10)"),
-    (["{s}", "--start", "5000"], "holds 0 IMU sample(s)"),
-    (["{s}", "--all-intervals", "--start", "1"], "exclude each other"),
-    (["{s}", "--save", "{t}/plot.png"], "plot.png: a recording is saved as .rrd"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["missing.mcap"], "does not exist"),
+        (["{s}", "-o", "{t}/model.txt"], "must end in .json"),
+        (["{s}", "--start", "10", "--end", "5"], "--end (5) must be after --start (10)"),
+        (["{s}", "--start", "5000"], "holds 0 IMU sample(s)"),
+        (["{s}", "--all-intervals", "--start", "1"], "exclude each other"),
+        (["{s}", "--save", "{t}/plot.png"], "plot.png: a recording is saved as .rrd"),
+    ],
+)
 def test_errors_are_one_line(static_file, tmp_path, args: list[str], message: str) -> None:
     argv = [a.format(s=static_file, t=tmp_path) for a in args]
     result = _run("noise", *argv, "--out-dir", str(tmp_path / "out"))
@@ -132,8 +139,7 @@ def test_allan_plot_read_back_from_the_rrd(static_file, tmp_path) -> None:
     """``--save``: every axis's deviation, interval and fitted white-noise line are in the file,
     as log10 values on the log10-tau timeline, equal to what allan.parquet holds."""
     rrd = tmp_path / "allan.rrd"
-    result = _run("noise", str(static_file), "--out-dir", str(tmp_path / "out"), "--save",
-                  str(rrd))  # fmt: skip
+    result = _run("noise", str(static_file), "--out-dir", str(tmp_path / "out"), "--save", str(rrd))
     assert result.exit_code == 0, result.output
     found = _read_rrd(rrd)
     table = pq.read_table(tmp_path / "out" / "bench" / "allan.parquet")
@@ -146,11 +152,13 @@ def test_allan_plot_read_back_from_the_rrd(static_file, tmp_path) -> None:
                 batches = found[va.entity(sensor, part, column)]
                 assert batches, (sensor, part, column)
                 index = np.concatenate([b.column(va.TAU_TIMELINE).to_numpy() for b in batches])
-                values = np.array([v[0] for b in batches
-                                   for v in b.column("Scalars:scalars").to_pylist()])  # fmt: skip
+                values = np.array(
+                    [v[0] for b in batches for v in b.column("Scalars:scalars").to_pylist()]
+                )
                 np.testing.assert_array_equal(index, np.rint(1000 * np.log10(tau)))
-                np.testing.assert_allclose(values, np.log10(table[column].to_numpy()[sel]),
-                                           rtol=1e-12)  # fmt: skip
+                np.testing.assert_allclose(
+                    values, np.log10(table[column].to_numpy()[sel]), rtol=1e-12
+                )
             white = found[va.entity(sensor, part, "white")]
             assert white, (sensor, part)
     assert found[va.TERMS_DOC]
@@ -161,8 +169,11 @@ def test_process_gives_each_drive_its_calibration_noise_model(tmp_path, monkeypa
     ``noise`` and the drive's provenance, and ``--noise`` replaces it (the drive is redone)."""
     folder = tmp_path / "sessions"
     cal = simulate_calibration(CalibrationOptions(repetitions=1, hold_s=30.0, rate_hz=100.0))
-    drive = simulate_drive(DriveOptions(speed_kmh=30.0, distance_m=150.0, static_s=10.0,
-                                        end_static_s=5.0, rate_hz=100.0))  # fmt: skip
+    drive = simulate_drive(
+        DriveOptions(
+            speed_kmh=30.0, distance_m=150.0, static_s=10.0, end_static_s=5.0, rate_hz=100.0
+        )
+    )
     folder.mkdir()
     write_session(folder / "cal.mcap", cal.session)
     write_session(folder / "drive.mcap", drive.session)
@@ -183,8 +194,7 @@ def test_process_gives_each_drive_its_calibration_noise_model(tmp_path, monkeypa
     # six 30 s holds pooled: the simulator's default white noise within 5 %
     assert model.accelerometer_noise_density == pytest.approx(0.02 / math.sqrt(60), rel=0.05)
     assert model.gyroscope_noise_density == pytest.approx(0.003 / math.sqrt(60), rel=0.05)
-    params = json.loads(pio.read_metadata(out / "drive" / "comparison.parquet")[
-        pio.KEY_PARAMETERS])  # fmt: skip
+    params = json.loads(pio.read_metadata(out / "drive" / "comparison.parquet")[pio.KEY_PARAMETERS])
     assert params["noise"]["gyroscope_noise_density"] == model.gyroscope_noise_density
     # unchanged: nothing redone; another noise model: the drive is redone with it
     assert runner.process_folder(folder, out).results[-1].status == "skipped"
@@ -194,8 +204,7 @@ def test_process_gives_each_drive_its_calibration_noise_model(tmp_path, monkeypa
     assert [r.status for r in redone.drives] == ["done"]
     assert seen[-1].gyroscope_noise_density == 1e-3
     assert not (out / ".imulog-last-run.json").exists()  # the record does not know --noise
-    params = json.loads(pio.read_metadata(out / "drive" / "comparison.parquet")[
-        pio.KEY_PARAMETERS])  # fmt: skip
+    params = json.loads(pio.read_metadata(out / "drive" / "comparison.parquet")[pio.KEY_PARAMETERS])
     assert params["noise"]["gyroscope_noise_density"] == 1e-3
 
 
@@ -243,7 +252,8 @@ def test_vehsense_longest_stop() -> None:
     assert run.record["duration_s"] > 30.0
     given = ns.characterise_session(session, "vehsense", start_s=315.8, end_s=378.1)
     assert given.record["kind"] == ns.GIVEN and given.record["duration_s"] == pytest.approx(
-        62.3, abs=0.1)  # fmt: skip
+        62.3, abs=0.1
+    )
     for r in (run, given):
         assert all(math.isnan(r.result.terms[a].random_walk.value) for a in nz.AXES)
         assert all(math.isfinite(r.result.terms[a].white.value) for a in nz.AXES)

@@ -15,9 +15,11 @@ from imulog.pipeline.errors import OutputError
 TABLE = pa.table({"x": [1.0, 2.0]})
 
 
-@pytest.mark.parametrize("write", [lambda p: pio.write_table(p, TABLE),
-                                   lambda p: pio.atomic_write_bytes(p, b"{}")],
-                         ids=["parquet", "bytes"])  # fmt: skip
+@pytest.mark.parametrize(
+    "write",
+    [lambda p: pio.write_table(p, TABLE), lambda p: pio.atomic_write_bytes(p, b"{}")],
+    ids=["parquet", "bytes"],
+)
 def test_error_names_the_output_not_the_temporary(tmp_path: Path, monkeypatch, write) -> None:
     """An OS error that names the temporary file (as ``str(err)`` does when it has no strerror)
     is reported against the final path."""

@@ -92,9 +92,13 @@ def test_calibration_sample_within_three_standard_errors():
     assert cal.gravity == pytest.approx(meta["gravity"], abs=1e-9)
     k = np.asarray(meta["sensor"]["scale_misalignment_matrix"])
     bias, bias_se, k_true, k_se = _expected(
-        _hold_truth(truth, reps), reps, meta["gravity"], meta["accel_noise_std_per_sample"],
-        meta["rate_hz"], k,
-    )  # fmt: skip
+        _hold_truth(truth, reps),
+        reps,
+        meta["gravity"],
+        meta["accel_noise_std_per_sample"],
+        meta["rate_hz"],
+        k,
+    )
     sf_true = np.diag(k_true) - 1
     assert np.all(np.abs(cal.bias - bias) < 3 * bias_se), (cal.bias - bias) / bias_se
     assert np.all(np.abs(cal.scale_factor - sf_true) < 3 * np.diag(k_se)), (
@@ -111,16 +115,25 @@ def test_calibration_sample_within_three_standard_errors():
 
 def test_misalignment_terms_recovered():
     mis = [[1.0, 0.012, -0.008], [0.004, 1.0, 0.015], [-0.01, 0.006, 1.0]]
-    opts = CalibrationOptions(seed=7, repetitions=2, hold_s=15.0, rotation_s=3.0,
-                              sensor=SensorParameters(misalignment=mis))  # fmt: skip
+    opts = CalibrationOptions(
+        seed=7,
+        repetitions=2,
+        hold_s=15.0,
+        rotation_s=3.0,
+        sensor=SensorParameters(misalignment=mis),
+    )
     sim = simulate_calibration(opts)
     meta = _meta(sim.truth)
     cal = calibrate_session(sim.session)
     k = np.asarray(meta["sensor"]["scale_misalignment_matrix"])
     bias, bias_se, k_true, k_se = _expected(
-        _hold_truth(sim.truth, 2), 2, meta["gravity"], meta["accel_noise_std_per_sample"],
-        meta["rate_hz"], k,
-    )  # fmt: skip
+        _hold_truth(sim.truth, 2),
+        2,
+        meta["gravity"],
+        meta["accel_noise_std_per_sample"],
+        meta["rate_hz"],
+        k,
+    )
     assert np.all(np.abs(cal.matrix - k_true) < 3 * k_se), (cal.matrix - k_true) / k_se
     assert np.all(np.abs(cal.matrix_bias - bias) < 3 * bias_se)
     # the per-axis model cannot see the cross-axis terms; the full model's residual is noise-sized

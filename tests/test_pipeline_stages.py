@@ -112,8 +112,9 @@ def test_static_detector_drops_a_short_rest_and_keeps_a_longer_one():
     """Rests of 4 s and 7 s between movements: their static runs are 4 - 2 and 7 - 2 s long (the
     2 s window), so the first is shorter than min_duration_s (3 s) and dropped, the second kept."""
     assert StaticParams().min_duration_s == 3.0 and StaticParams().window_s == 2.0
-    t, f, w, edge = _segments([(20, 0.01), (10, 1.0), (4, 0.01), (10, 1.0), (7, 0.01),
-                               (10, 1.0), (20, 0.01)])  # fmt: skip
+    t, f, w, edge = _segments(
+        [(20, 0.01), (10, 1.0), (4, 0.01), (10, 1.0), (7, 0.01), (10, 1.0), (20, 0.01)]
+    )
     iv = detect_static(t, f, w)
     start, end = iv[cols.START_INDEX].to_numpy(), iv[cols.END_INDEX].to_numpy()
     half = WINDOW // 2
@@ -123,8 +124,12 @@ def test_static_detector_drops_a_short_rest_and_keeps_a_longer_one():
     assert iv[cols.DURATION_S].to_numpy()[1] == pytest.approx(5.0, abs=1.5 / RATE)
     # with a shorter minimum the 4 s rest's 2 s run is kept too
     iv2 = detect_static(t, f, w, StaticParams(min_duration_s=1.5))
-    assert iv2[cols.START_INDEX].to_numpy().tolist() == [0, edge[2] + half, edge[4] + half,
-                                                         edge[6] + half]  # fmt: skip
+    assert iv2[cols.START_INDEX].to_numpy().tolist() == [
+        0,
+        edge[2] + half,
+        edge[4] + half,
+        edge[6] + half,
+    ]
 
 
 def test_long_runs_keeps_runs_of_at_least_min_duration():
@@ -142,8 +147,9 @@ def test_static_threshold_is_factor_times_the_noise_floor():
     which here is the rest's a^2 exactly (rests fill more than 5 % of the time). A movement whose
     variance is 3 a^2 (1.5 times the threshold) is not rest; one of 1.5 a^2 (below it) is."""
     a = 0.01
-    t, f, w, edge = _segments([(20, a), (20, a * np.sqrt(3)), (20, a), (20, a * np.sqrt(1.5)),
-                               (20, a)])  # fmt: skip
+    t, f, w, edge = _segments(
+        [(20, a), (20, a * np.sqrt(3)), (20, a), (20, a * np.sqrt(1.5)), (20, a)]
+    )
     mask = static_mask(f, w, RATE)
     half = WINDOW // 2
     inner = lambda k: slice(edge[k] + half, edge[k + 1] - half)  # noqa: E731
@@ -277,20 +283,32 @@ def test_mislabelled_hold_is_left_out_with_a_note():
 
 def test_position_from_gravity():
     assert position_from_gravity(np.array([[9.8, 0.1, 0.2], [0, -9.7, 0.3], [5, 5, 5]])) == [
-        "x_up", "y_down", None,
-    ]  # fmt: skip
+        "x_up",
+        "y_down",
+        None,
+    ]
 
 
 def test_six_position_formula_is_the_corrected_one():
     # E_up = (1 + SF) g + b, E_down = -(1 + SF) g + b  (DESIGN.md Errata)
-    table = cols.STATIC_INTERVALS.table({
-        cols.START_INDEX: [0, 10], cols.END_INDEX: [10, 20], cols.START_NS: [0, 10],
-        cols.END_NS: [9, 19], cols.DURATION_S: [1.0, 1.0], cols.SAMPLES: [10, 10],
-        cols.POSITION: ["x_up", "x_down"], cols.REPETITION: [1, 1],
-        cols.MEAN[0]: [1.01 * G + 0.3, -1.01 * G + 0.3], cols.MEAN[1]: [0.0, 0.0],
-        cols.MEAN[2]: [0.0, 0.0], cols.STD[0]: [0.0, 0.0], cols.STD[1]: [0.0, 0.0],
-        cols.STD[2]: [0.0, 0.0],
-    })  # fmt: skip
+    table = cols.STATIC_INTERVALS.table(
+        {
+            cols.START_INDEX: [0, 10],
+            cols.END_INDEX: [10, 20],
+            cols.START_NS: [0, 10],
+            cols.END_NS: [9, 19],
+            cols.DURATION_S: [1.0, 1.0],
+            cols.SAMPLES: [10, 10],
+            cols.POSITION: ["x_up", "x_down"],
+            cols.REPETITION: [1, 1],
+            cols.MEAN[0]: [1.01 * G + 0.3, -1.01 * G + 0.3],
+            cols.MEAN[1]: [0.0, 0.0],
+            cols.MEAN[2]: [0.0, 0.0],
+            cols.STD[0]: [0.0, 0.0],
+            cols.STD[1]: [0.0, 0.0],
+            cols.STD[2]: [0.0, 0.0],
+        }
+    )
     reps = six_position(table, G)
     assert reps[cols.BIAS].to_pylist() == pytest.approx([0.3])
     assert reps[cols.SCALE_FACTOR].to_pylist() == pytest.approx([0.01])
@@ -443,8 +461,14 @@ def test_compare_interpolates_and_reports_the_odometer_span():
     s = 10.0 * ts
     speed = {topics.SPEEDOMETER: SpeedReadings(t[[30, 300]] + 5_000_000, [11.0, 7.0], 0.28, "op")}
     # the first odometer reading is 5 s before the first IMU frame: the span starts at the second
-    odo = {topics.ODOMETER: DistanceReadings([t[0] - 5 * 10**9, t[60], t[600], t[600] + 10**10],
-                                             [900.0, 1000.0, 1100.0, 1200.0], 100.0, "op")}  # fmt: skip
+    odo = {
+        topics.ODOMETER: DistanceReadings(
+            [t[0] - 5 * 10**9, t[60], t[600], t[600] + 10**10],
+            [900.0, 1000.0, 1100.0, 1200.0],
+            100.0,
+            "op",
+        )
+    }
     table = compare(t, v, s, speed, odo)
     assert table.num_rows == 6
     assert table[cols.ERROR].to_pylist()[:2] == pytest.approx([-1.0, 3.0])

@@ -56,9 +56,11 @@ def _cal(name: str) -> Calibration:
 
 
 def test_pairing_takes_the_latest_earlier_calibration_of_the_same_sensor() -> None:
-    cals = [(_info("a_motionnode", 10, "MotionNode", "calibration"), _cal("a")),
-            (_info("b_phone", 20, "Pixel 3", "calibration"), _cal("b")),
-            (_info("c_motionnode_later", 50, "MotionNode", "calibration"), _cal("c"))]  # fmt: skip
+    cals = [
+        (_info("a_motionnode", 10, "MotionNode", "calibration"), _cal("a")),
+        (_info("b_phone", 20, "Pixel 3", "calibration"), _cal("b")),
+        (_info("c_motionnode_later", 50, "MotionNode", "calibration"), _cal("c")),
+    ]
     cal, notes = pair_calibration(_info("drive", 30, "  motionnode "), cals)
     assert cal is cals[0][1] and notes == []  # not the later phone one, not the one after
     cal, notes = pair_calibration(_info("drive", 30, "VectorNav VN-100"), cals)
@@ -115,8 +117,12 @@ def _trimmed(opts: DriveOptions, keep_end_rest: bool):
     imu = ImuFrames(stamp[sl], s.imu.specific_force[sl], s.imu.angular_rate[sl])
     ts = np.arange(stamp[first], stamp[last - 1], 400_000_000, dtype=np.int64)
     obd = np.round(np.interp(ts, stamp, v) / KMH) * KMH
-    session = Session(dataclasses.replace(s.metadata), imu, speed={
-        topics.OBD_SPEED: SpeedReadings(ts, obd, KMH, "simulated obd")}, events=Events.empty())  # fmt: skip
+    session = Session(
+        dataclasses.replace(s.metadata),
+        imu,
+        speed={topics.OBD_SPEED: SpeedReadings(ts, obd, KMH, "simulated obd")},
+        events=Events.empty(),
+    )
     return session, truth.slice(first, last - first)
 
 
@@ -222,8 +228,9 @@ def test_mount_recovers_the_distance_where_level_does_not(sample_calibration, mo
     """The simulated sensor is turned by yaw in the car. Levelling leaves the heading, so the
     distance along the sensor's x is the true one times cos(yaw); the mount alignment finds the
     yaw and the distance is the true one (the 0.5 % aim of the paper drives)."""
-    opts = dataclasses.replace(DriveOptions(seed=320, day=0, static_s=30.0, end_static_s=15.0),
-                               **mount)  # fmt: skip
+    opts = dataclasses.replace(
+        DriveOptions(seed=320, day=0, static_s=30.0, end_static_s=15.0), **mount
+    )
     sim = simulate_drive(opts)
     true = sim.truth["distance"].to_numpy()[-1]
     level = process_drive(sim.session, sample_calibration, Params(method=ZUPT, align=ALIGN_LEVEL))
@@ -257,8 +264,11 @@ def test_sparse_speedometer_does_not_fix_the_heading_on_a_straight_drive(
     """The paper drives' typed speedometer (a reading every 5-10 s, no turns): the speed fit
     leaves the heading free, so the principal direction is used, and the sensor's own x (yaw 0
     in the simulator) is found."""
-    out = process_drive(read_session(SAMPLES / "drive_40kmh.mcap"), sample_calibration,
-                        Params(method=ZUPT, align=ALIGN_MOUNT))  # fmt: skip
+    out = process_drive(
+        read_session(SAMPLES / "drive_40kmh.mcap"),
+        sample_calibration,
+        Params(method=ZUPT, align=ALIGN_MOUNT),
+    )
     assert out.summary[cols.ALIGN_METHOD] == "principal-direction"
     assert abs(out.summary[cols.ALIGN_YAW]) < 1.0
 
@@ -295,8 +305,9 @@ def _multipose_session(poses: int = 20, seed: int = 5) -> tuple[Session, float]:
         parts_w += [rng.normal(0, 0.002, (hold, 3)), rng.normal(0, 1.0, (3 * rate, 3))]
     f, w = np.vstack(parts_f), np.vstack(parts_w)
     stamp = T0_NS + (np.arange(len(f)) * 1e9 / rate).astype(np.int64)
-    meta = SessionMetadata(kind="calibration", sensor="test IMU", rate_hz=rate,
-                           latitude_deg=45.0, height_m=0.0)  # fmt: skip
+    meta = SessionMetadata(
+        kind="calibration", sensor="test IMU", rate_hz=rate, latitude_deg=45.0, height_m=0.0
+    )
     return Session(meta, ImuFrames(stamp, f, w)), g
 
 
@@ -305,8 +316,10 @@ def test_calibrate_multiposition_cli_on_a_simulated_session_without_events(tmp_p
     path = tmp_path / "poses.mcap"
     write_session(path, session)
     out = tmp_path / "cal.json"
-    result = CliRunner().invoke(cli, ["calibrate", str(path), "--method", "multiposition",
-                                      "--gravity", str(g), "-o", str(out)])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        ["calibrate", str(path), "--method", "multiposition", "--gravity", str(g), "-o", str(out)],
+    )
     assert result.exit_code == 0, result.output
     assert "20 static poses" in result.output and "RMS of |a| - g" in result.output
     assert "misalignment (rad)" in result.output and f"g = {g:.6f}" in result.output
@@ -314,11 +327,13 @@ def test_calibrate_multiposition_cli_on_a_simulated_session_without_events(tmp_p
     assert cal.method == "multi-position" and cal.gravity == g
     # the model out = M a + b with M = (T K)^-1: the simulated sensor's own
     np.testing.assert_allclose(cal.matrix_bias, BIAS, atol=0.01)
-    np.testing.assert_allclose(cal.matrix, np.linalg.inv(misalignment_matrix(ALPHA) * SCALE),
-                               atol=2e-3)  # fmt: skip
+    np.testing.assert_allclose(
+        cal.matrix, np.linalg.inv(misalignment_matrix(ALPHA) * SCALE), atol=2e-3
+    )
     # and process takes it, applying the full model (a multi-position fit has no per-axis one)
-    drive = simulate_drive(DriveOptions(seed=330, static_s=15.0, end_static_s=8.0,
-                                        distance_m=300.0))  # fmt: skip
+    drive = simulate_drive(
+        DriveOptions(seed=330, static_s=15.0, end_static_s=8.0, distance_m=300.0)
+    )
     out_drive = process_drive(drive.session, cal, Params())
     assert out_drive.summary[cols.CORRECTION] == "matrix"
     assert any("multi-position calibration" in n for n in out_drive.notes)
@@ -327,8 +342,9 @@ def test_calibrate_multiposition_cli_on_a_simulated_session_without_events(tmp_p
 def test_multiposition_refuses_a_six_position_session(tmp_path) -> None:
     """Six orientations (each axis up and down) cannot fix nine parameters: a clear error, and
     the six-position method still works on the same session without its events."""
-    sim = simulate_calibration(CalibrationOptions(seed=9, repetitions=2, hold_s=10.0,
-                                                  rotation_s=3.0))  # fmt: skip
+    sim = simulate_calibration(
+        CalibrationOptions(seed=9, repetitions=2, hold_s=10.0, rotation_s=3.0)
+    )
     path = tmp_path / "six.mcap"
     write_session(path, dataclasses.replace(sim.session, events=Events.empty()))
     bad = CliRunner().invoke(cli, ["calibrate", str(path), "--method", "multiposition"])

@@ -39,15 +39,31 @@ def sessions(tmp_path_factory) -> Path:
     cal = dict(repetitions=2, hold_s=10.0, rotation_s=2.0)
     drive = dict(static_s=15.0, end_static_s=8.0, distance_m=300.0)
     sims = [
-        ("cal/cal_1.mcap", simulate_calibration(CalibrationOptions(
-            seed=1, started_at="2024-05-01T08:00:00Z", **cal))),
-        ("day1/drive_a.mcap", simulate_drive(DriveOptions(
-            seed=2, started_at="2024-05-01T09:00:00Z", **drive))),
-        ("cal/cal_2.mcap", simulate_calibration(CalibrationOptions(
-            seed=3, day=1, started_at="2024-05-02T08:00:00Z", **cal))),
-        ("day2/drive_b.mcap", simulate_drive(DriveOptions(
-            seed=4, day=1, started_at="2024-05-02T09:00:00Z", speed_kmh=60.0, **drive))),
-    ]  # fmt: skip
+        (
+            "cal/cal_1.mcap",
+            simulate_calibration(
+                CalibrationOptions(seed=1, started_at="2024-05-01T08:00:00Z", **cal)
+            ),
+        ),
+        (
+            "day1/drive_a.mcap",
+            simulate_drive(DriveOptions(seed=2, started_at="2024-05-01T09:00:00Z", **drive)),
+        ),
+        (
+            "cal/cal_2.mcap",
+            simulate_calibration(
+                CalibrationOptions(seed=3, day=1, started_at="2024-05-02T08:00:00Z", **cal)
+            ),
+        ),
+        (
+            "day2/drive_b.mcap",
+            simulate_drive(
+                DriveOptions(
+                    seed=4, day=1, started_at="2024-05-02T09:00:00Z", speed_kmh=60.0, **drive
+                )
+            ),
+        ),
+    ]
     for rel, sim in sims:
         write_simulation(sim, root / rel)
     return root
@@ -97,8 +113,7 @@ def test_folder_with_bad_files_rerun_and_force(sessions, tmp_path):
     out = tmp_path / "out"
     first = _run("process", str(folder), "-o", str(out), "-j", "1")
     assert first.exit_code == 1
-    for name, reason in (("empty", "empty file"), ("notes", "not an MCAP file"),
-                         ("corrupt", "")):  # fmt: skip
+    for name, reason in (("empty", "empty file"), ("notes", "not an MCAP file"), ("corrupt", "")):
         line = next(x for x in first.output.splitlines() if f"{name}.mcap" in x)
         assert line.startswith("imulog: error: ") and reason in line
     summary = pq.read_table(out / "summary.parquet").to_pylist()
@@ -177,8 +192,16 @@ def test_calibrate_command_and_calibration_files(sessions, tmp_path):
     assert cal.repetitions.tolist() == [2, 2, 2] and cal.has_matrix
     assert json.loads(cal_json.read_text())["per_repetition"]
     out = tmp_path / "out"
-    result = _run("process", str(sessions / "day1"), "-o", str(out), "--calibration",
-                  str(cal_json), "--method", "paper")  # fmt: skip
+    result = _run(
+        "process",
+        str(sessions / "day1"),
+        "-o",
+        str(out),
+        "--calibration",
+        str(cal_json),
+        "--method",
+        "paper",
+    )
     assert result.exit_code == 0, result.output
     row = pq.read_table(out / "summary.parquet").to_pylist()[0]
     # the calibration column names the file given; the notes say where it came from
@@ -187,8 +210,14 @@ def test_calibrate_command_and_calibration_files(sessions, tmp_path):
     assert "cal_1.mcap" in row[cols.NOTES]
     assert row[cols.BIAS_XYZ[0]] == pytest.approx(cal.bias[0])
     # a drive's own calibration.parquet is a calibration file too
-    again = _run("process", str(sessions / "day1"), "-o", str(tmp_path / "o2"), "--calibration",
-                 str(out / "drive_a/calibration.parquet"))  # fmt: skip
+    again = _run(
+        "process",
+        str(sessions / "day1"),
+        "-o",
+        str(tmp_path / "o2"),
+        "--calibration",
+        str(out / "drive_a/calibration.parquet"),
+    )
     assert again.exit_code == 0, again.output
 
 
@@ -198,15 +227,18 @@ def test_no_calibration_says_in_run_and_bad_calibration_fails(sessions, tmp_path
     assert "in-run bias" in result.output and "in-run" in result.output
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
-    result = _run("process", str(sessions / "day1"), "-o", str(tmp_path / "o"), "--calibration",
-                  str(bad))  # fmt: skip
+    result = _run(
+        "process", str(sessions / "day1"), "-o", str(tmp_path / "o"), "--calibration", str(bad)
+    )
     assert result.exit_code == 2 and "not an imulog calibration" in result.output
     for method in ("six-position", "multiposition"):
         result = _run("calibrate", str(sessions / "day1/drive_a.mcap"), "--method", method)
         assert result.exit_code == 2
         line = _one_line(result)
-        assert "drive_a.mcap: is a drive session (its metadata kind is 'drive'), not a " \
-            "calibration session" in line  # fmt: skip
+        assert (
+            "drive_a.mcap: is a drive session (its metadata kind is 'drive'), not a "
+            "calibration session" in line
+        )
     # a calibration session without the holds still says what it lacks
     held_still = make_session()
     held_still.metadata.kind = "calibration"
@@ -298,20 +330,26 @@ def test_process_refuses_bad_outputs_and_calibrations(sessions, tmp_path):
     assert outfile.read_text() == "not a folder"
     folder = tmp_path / "some_dir"
     folder.mkdir()
-    result = _run("process", str(sessions / "day1"), "-o", str(tmp_path / "o"), "--calibration",
-                  str(folder))  # fmt: skip
+    result = _run(
+        "process", str(sessions / "day1"), "-o", str(tmp_path / "o"), "--calibration", str(folder)
+    )
     assert result.exit_code == 2
     assert _one_line(result).startswith(f"imulog: error: {folder}: is a folder, not a calibration")
-    result = _run("process", str(sessions / "day1"), "-o", str(tmp_path / "o"), "--calibration",
-                  str(tmp_path / "nope.json"))  # fmt: skip
+    result = _run(
+        "process",
+        str(sessions / "day1"),
+        "-o",
+        str(tmp_path / "o"),
+        "--calibration",
+        str(tmp_path / "nope.json"),
+    )
     assert result.exit_code == 2 and "no such calibration file" in _one_line(result)
     assert not (tmp_path / "o").exists()  # nothing made for a run that cannot start
 
 
 def test_given_calibration_is_not_counted_as_unused(sessions, tmp_path):
     given = sessions / "cal/cal_1.mcap"
-    result = _run("process", str(sessions), "-o", str(tmp_path / "o"), "--calibration",
-                  str(given))  # fmt: skip
+    result = _run("process", str(sessions), "-o", str(tmp_path / "o"), "--calibration", str(given))
     assert result.exit_code == 0, result.output
     assert "--calibration given: 1 other calibration session(s) in the folder not used" in (
         result.output
@@ -322,8 +360,9 @@ def test_given_calibration_is_not_counted_as_unused(sessions, tmp_path):
     only.mkdir()
     shutil.copy(given, only / "cal.mcap")
     shutil.copy(sessions / "day1/drive_a.mcap", only / "drive_a.mcap")
-    result = _run("process", str(only), "-o", str(tmp_path / "o2"), "--calibration",
-                  str(only / "cal.mcap"))  # fmt: skip
+    result = _run(
+        "process", str(only), "-o", str(tmp_path / "o2"), "--calibration", str(only / "cal.mcap")
+    )
     assert result.exit_code == 0, result.output
     assert "not used" not in result.output
 

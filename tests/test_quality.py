@@ -17,8 +17,15 @@ FLAT = np.full(100, 10.0)
 
 
 def quality(**changes):
-    args = dict(uses_uncertainty=False, stops=2, calibrated=True, velocity=FLAT,
-                velocity_std=np.full(100, np.nan), distance=1000.0, distance_std=math.nan)  # fmt: skip
+    args = dict(
+        uses_uncertainty=False,
+        stops=2,
+        calibrated=True,
+        velocity=FLAT,
+        velocity_std=np.full(100, np.nan),
+        distance=1000.0,
+        distance_std=math.nan,
+    )
     return drive_quality(**{**args, **changes})
 
 
@@ -33,8 +40,9 @@ def test_negative_speed_is_unusable_beyond_its_own_uncertainty() -> None:
     assert quality(velocity=dip).flag == UNUSABLE
     assert "negative speed" in quality(velocity=dip).reason
     # the same dip inside 3 sigma of a method that says how uncertain it is: not by itself
-    q = quality(velocity=dip, uses_uncertainty=True, velocity_std=np.full(100, 0.6),
-                distance_std=5.0)  # fmt: skip
+    q = quality(
+        velocity=dip, uses_uncertainty=True, velocity_std=np.full(100, 0.6), distance_std=5.0
+    )
     assert q.flag == OK
     assert quality(velocity=np.where(FLAT > 0, -0.9, 0.0)).flag != UNUSABLE  # within 1 m/s
 
@@ -69,8 +77,9 @@ def test_the_real_highway_minute_is_flagged(tmp_path) -> None:
     rows = {}
     for method in ("zupt", "ins"):
         out = tmp_path / method
-        result = CliRunner().invoke(cli, ["process", str(SAMPLES), "-o", str(out), "--method",
-                                          method, "-j", "1"])  # fmt: skip
+        result = CliRunner().invoke(
+            cli, ["process", str(SAMPLES), "-o", str(out), "--method", method, "-j", "1"]
+        )
         assert result.exit_code == 0, result.output
         rows[method] = {
             r[cols.DRIVE_ID]: r for r in pq.read_table(out / "summary.parquet").to_pylist()

@@ -15,8 +15,10 @@ from imulog.schemas import topics
 
 DATA = SHARED / "realdata" / "comma2k19_rav4_seg40"
 MAPPING = REPO / "mappings" / "comma2k19_rav4_seg40.toml"
-pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} not found: the shared real "
-                                "recordings are not beside the repository")  # fmt: skip
+pytestmark = pytest.mark.skipif(
+    not DATA.is_dir(),
+    reason=f"{DATA} not found: the shared real recordings are not beside the repository",
+)
 
 
 @pytest.fixture(scope="module")

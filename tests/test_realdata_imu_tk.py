@@ -17,17 +17,52 @@ from imulog.schemas.writer import write_session
 
 DATA = SHARED / "realdata" / "imu_tk_xsens_multiposition"
 MAPPING = REPO / "mappings" / "imu_tk_xsens_multiposition.toml"
-pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} not found: the shared real "
-                                "recordings are not beside the repository")  # fmt: skip
+pytestmark = pytest.mark.skipif(
+    not DATA.is_dir(),
+    reason=f"{DATA} not found: the shared real recordings are not beside the repository",
+)
 
 G_IMU_TK = 9.81744  # README: gravity magnitude of IMU-TK's example
 #: README "Segments": the poses after the initial rest (0-52 s), in seconds
-README_POSES = [(55, 64), (68, 76), (80, 89), (93, 103), (106, 113), (117, 125), (129, 135),
-                (139, 147), (153, 161), (165, 172), (177, 188), (193, 204), (208, 212), (216, 221),
-                (225, 231), (235, 239), (245, 251), (255, 261), (267, 276), (280, 285), (290, 296),
-                (304, 310), (316, 322), (327, 336), (340, 347), (351, 358), (362, 371), (375, 387),
-                (393, 402), (406, 414), (417, 426), (431, 442), (446, 457), (461, 468), (475, 483),
-                (488, 494), (498, 508)]  # fmt: skip
+README_POSES = [
+    (55, 64),
+    (68, 76),
+    (80, 89),
+    (93, 103),
+    (106, 113),
+    (117, 125),
+    (129, 135),
+    (139, 147),
+    (153, 161),
+    (165, 172),
+    (177, 188),
+    (193, 204),
+    (208, 212),
+    (216, 221),
+    (225, 231),
+    (235, 239),
+    (245, 251),
+    (255, 261),
+    (267, 276),
+    (280, 285),
+    (290, 296),
+    (304, 310),
+    (316, 322),
+    (327, 336),
+    (340, 347),
+    (351, 358),
+    (362, 371),
+    (375, 387),
+    (393, 402),
+    (406, 414),
+    (417, 426),
+    (431, 442),
+    (446, 457),
+    (461, 468),
+    (475, 483),
+    (488, 494),
+    (498, 508),
+]
 NOMINAL = 0.00025 * 9.80665  # the mapping's nominal m/s^2 per count
 
 
@@ -67,8 +102,19 @@ def test_calibrate_cli_multiposition(tmp_path) -> None:
     path = tmp_path / "imu_tk.mcap"
     write_session(path, import_csv(MAPPING, DATA))
     out = tmp_path / "cal.json"
-    result = CliRunner().invoke(cli, ["calibrate", str(path), "--method", "multiposition",
-                                      "--gravity", str(G_IMU_TK), "-o", str(out)])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        [
+            "calibrate",
+            str(path),
+            "--method",
+            "multiposition",
+            "--gravity",
+            str(G_IMU_TK),
+            "-o",
+            str(out),
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "38 static poses" in result.output and f"g = {G_IMU_TK:.6f}" in result.output
     after = float(result.output.split("), after ")[1].split()[0])

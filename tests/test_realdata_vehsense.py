@@ -32,8 +32,10 @@ from imulog.schemas.writer import write_session
 
 DATA = SHARED / "realdata" / "vehsense_phone_obd_2018-08-04"
 MAPPING = REPO / "mappings" / "vehsense_phone_obd_2018-08-04.toml"
-pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} not found: the shared real "
-                                "recordings are not beside the repository")  # fmt: skip
+pytestmark = pytest.mark.skipif(
+    not DATA.is_dir(),
+    reason=f"{DATA} not found: the shared real recordings are not beside the repository",
+)
 
 # README "Sensor frame" (estimated by the README's author from this data)
 UP = np.array([0.0178, -0.7526, 0.6583])
@@ -101,21 +103,30 @@ def drive_distances(session, method: str) -> list[tuple[float, float, float, flo
         ta, tb = (imu.stamp_ns[end[k] - 1] - t0) / 1e9, (imu.stamp_ns[start[k + 1]] - t0) / 1e9
         inside = (to > ta) & (to < tb)
         tt = np.concatenate([[ta], to[inside], [tb]])
-        out.append((ta, tb, float(d[cols.DISTANCE].to_numpy()[j]),
-                    float(np.trapezoid(np.interp(tt, to, obd.speed), tt))))  # fmt: skip
+        out.append(
+            (
+                ta,
+                tb,
+                float(d[cols.DISTANCE].to_numpy()[j]),
+                float(np.trapezoid(np.interp(tt, to, obd.speed), tt)),
+            )
+        )
     return out
 
 
 def _short(drives):
     """The detected drive holding each README drive (the detector's stops end and start up to
     half a window inside the README's, and the last stop is found late)."""
-    return [next(d for d in drives if d[0] < a + 3 and d[1] > b - 3 and d[0] > a - 10)
-            for a, b, _ in SHORT_DRIVES]  # fmt: skip
+    return [
+        next(d for d in drives if d[0] < a + 3 and d[1] > b - 3 and d[0] > a - 10)
+        for a, b, _ in SHORT_DRIVES
+    ]
 
 
 def test_short_drives_found_with_readme_distances(session) -> None:
-    for (_, _, _, obd), (_, _, readme) in zip(_short(drive_distances(session, "zupt")),
-                                              SHORT_DRIVES, strict=True):  # fmt: skip
+    for (_, _, _, obd), (_, _, readme) in zip(
+        _short(drive_distances(session, "zupt")), SHORT_DRIVES, strict=True
+    ):
         assert obd == pytest.approx(readme, rel=0.02)
 
 
@@ -140,8 +151,21 @@ def processed(session, tmp_path_factory):
     write_session(root / "in" / "vehsense.mcap", session)
     out = {}
     for align in ("mount", "level"):
-        result = CliRunner().invoke(cli, ["process", str(root / "in"), "-o", str(root / align),
-                                          "--method", "zupt", "--align", align, "-j", "1"])  # fmt: skip
+        result = CliRunner().invoke(
+            cli,
+            [
+                "process",
+                str(root / "in"),
+                "-o",
+                str(root / align),
+                "--method",
+                "zupt",
+                "--align",
+                align,
+                "-j",
+                "1",
+            ],
+        )
         assert result.exit_code == 0, result.output
         out[align] = (root / align, result.output)
     return out

@@ -280,10 +280,22 @@ def test_wrong_protocol_exits_2_with_one_line(tmp_path, imu_stream):
     _, emu = imu_stream
     out = tmp_path / "wrong.mcap"
     proc = subprocess.run(
-        imulog_command("record", "-o", str(out), "--device", emu.address, "--protocol",
-                       "witmotion", "--duration", "1", "--quiet"),
-        capture_output=True, text=True, timeout=30,
-    )  # fmt: skip
+        imulog_command(
+            "record",
+            "-o",
+            str(out),
+            "--device",
+            emu.address,
+            "--protocol",
+            "witmotion",
+            "--duration",
+            "1",
+            "--quiet",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"imulog: error: --device {emu.address}: no witmotion frames")
     assert proc.stderr.count("\n") == 1 and "--baud?" in proc.stderr

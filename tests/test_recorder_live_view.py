@@ -19,11 +19,27 @@ def test_record_with_live_view_streams_every_written_frame(tmp_path):
     out, rrd = tmp_path / "live.mcap", tmp_path / "live.rrd"
     try:
         result = subprocess.run(
-            imulog_command("record", "-o", str(out), "--device", emu.address, "--protocol",
-                           "imucsv", "--clock", "device", "--duration", "2.5", "--quiet",
-                           "--no-keyboard", "--view-save", str(rrd)),
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+            imulog_command(
+                "record",
+                "-o",
+                str(out),
+                "--device",
+                emu.address,
+                "--protocol",
+                "imucsv",
+                "--clock",
+                "device",
+                "--duration",
+                "2.5",
+                "--quiet",
+                "--no-keyboard",
+                "--view-save",
+                str(rrd),
+            ),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     finally:
         emu.stop()
     assert result.returncode == 0, result.stderr

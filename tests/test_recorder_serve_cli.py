@@ -19,8 +19,19 @@ SIM = ["drive", "--static-time", "5", "--distance", "200", "--seed", "3"]
 
 
 def start_emulator(protocol: str, link: Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "imulog.cli", "simulate", *SIM, "--serve", protocol,
-           "--speedup", "5x", "--link", str(link)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "imulog.cli",
+        "simulate",
+        *SIM,
+        "--serve",
+        protocol,
+        "--speedup",
+        "5x",
+        "--link",
+        str(link),
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -38,12 +49,32 @@ def test_record_from_served_imu_obd_and_gps(tmp_path):
         wait_for(list(links.values()))
         out = tmp_path / "rec.mcap"
         result = subprocess.run(
-            [sys.executable, "-m", "imulog.cli", "record", "-o", str(out), "--device",
-             str(links["imucsv"]), "--protocol", "imucsv", "--obd", str(links["elm327"]),
-             "--gps", str(links["nmea"]), "--clock", "device", "--duration", "4", "--quiet",
-             "--no-keyboard"],
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "imulog.cli",
+                "record",
+                "-o",
+                str(out),
+                "--device",
+                str(links["imucsv"]),
+                "--protocol",
+                "imucsv",
+                "--obd",
+                str(links["elm327"]),
+                "--gps",
+                str(links["nmea"]),
+                "--clock",
+                "device",
+                "--duration",
+                "4",
+                "--quiet",
+                "--no-keyboard",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert result.returncode == 0, result.stderr
     finally:
         for e in emulators:
@@ -74,8 +105,19 @@ SHORT = ["drive", "--static-time", "1", "--distance", "100", "--seed", "3"]
 
 
 def _serve_max(link: Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "imulog.cli", "simulate", *SHORT, "--serve", "imucsv",
-           "--speedup", "max", "--link", str(link)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "imulog.cli",
+        "simulate",
+        *SHORT,
+        "--serve",
+        "imucsv",
+        "--speedup",
+        "max",
+        "--link",
+        str(link),
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -54,7 +54,7 @@ def raw_only_session(protocol: str, truth: Session, block: int = 97) -> Session:
             rate_hz=60.0,
             notes="drive 3",
             extra={"device": PORT},
-        ),  # fmt: skip
+        ),
         ImuFrames.empty(),
         speed={topics.SPEEDOMETER: SpeedReadings([START_NS + 5], [13.9], [0.5], ["typed"])},
         events=Events([START_NS + 7], ["phase"], ["static"], [""]),

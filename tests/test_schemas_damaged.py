@@ -121,8 +121,11 @@ def test_cli_reports_bad_files_without_traceback(tmp_path, content):
         bad.write_bytes(content)
     good = tmp_path / "good.mcap"
     write_session(good, make_session(n=120))
-    result = subprocess.run([sys.executable, "-m", "imulog.cli", "info", str(bad), str(good)],
-                            capture_output=True, text=True)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "imulog.cli", "info", str(bad), str(good)],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     lines = result.stderr.strip().splitlines()

@@ -55,8 +55,9 @@ def chunks_of(path: Path) -> list[Chunk]:
             entries = struct.unpack_from(f"<{size // 8}Q", data, at + 15)
             logs[topic[cid]] = set(entries[0::2])
             index_at[topic[cid]] = at
-        out.append(Chunk(ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length,
-                         logs, index_at))  # fmt: skip
+        out.append(
+            Chunk(ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, logs, index_at)
+        )
     return out
 
 
@@ -101,8 +102,15 @@ def _cuts(data: bytes, chunks: list[Chunk]) -> list[int]:
     index = min(middle.index_at.values())
     rng = np.random.default_rng(18)
     random = rng.integers(chunks[0].end, chunks[-1].end, 20).tolist()
-    return [middle.start + 100, index + 7, middle.end, after.start, after.start + 4,
-            chunks[-1].end, *random]  # fmt: skip
+    return [
+        middle.start + 100,
+        index + 7,
+        middle.end,
+        after.start,
+        after.start + 4,
+        chunks[-1].end,
+        *random,
+    ]
 
 
 def test_truncation_keeps_exactly_the_complete_chunks(tmp_path, written):

@@ -42,8 +42,12 @@ def test_rerun_reads_accelerometer_scalars_of_a_sample(tmp_path):
 
     mcap_path, rrd_path = SAMPLES / "drive_40kmh.mcap", tmp_path / "s.rrd"
     session = read_session(mcap_path)
-    subprocess.run([rerun, "mcap", "convert", str(mcap_path), "-o", str(rrd_path)], check=True,
-                   capture_output=True, timeout=300)  # fmt: skip
+    subprocess.run(
+        [rerun, "mcap", "convert", str(mcap_path), "-o", str(rrd_path)],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
     names, rows = None, []
     for chunk in RrdReader(rrd_path).stream():
         if str(chunk.entity_path) != topics.IMU:
@@ -92,32 +96,55 @@ def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path, layo
                 "stamp": {"sec": stamp // 10**9, "nanosec": stamp % 10**9},
                 "frame_id": "imu_link",
             }
-            imu = {"header": header, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-                   "orientation_covariance": [-1.0] + [0.0] * 8,
-                   "angular_velocity": {"x": 0.01, "y": -0.02, "z": 0.03 * i},
-                   "angular_velocity_covariance": [0.0] * 9,
-                   "linear_acceleration": {"x": 0.1 * i, "y": 0.2, "z": 9.8},
-                   "linear_acceleration_covariance": [0.0] * 9}  # fmt: skip
+            imu = {
+                "header": header,
+                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                "orientation_covariance": [-1.0] + [0.0] * 8,
+                "angular_velocity": {"x": 0.01, "y": -0.02, "z": 0.03 * i},
+                "angular_velocity_covariance": [0.0] * 9,
+                "linear_acceleration": {"x": 0.1 * i, "y": 0.2, "z": 9.8},
+                "linear_acceleration_covariance": [0.0] * 9,
+            }
             w.write_message(
                 topics.IMU, schemas[topics.IMU_TYPE], imu, log_time=stamp + 1000, publish_time=stamp
             )  # noqa: E501
-            mag = {"header": header, "magnetic_field": {"x": 2e-5, "y": 0.0, "z": -4e-5 - i * 1e-9},
-                   "magnetic_field_covariance": [0.0] * 9}  # fmt: skip
+            mag = {
+                "header": header,
+                "magnetic_field": {"x": 2e-5, "y": 0.0, "z": -4e-5 - i * 1e-9},
+                "magnetic_field_covariance": [0.0] * 9,
+            }
             w.write_message(topics.MAG, schemas[topics.MAG_TYPE], mag, log_time=stamp + 1000)
             if i % 30 == 0:
                 plain = {"stamp": header["stamp"], "frame_id": ""}
-                w.write_message(topics.OBD_SPEED, schemas[topics.SPEED_TYPE],
-                                {"header": plain, "speed": i / 10, "resolution": 1 / 3.6, "source": "elm327"},
-                                log_time=stamp)  # fmt: skip
-                w.write_message(topics.EVENTS, schemas[topics.EVENT_TYPE],
-                                {"header": plain, "kind": "position", "label": "x_up", "text": f"rep={i}"},
-                                log_time=stamp)  # fmt: skip
-                w.write_message(topics.ODOMETER, schemas[topics.DISTANCE_TYPE],
-                                {"header": plain, "distance": 1000.0 + i, "resolution": 100.0, "source": "elm327"},
-                                log_time=stamp)  # fmt: skip
-                w.write_message(topics.RAW_BYTES, schemas[topics.RAW_BYTES_TYPE],
-                                {"header": plain, "port": "/dev/ttyUSB0", "data": bytes([i, 1, 2])},
-                                log_time=stamp)  # fmt: skip
+                w.write_message(
+                    topics.OBD_SPEED,
+                    schemas[topics.SPEED_TYPE],
+                    {"header": plain, "speed": i / 10, "resolution": 1 / 3.6, "source": "elm327"},
+                    log_time=stamp,
+                )
+                w.write_message(
+                    topics.EVENTS,
+                    schemas[topics.EVENT_TYPE],
+                    {"header": plain, "kind": "position", "label": "x_up", "text": f"rep={i}"},
+                    log_time=stamp,
+                )
+                w.write_message(
+                    topics.ODOMETER,
+                    schemas[topics.DISTANCE_TYPE],
+                    {
+                        "header": plain,
+                        "distance": 1000.0 + i,
+                        "resolution": 100.0,
+                        "source": "elm327",
+                    },
+                    log_time=stamp,
+                )
+                w.write_message(
+                    topics.RAW_BYTES,
+                    schemas[topics.RAW_BYTES_TYPE],
+                    {"header": plain, "port": "/dev/ttyUSB0", "data": bytes([i, 1, 2])},
+                    log_time=stamp,
+                )
         w.finish()
     with open(path, "rb") as f:
         kinds = Counter(type(r).__name__ for r in StreamReader(f, emit_chunks=True).records)

@@ -90,26 +90,63 @@ def session_messages(s: Session) -> dict[str, list[tuple]]:
     """The same tuples from a Session (read by imulog, or the one that was written)."""
     out: dict[str, list[tuple]] = {}
     if len(s.imu):
-        out[topics.IMU] = list(zip(s.imu.stamp_ns.tolist(), s.imu.log_ns.tolist(),
-                                   *s.imu.specific_force.T.tolist(),
-                                   *s.imu.angular_rate.T.tolist(), strict=True))  # fmt: skip
+        out[topics.IMU] = list(
+            zip(
+                s.imu.stamp_ns.tolist(),
+                s.imu.log_ns.tolist(),
+                *s.imu.specific_force.T.tolist(),
+                *s.imu.angular_rate.T.tolist(),
+                strict=True,
+            )
+        )
     if len(s.mag):
-        out[topics.MAG] = list(zip(s.mag.stamp_ns.tolist(), s.mag.log_ns.tolist(),
-                                   *s.mag.magnetic_field.T.tolist(), strict=True))  # fmt: skip
+        out[topics.MAG] = list(
+            zip(
+                s.mag.stamp_ns.tolist(),
+                s.mag.log_ns.tolist(),
+                *s.mag.magnetic_field.T.tolist(),
+                strict=True,
+            )
+        )
     for topic, r in s.speed.items():
-        out[topic] = list(zip(r.stamp_ns.tolist(), r.log_ns.tolist(), r.speed.tolist(),
-                              r.resolution.tolist(), map(str, r.source), strict=True))  # fmt: skip
+        out[topic] = list(
+            zip(
+                r.stamp_ns.tolist(),
+                r.log_ns.tolist(),
+                r.speed.tolist(),
+                r.resolution.tolist(),
+                map(str, r.source),
+                strict=True,
+            )
+        )
     for topic, r in s.distance.items():
-        out[topic] = list(zip(r.stamp_ns.tolist(), r.log_ns.tolist(), r.distance.tolist(),
-                              r.resolution.tolist(), map(str, r.source), strict=True))  # fmt: skip
+        out[topic] = list(
+            zip(
+                r.stamp_ns.tolist(),
+                r.log_ns.tolist(),
+                r.distance.tolist(),
+                r.resolution.tolist(),
+                map(str, r.source),
+                strict=True,
+            )
+        )
     e = s.events
     if len(e):
-        out[topics.EVENTS] = list(zip(e.stamp_ns.tolist(), e.log_ns.tolist(), map(str, e.kind),
-                                      map(str, e.label), map(str, e.text), strict=True))  # fmt: skip
+        out[topics.EVENTS] = list(
+            zip(
+                e.stamp_ns.tolist(),
+                e.log_ns.tolist(),
+                map(str, e.kind),
+                map(str, e.label),
+                map(str, e.text),
+                strict=True,
+            )
+        )
     r = s.raw_bytes
     if len(r):
-        out[topics.RAW_BYTES] = list(zip(r.stamp_ns.tolist(), r.log_ns.tolist(),
-                                         map(str, r.port), r.data, strict=True))  # fmt: skip
+        out[topics.RAW_BYTES] = list(
+            zip(r.stamp_ns.tolist(), r.log_ns.tolist(), map(str, r.port), r.data, strict=True)
+        )
     return {topic: rows for topic, rows in out.items() if rows}
 
 
@@ -133,8 +170,14 @@ def assert_equals_reference(path, raw_bytes: bool = True) -> Session:
     if not raw_bytes:
         ref.pop(topics.RAW_BYTES, None)
     assert_same_messages(session_messages(ours), ref)
-    for readings in [ours.imu, ours.mag, *ours.speed.values(), *ours.distance.values(),
-                     ours.events, ours.raw_bytes]:  # fmt: skip
+    for readings in [
+        ours.imu,
+        ours.mag,
+        *ours.speed.values(),
+        *ours.distance.values(),
+        ours.events,
+        ours.raw_bytes,
+    ]:
         assert (np.diff(readings.stamp_ns) >= 0).all()
     return ours
 
@@ -156,8 +199,9 @@ def test_fast_reader_equals_reference_on_the_samples(name):
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 #: ROS strings: any text without NUL (CDR strings end at the first NUL).
-text = st.text(st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)),
-               max_size=24)  # fmt: skip
+text = st.text(
+    st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)), max_size=24
+)
 #: frame_ids of other lengths than imulog's "imu_link" move a record off the fixed layout.
 frame_ids = st.sampled_from(["imu_link", "", "x", "base_imu", "frame_ü", "a" * 41])
 
@@ -207,8 +251,12 @@ def sessions(draw) -> tuple[Session, dict[str, list[str]]]:
     session = Session(
         SessionMetadata(rate_hz=rate, notes=draw(text)),
         ImuFrames(imu_t, sf, gyro, imu_t + rng.integers(0, 5 * 10**6, n)),
-        MagFrames(mag_t, mag), speed, distance, events, blocks,
-    )  # fmt: skip
+        MagFrames(mag_t, mag),
+        speed,
+        distance,
+        events,
+        blocks,
+    )
     counts = {topics.IMU: n, topics.MAG: m, topics.EVENTS: len(ev), topics.RAW_BYTES: len(raw)}
     counts.update({t: len(r) for t, r in (*speed.items(), *distance.items())})
     frames = {
@@ -217,9 +265,15 @@ def sessions(draw) -> tuple[Session, dict[str, list[str]]]:
     return session, frames
 
 
-def write_third_party(path, session: Session, frames: dict[str, list[str]], chunk_size: int,
-                      compression, comment: bool = False,
-                      lazy: bool = False) -> None:  # fmt: skip
+def write_third_party(
+    path,
+    session: Session,
+    frames: dict[str, list[str]],
+    chunk_size: int,
+    compression,
+    comment: bool = False,
+    lazy: bool = False,
+) -> None:
     """``session`` written message by message with mcap_ros2's writer, as ros2 bag or Foxglove
     would, each message with its own frame_id, in log-time order. With ``comment`` each schema
     text has a comment line more (the same types: imulog must then decode the low-rate topics
@@ -239,32 +293,72 @@ def write_third_party(path, session: Session, frames: dict[str, list[str]], chun
     out = []  # (log, topic, message)
     imu, mag = session.imu, session.mag
     for i, frame in enumerate(frames[topics.IMU]):
-        out.append((int(imu.log_ns[i]), topics.IMU, {
-            "header": header(int(imu.stamp_ns[i]), frame),
-            "orientation_covariance": [-1.0] + [0.0] * 8,
-            "angular_velocity": xyz(imu.angular_rate[i]),
-            "linear_acceleration": xyz(imu.specific_force[i])}))  # fmt: skip
+        out.append(
+            (
+                int(imu.log_ns[i]),
+                topics.IMU,
+                {
+                    "header": header(int(imu.stamp_ns[i]), frame),
+                    "orientation_covariance": [-1.0] + [0.0] * 8,
+                    "angular_velocity": xyz(imu.angular_rate[i]),
+                    "linear_acceleration": xyz(imu.specific_force[i]),
+                },
+            )
+        )
     for i, frame in enumerate(frames[topics.MAG]):
-        out.append((int(mag.log_ns[i]), topics.MAG, {
-            "header": header(int(mag.stamp_ns[i]), frame),
-            "magnetic_field": xyz(mag.magnetic_field[i])}))  # fmt: skip
+        out.append(
+            (
+                int(mag.log_ns[i]),
+                topics.MAG,
+                {
+                    "header": header(int(mag.stamp_ns[i]), frame),
+                    "magnetic_field": xyz(mag.magnetic_field[i]),
+                },
+            )
+        )
     for topic, r in [*session.speed.items(), *session.distance.items()]:
         name = "speed" if topic in topics.SPEED_TOPICS else "distance"
         values = getattr(r, name)
         for i, frame in enumerate(frames[topic]):
-            out.append((int(r.log_ns[i]), topic, {
-                "header": header(int(r.stamp_ns[i]), frame), name: float(values[i]),
-                "resolution": float(r.resolution[i]), "source": str(r.source[i])}))  # fmt: skip
+            out.append(
+                (
+                    int(r.log_ns[i]),
+                    topic,
+                    {
+                        "header": header(int(r.stamp_ns[i]), frame),
+                        name: float(values[i]),
+                        "resolution": float(r.resolution[i]),
+                        "source": str(r.source[i]),
+                    },
+                )
+            )
     e = session.events
     for i, frame in enumerate(frames[topics.EVENTS]):
-        out.append((int(e.log_ns[i]), topics.EVENTS, {
-            "header": header(int(e.stamp_ns[i]), frame), "kind": str(e.kind[i]),
-            "label": str(e.label[i]), "text": str(e.text[i])}))  # fmt: skip
+        out.append(
+            (
+                int(e.log_ns[i]),
+                topics.EVENTS,
+                {
+                    "header": header(int(e.stamp_ns[i]), frame),
+                    "kind": str(e.kind[i]),
+                    "label": str(e.label[i]),
+                    "text": str(e.text[i]),
+                },
+            )
+        )
     b = session.raw_bytes
     for i, frame in enumerate(frames[topics.RAW_BYTES]):
-        out.append((int(b.log_ns[i]), topics.RAW_BYTES, {
-            "header": header(int(b.stamp_ns[i]), frame), "port": str(b.port[i]),
-            "data": b.data[i]}))  # fmt: skip
+        out.append(
+            (
+                int(b.log_ns[i]),
+                topics.RAW_BYTES,
+                {
+                    "header": header(int(b.stamp_ns[i]), frame),
+                    "port": str(b.port[i]),
+                    "data": b.data[i],
+                },
+            )
+        )
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=chunk_size, compression=compression)
         schemas = {}
@@ -302,8 +396,12 @@ def test_a_schema_record_before_a_chunk_boundary(tmp_path):
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=1000, compression=CompressionType.NONE)
         event = w.register_msgdef(topics.EVENT_TYPE, schema_text(topics.EVENT_TYPE))
-        w.write_message(topics.EVENTS, event, {"header": header(0), "kind": "note"},
-                        log_time=1_700_000_000 * 10**9)  # fmt: skip
+        w.write_message(
+            topics.EVENTS,
+            event,
+            {"header": header(0), "kind": "note"},
+            log_time=1_700_000_000 * 10**9,
+        )
         imu = w.register_msgdef(topics.IMU_TYPE, schema_text(topics.IMU_TYPE))  # ends chunk 1
         for i in range(3):
             msg = {"header": header(i), "linear_acceleration": {"x": float(i), "y": 0.0, "z": 9.8}}
@@ -313,8 +411,11 @@ def test_a_schema_record_before_a_chunk_boundary(tmp_path):
     assert len(ours.imu) == 3 and len(ours.events) == 1
 
 
-@settings(max_examples=40, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])  # fmt: skip
+@settings(
+    max_examples=40,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(
     drawn=sessions(),
     third_party=st.booleans(),
@@ -324,8 +425,9 @@ def test_a_schema_record_before_a_chunk_boundary(tmp_path):
     comment=st.booleans(),
     lazy=st.booleans(),
 )
-def test_fast_reader_equals_reference_hypothesis(tmp_path, drawn, third_party, chunk_seconds,
-                                                 chunk_size, compressed, comment, lazy):  # fmt: skip
+def test_fast_reader_equals_reference_hypothesis(
+    tmp_path, drawn, third_party, chunk_seconds, chunk_size, compressed, comment, lazy
+):
     from mcap.writer import CompressionType
 
     session, frames = drawn
@@ -355,13 +457,15 @@ def test_other_frame_id_takes_the_reference_path(tmp_path):
         schema = w.register_msgdef(topics.IMU_TYPE, schema_text(topics.IMU_TYPE))
         for i in range(50):
             frame = "base_imu" if i != 7 else "a_much_longer_frame_name"
-            msg = {"header": {"stamp": {"sec": 1_700_000_000 + i, "nanosec": 5}, "frame_id": frame},
-                   "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-                   "orientation_covariance": [-1.0] + [0.0] * 8,
-                   "angular_velocity": {"x": 0.1 * i, "y": 0.0, "z": -0.1},
-                   "angular_velocity_covariance": [0.0] * 9,
-                   "linear_acceleration": {"x": float(i), "y": 2.0, "z": 9.81},
-                   "linear_acceleration_covariance": [0.0] * 9}  # fmt: skip
+            msg = {
+                "header": {"stamp": {"sec": 1_700_000_000 + i, "nanosec": 5}, "frame_id": frame},
+                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                "orientation_covariance": [-1.0] + [0.0] * 8,
+                "angular_velocity": {"x": 0.1 * i, "y": 0.0, "z": -0.1},
+                "angular_velocity_covariance": [0.0] * 9,
+                "linear_acceleration": {"x": float(i), "y": 2.0, "z": 9.81},
+                "linear_acceleration_covariance": [0.0] * 9,
+            }
             w.write_message(topics.IMU, schema, msg, log_time=(1_700_000_000 + i) * 10**9 + 9)
         w.finish()
     session = read_session(path)

@@ -42,8 +42,17 @@ def _seconds(stamp_ns):
 
 @pytest.fixture(scope="module")
 def drive():
-    opts = DriveOptions(speed_kmh=60, distance_m=900, static_s=10, end_static_s=5, stops=1,
-                        stop_s=5, grade_deg=1.0, grade_change_deg=2.0, seed=3)  # fmt: skip
+    opts = DriveOptions(
+        speed_kmh=60,
+        distance_m=900,
+        static_s=10,
+        end_static_s=5,
+        stops=1,
+        stop_s=5,
+        grade_deg=1.0,
+        grade_change_deg=2.0,
+        seed=3,
+    )
     return simulate_drive(opts)
 
 
@@ -70,14 +79,16 @@ def test_true_distance_is_the_requested_one_and_the_car_stops(drive):
 
 
 def test_true_distance_for_each_paper_drive():
-    for sim, (_, dist) in zip(simulate_paper(static_s=5)[1:], [(40, 750), (60, 1050), (75, 1100)],
-                              strict=True):  # fmt: skip
+    for sim, (_, dist) in zip(
+        simulate_paper(static_s=5)[1:], [(40, 750), (60, 1050), (75, 1100)], strict=True
+    ):
         assert _truth(sim)["distance"][-1] == pytest.approx(dist, abs=1e-6)
 
 
 def test_at_rest_specific_force_magnitude_is_published_gravity():
-    sim = simulate_calibration(CalibrationOptions(repetitions=1, hold_s=2, rotation_s=1,
-                                                  latitude_deg=45.0, height_m=0.0))  # fmt: skip
+    sim = simulate_calibration(
+        CalibrationOptions(repetitions=1, hold_s=2, rotation_s=1, latitude_deg=45.0, height_m=0.0)
+    )
     t = _truth(sim)
     force = np.stack([t["specific_force_x"], t["specific_force_y"], t["specific_force_z"]], -1)
     np.testing.assert_allclose(np.linalg.norm(force, axis=1), G45, atol=1e-6)
@@ -172,8 +183,11 @@ def test_up_down_pairs_give_back_table1(calibration):
     within the noise, and the truth bias stays near Table 1 (turn-on 1-sigma ~ 0.002 m/s^2)."""
     out = calibration.session.imu.specific_force
     g = float(gravity(56.95, 10.0))
-    means = {label: out[first : last + 1].mean(axis=0) for label, rep, first, last in _holds(calibration)
-             if rep == 1}  # fmt: skip
+    means = {
+        label: out[first : last + 1].mean(axis=0)
+        for label, rep, first, last in _holds(calibration)
+        if rep == 1
+    }
     for axis, name in enumerate("xyz"):
         up, down = means[f"{name}_up"][axis], means[f"{name}_down"][axis]
         assert (up - down) / (2 * g) - 1 == pytest.approx(TABLE1_SF[axis], abs=2e-4)
@@ -263,7 +277,11 @@ def test_metadata_and_time_base():
     for sim in sims:
         meta, imu = sim.session.metadata, sim.session.imu
         assert (meta.vehicle, meta.protocol, meta.rate_hz, meta.latitude_deg) == (
-            "simulated", "simulator", 60.0, 56.95)  # fmt: skip
+            "simulated",
+            "simulator",
+            60.0,
+            56.95,
+        )
         np.testing.assert_allclose(np.diff(imu.stamp_ns), 1e9 / 60, atol=1)
         assert np.all(imu.log_ns > imu.stamp_ns)
         np.testing.assert_array_equal(sim.truth.column("stamp_ns").to_numpy(), imu.stamp_ns)
@@ -289,16 +307,18 @@ def test_a_tilt_does_not_reshuffle_the_noise():
     a = simulate_drive(DriveOptions(static_s=2))
     b = simulate_drive(DriveOptions(static_s=2, tilt_deg=1.0))
     np.testing.assert_array_equal(_truth(a)["bias_x"], _truth(b)["bias_x"])
-    np.testing.assert_array_equal(a.session.speed[topics.SPEEDOMETER].stamp_ns,
-                                  b.session.speed[topics.SPEEDOMETER].stamp_ns)  # fmt: skip
+    np.testing.assert_array_equal(
+        a.session.speed[topics.SPEEDOMETER].stamp_ns, b.session.speed[topics.SPEEDOMETER].stamp_ns
+    )
 
 
 def test_misalignment_enters_the_output():
     from imulog.recorder.simulation import SensorParameters
 
     m = [[1.0, 0.01, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-    opts = CalibrationOptions(repetitions=1, hold_s=10, rotation_s=1,
-                              sensor=SensorParameters(misalignment=m))  # fmt: skip
+    opts = CalibrationOptions(
+        repetitions=1, hold_s=10, rotation_s=1, sensor=SensorParameters(misalignment=m)
+    )
     sim = simulate_calibration(opts)
     t = _truth(sim)
     (_, _, first, last) = next(h for h in _holds(sim) if h[0] == "y_up")
@@ -324,6 +344,8 @@ def test_default_drive_starts_after_the_default_calibration():
     assert drive.imu.stamp_ns[0] > cal.imu.stamp_ns[-1]
     paper = simulate_paper(static_s=5.0, calibration=CalibrationOptions(repetitions=1, hold_s=2.0))
     assert [s.session.metadata.started_at for s in paper] == [
-        "2010-05-10T09:00:00Z", "2010-05-11T10:00:00Z",
-        "2010-05-11T11:00:00Z", "2010-05-11T12:00:00Z",
-    ]  # fmt: skip
+        "2010-05-10T09:00:00Z",
+        "2010-05-11T10:00:00Z",
+        "2010-05-11T11:00:00Z",
+        "2010-05-11T12:00:00Z",
+    ]

@@ -13,8 +13,26 @@ from imulog.schemas.reader import read_session
 
 def test_simulate_drive_writes_session_and_truth(tmp_path):
     out = tmp_path / "d.mcap"
-    args = ["simulate", "drive", "-o", str(out), "--speed", "50", "--distance", "600",
-            "--static-time", "5", "--grade", "1", "--tilt", "0.5", "--stops", "1", "--seed", "4"]  # fmt: skip
+    args = [
+        "simulate",
+        "drive",
+        "-o",
+        str(out),
+        "--speed",
+        "50",
+        "--distance",
+        "600",
+        "--static-time",
+        "5",
+        "--grade",
+        "1",
+        "--tilt",
+        "0.5",
+        "--stops",
+        "1",
+        "--seed",
+        "4",
+    ]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     assert str(out) in result.output and "samples" in result.output
@@ -29,8 +47,21 @@ def test_simulate_drive_writes_session_and_truth(tmp_path):
 
 def test_simulate_calibration_short(tmp_path):
     out = tmp_path / "c.mcap"
-    result = CliRunner().invoke(cli, ["simulate", "calibration", "-o", str(out),
-                                      "--repetitions", "1", "--hold", "2", "--rate", "50"])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        [
+            "simulate",
+            "calibration",
+            "-o",
+            str(out),
+            "--repetitions",
+            "1",
+            "--hold",
+            "2",
+            "--rate",
+            "50",
+        ],
+    )
     assert result.exit_code == 0, result.output
     session = read_session(out)
     assert session.metadata.kind == "calibration" and session.metadata.rate_hz == 50.0

@@ -88,10 +88,21 @@ def _strapdown(t_s, f, w, c0, g):
 #: Ten minutes with everything at once: hills, turns with bank, a grade step, body pitch and
 #: roll, a stop, a sensor mounted like a phone (tilt, roll and yaw).
 EVERYTHING = DriveOptions(
-    seed=1, speed_kmh=60, duration_s=600, stops=1, turns=6, hills_deg=3, bank_deg=3,
-    grade_step_deg=2, body_pitch_deg_per_mps2=0.5, body_roll_deg_per_mps2=0.5,
-    tilt_deg=45, yaw_deg=90, roll_deg=5, crossfall_deg=1,
-)  # fmt: skip
+    seed=1,
+    speed_kmh=60,
+    duration_s=600,
+    stops=1,
+    turns=6,
+    hills_deg=3,
+    bank_deg=3,
+    grade_step_deg=2,
+    body_pitch_deg_per_mps2=0.5,
+    body_roll_deg_per_mps2=0.5,
+    tilt_deg=45,
+    yaw_deg=90,
+    roll_deg=5,
+    crossfall_deg=1,
+)
 
 
 def _strapdown_errors(opts):
@@ -275,8 +286,9 @@ def test_body_pitch_is_nose_up_when_accelerating_and_down_when_braking():
 
 
 def test_bank_leans_into_the_turn_and_the_body_rolls_out():
-    opts = DriveOptions(seed=6, speed_kmh=50, distance_m=3000, turns=3, bank_deg=4,
-                        body_roll_deg_per_mps2=0.6)  # fmt: skip
+    opts = DriveOptions(
+        seed=6, speed_kmh=50, distance_m=3000, turns=3, bank_deg=4, body_roll_deg_per_mps2=0.6
+    )
     t = _truth(simulate_drive(opts))
     turning = np.abs(t["yaw_rate"]) > 0.02
     assert turning.any()
@@ -346,8 +358,17 @@ def test_gyro_scale_factor_and_misalignment_are_applied_as_documented():
         gyro_misalignment=m.tolist(),
         gyro_noise_density=0.0,
     )
-    opts = DriveOptions(seed=10, speed_kmh=50, distance_m=4000, turns=6, hills_deg=3,
-                        tilt_deg=30, roll_deg=40, yaw_deg=60, sensor=sensor)  # fmt: skip
+    opts = DriveOptions(
+        seed=10,
+        speed_kmh=50,
+        distance_m=4000,
+        turns=6,
+        hills_deg=3,
+        tilt_deg=30,
+        roll_deg=40,
+        yaw_deg=60,
+        sensor=sensor,
+    )
     sim = simulate_drive(opts)
     t, meta = _truth(sim), _meta(sim)
     w = _xyz(t, "angular_rate")
@@ -357,8 +378,14 @@ def test_gyro_scale_factor_and_misalignment_are_applied_as_documented():
     np.testing.assert_allclose(fit[:3].T, k_expected, atol=1e-12)
     np.testing.assert_allclose(fit[3], meta["gyro_bias_total"], atol=1e-14)
     np.testing.assert_allclose(meta["sensor"]["gyro_scale_misalignment_matrix"], k_expected)
-    noisy = simulate_drive(dataclasses.replace(opts, sensor=SensorParameters(
-        gyro_scale_factor=(0.005, -0.003, 0.01), gyro_misalignment=m.tolist())))  # fmt: skip
+    noisy = simulate_drive(
+        dataclasses.replace(
+            opts,
+            sensor=SensorParameters(
+                gyro_scale_factor=(0.005, -0.003, 0.01), gyro_misalignment=m.tolist()
+            ),
+        )
+    )
     residual = noisy.session.imu.angular_rate - sim.session.imu.angular_rate
     sigma = SensorParameters().gyro_noise_density * np.sqrt(opts.rate_hz)
     # the std of n normal samples is within 5 sigma / sqrt(2 n) of the true one
@@ -415,25 +442,82 @@ def test_twenty_minutes_at_60_hz():
 def test_cli_options_reach_the_simulation(tmp_path):
     out = tmp_path / "d.mcap"
     args = [
-        "simulate", "drive", "-o", str(out), "--seed", "12", "--speed", "50",
-        "--duration-min", "4", "--stops", "1", "--stop-s", "15", "--turns", "3",
-        "--turn-angle", "60", "--turn-lateral-accel", "1.5", "--hills", "2", "--grade-step", "1.5",
-        "--grade-step-length", "40", "--bank", "2", "--crossfall", "0.5", "--body-pitch", "0.4",
-        "--body-roll", "0.3", "--mount-tilt", "45", "--mount-roll", "3", "--mount-yaw", "90",
-        "--gyro-scale-factor", "0.005", "--gyro-misalignment", "0.2", "--obd-speed-rate", "2",
-        "--gps-speed-rate", "1", "--odometer-at-stops",
-    ]  # fmt: skip
+        "simulate",
+        "drive",
+        "-o",
+        str(out),
+        "--seed",
+        "12",
+        "--speed",
+        "50",
+        "--duration-min",
+        "4",
+        "--stops",
+        "1",
+        "--stop-s",
+        "15",
+        "--turns",
+        "3",
+        "--turn-angle",
+        "60",
+        "--turn-lateral-accel",
+        "1.5",
+        "--hills",
+        "2",
+        "--grade-step",
+        "1.5",
+        "--grade-step-length",
+        "40",
+        "--bank",
+        "2",
+        "--crossfall",
+        "0.5",
+        "--body-pitch",
+        "0.4",
+        "--body-roll",
+        "0.3",
+        "--mount-tilt",
+        "45",
+        "--mount-roll",
+        "3",
+        "--mount-yaw",
+        "90",
+        "--gyro-scale-factor",
+        "0.005",
+        "--gyro-misalignment",
+        "0.2",
+        "--obd-speed-rate",
+        "2",
+        "--gps-speed-rate",
+        "1",
+        "--odometer-at-stops",
+    ]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     truth, meta = read_truth(out)
     scenario = meta["scenario"]
     expected = {
-        "speed_kmh": 50, "duration_s": 240, "stops": 1, "stop_s": 15, "turns": 3, "turn_deg": 60,
-        "turn_lateral_accel": 1.5, "hills_deg": 2, "grade_step_deg": 1.5, "grade_step_m": 40,
-        "bank_deg": 2, "crossfall_deg": 0.5, "body_pitch_deg_per_mps2": 0.4,
-        "body_roll_deg_per_mps2": 0.3, "tilt_deg": 45, "roll_deg": 3, "yaw_deg": 90,
-        "obd_rate_hz": 2, "gps_rate_hz": 1, "odometer_at_stops": True,
-    }  # fmt: skip
+        "speed_kmh": 50,
+        "duration_s": 240,
+        "stops": 1,
+        "stop_s": 15,
+        "turns": 3,
+        "turn_deg": 60,
+        "turn_lateral_accel": 1.5,
+        "hills_deg": 2,
+        "grade_step_deg": 1.5,
+        "grade_step_m": 40,
+        "bank_deg": 2,
+        "crossfall_deg": 0.5,
+        "body_pitch_deg_per_mps2": 0.4,
+        "body_roll_deg_per_mps2": 0.3,
+        "tilt_deg": 45,
+        "roll_deg": 3,
+        "yaw_deg": 90,
+        "obd_rate_hz": 2,
+        "gps_rate_hz": 1,
+        "odometer_at_stops": True,
+    }
     assert {k: scenario[k] for k in expected} == expected
     assert meta["sensor"]["gyro_scale_factor"] == [0.005] * 3
     np.testing.assert_allclose(
@@ -446,17 +530,33 @@ def test_cli_options_reach_the_simulation(tmp_path):
     # the API makes the same session from the same options
     api = simulate_drive(
         DriveOptions(
-            seed=12, speed_kmh=50, duration_s=240, stops=1, stop_s=15, turns=3, turn_deg=60,
-            turn_lateral_accel=1.5, hills_deg=2, grade_step_deg=1.5, grade_step_m=40, bank_deg=2,
-            crossfall_deg=0.5, body_pitch_deg_per_mps2=0.4, body_roll_deg_per_mps2=0.3,
-            tilt_deg=45, roll_deg=3, yaw_deg=90, obd_rate_hz=2, gps_rate_hz=1,
+            seed=12,
+            speed_kmh=50,
+            duration_s=240,
+            stops=1,
+            stop_s=15,
+            turns=3,
+            turn_deg=60,
+            turn_lateral_accel=1.5,
+            hills_deg=2,
+            grade_step_deg=1.5,
+            grade_step_m=40,
+            bank_deg=2,
+            crossfall_deg=0.5,
+            body_pitch_deg_per_mps2=0.4,
+            body_roll_deg_per_mps2=0.3,
+            tilt_deg=45,
+            roll_deg=3,
+            yaw_deg=90,
+            obd_rate_hz=2,
+            gps_rate_hz=1,
             odometer_at_stops=True,
             sensor=SensorParameters(
                 gyro_scale_factor=(0.005,) * 3,
                 gyro_misalignment=misalignment_matrix(np.radians(0.2)).tolist(),
             ),
         )
-    )  # fmt: skip
+    )
     assert api.truth.equals(truth)
 
 
@@ -469,15 +569,26 @@ def test_cli_grade_change_and_case(tmp_path):
     api = simulate_drive(DriveOptions(grade_change_deg=1.0))
     assert truth.equals(api.truth)
     case = tmp_path / "c.mcap"
-    args = ["simulate", "drive", "-o", str(case), "--case", "phone_mount", "--seed", "3",
-            "--turns", "2"]  # fmt: skip
+    args = [
+        "simulate",
+        "drive",
+        "-o",
+        str(case),
+        "--case",
+        "phone_mount",
+        "--seed",
+        "3",
+        "--turns",
+        "2",
+    ]
     result = runner.invoke(cli, args)
     assert result.exit_code == 0, result.output
     truth, meta = read_truth(case)
     assert meta["scenario"]["tilt_deg"] == 45 and meta["scenario"]["turns"] == 2
     assert meta["sensor"]["gyro_scale_factor"] == [0.005] * 3 and meta["seed"] == 3
-    bad = runner.invoke(cli, ["simulate", "drive", "-o", str(tmp_path / "b.mcap"),
-                              "--gyro-scale-factor", "1,2"])  # fmt: skip
+    bad = runner.invoke(
+        cli, ["simulate", "drive", "-o", str(tmp_path / "b.mcap"), "--gyro-scale-factor", "1,2"]
+    )
     assert bad.exit_code == 2 and bad.output.count("\n") == 1
 
 

@@ -40,19 +40,25 @@ DRIVES = {"hills": ("hills", 1), "grade": ("grade_1", 2)}
 #: The segments table's columns per reference: (name in the document, distance, its std, error).
 REFERENCE_COLUMNS = {
     "OBD": ("obd_distance", "obd_distance_std", "obd_error", "obd_error_percent"),
-    "speedometer": ("speedometer_distance", "speedometer_distance_std", "speedometer_error",
-                    "speedometer_error_percent"),
+    "speedometer": (
+        "speedometer_distance",
+        "speedometer_distance_std",
+        "speedometer_error",
+        "speedometer_error_percent",
+    ),
     "GPS": ("gps_distance", "gps_distance_std", "gps_error", "gps_error_percent"),
     "odometer": (cols.ODOMETER_DELTA, None, cols.ODOMETER_ERROR, None),
-}  # fmt: skip
+}
 
 
 @pytest.fixture(scope="module")
 def sessions(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("ins_sessions")
     for drive_id, (case, seed) in DRIVES.items():
-        write_session(root / f"{drive_id}.mcap",
-                      simulate_drive(road_case(case, seed=seed), name=drive_id).session)  # fmt: skip
+        write_session(
+            root / f"{drive_id}.mcap",
+            simulate_drive(road_case(case, seed=seed), name=drive_id).session,
+        )
     return root
 
 
@@ -91,8 +97,9 @@ def read_rrd(path: Path) -> dict[str, list[pa.RecordBatch]]:
 def series(batches: list[pa.RecordBatch]) -> tuple[np.ndarray, np.ndarray]:
     """(``time`` as int64 ns, scalars (n,) or (n, k)) of an entity, ordered by time."""
     times = np.concatenate([b.column(ent.TIME).cast(pa.int64()).to_numpy() for b in batches])
-    values = np.array([r for b in batches for r in b.column("Scalars:scalars").to_pylist()],
-                      dtype=np.float64)  # fmt: skip
+    values = np.array(
+        [r for b in batches for r in b.column("Scalars:scalars").to_pylist()], dtype=np.float64
+    )
     order = np.argsort(times, kind="stable")
     values = values[order]
     return times[order], values[:, 0] if values.shape[1] == 1 else values
@@ -110,13 +117,20 @@ def overrides(path: Path) -> dict[str, dict[str, list]]:
     for chunk in reader.stream(store=reader.blueprints()[0]):
         batch = chunk.to_record_batch()
         if "ViewBlueprint:display_name" in batch.schema.names:
-            found["views"]["names"] += [n for row in
-                                        batch.column("ViewBlueprint:display_name").to_pylist()
-                                        for n in row or []]  # fmt: skip
+            found["views"]["names"] += [
+                n
+                for row in batch.column("ViewBlueprint:display_name").to_pylist()
+                for n in row or []
+            ]
         if "/ViewContents/overrides/" in chunk.entity_path:
             entity = "/" + chunk.entity_path.split("/overrides/")[1].split("/visualizers")[0]
-            found.setdefault(entity, {}).update({name: batch.column(name).to_pylist()[0]
-                                                 for name in batch.schema.names if ":" in name})  # fmt: skip
+            found.setdefault(entity, {}).update(
+                {
+                    name: batch.column(name).to_pylist()[0]
+                    for name in batch.schema.names
+                    if ":" in name
+                }
+            )
     return found
 
 
@@ -186,8 +200,13 @@ def test_ins_drive_road_pitch(ins_out: Path, ins_rrd: Path) -> None:
 
 def test_ins_drive_blueprint_styles_the_bands(ins_rrd: Path) -> None:
     found = overrides(ins_rrd)
-    assert {"Road pitch, estimated (deg)", "Segments (between stops)", "Summary",
-            "Velocity (km/h)", "Distance (m)"} <= set(found["views"]["names"])  # fmt: skip
+    assert {
+        "Road pitch, estimated (deg)",
+        "Segments (between stops)",
+        "Summary",
+        "Velocity (km/h)",
+        "Distance (m)",
+    } <= set(found["views"]["names"])
     estimate = found[ent.VELOCITY_ESTIMATE]
     for band in (ent.VELOCITY_BAND, ent.DISTANCE_BAND):
         style = found[band]
@@ -234,8 +253,10 @@ def test_ins_drive_summary_gives_sigma_and_ins_figures(ins_out: Path, ins_rrd: P
     summary = document(read_rrd(ins_rrd), ent.SUMMARY)
     row = pq.read_table(ins_out / cols.SUMMARY.file_name).to_pylist()
     row = next(r for r in row if r[cols.DRIVE_ID] == "hills")
-    assert f"| distance, estimate | {row[cols.DISTANCE]:.1f} ± {row[cols.DISTANCE_STD]:.1f} m |" \
-        in summary  # fmt: skip
+    assert (
+        f"| distance, estimate | {row[cols.DISTANCE]:.1f} ± {row[cols.DISTANCE_STD]:.1f} m |"
+        in summary
+    )
     assert f"| segments (between stops) | {row[cols.SEGMENT_COUNT]} |" in summary
     assert "| accelerometer bias, ins (x, y, z) |" in summary and "| noise model |" in summary
 
@@ -266,8 +287,10 @@ def old_folder(source: Path, dest: Path) -> Path:
     for spec in cols.DRIVE_TABLES:
         shutil.copy(source / spec.file_name, dest / spec.file_name)
     integrated = pq.read_table(dest / cols.INTEGRATED.file_name)
-    pq.write_table(integrated.drop_columns([cols.VELOCITY_STD, cols.DISTANCE_STD,
-                                            cols.ROAD_PITCH]), dest / cols.INTEGRATED.file_name)  # fmt: skip
+    pq.write_table(
+        integrated.drop_columns([cols.VELOCITY_STD, cols.DISTANCE_STD, cols.ROAD_PITCH]),
+        dest / cols.INTEGRATED.file_name,
+    )
     assert not (dest / cols.SEGMENTS.file_name).exists()
     return dest
 
@@ -278,8 +301,9 @@ def test_old_output_folder_still_opens(ins_out: Path, tmp_path: Path) -> None:
     view(folder, Target.save(rrd))
     found = read_rrd(rrd)
     assert ent.VELOCITY_ESTIMATE in found and ent.SUMMARY in found
-    assert {ent.VELOCITY_BAND, ent.DISTANCE_BAND, ent.ROAD_PITCH_ESTIMATE,
-            ent.SEGMENTS}.isdisjoint(found)  # fmt: skip
+    assert {ent.VELOCITY_BAND, ent.DISTANCE_BAND, ent.ROAD_PITCH_ESTIMATE, ent.SEGMENTS}.isdisjoint(
+        found
+    )
     names = overrides(rrd)["views"]["names"]
     assert "Segments (between stops)" not in names and "Calibration applied" in names
 
@@ -322,8 +346,16 @@ def test_folder_view_shows_segment_errors_over_sigma(ins_out: Path, tmp_path: Pa
     assert result.exit_code == 0, result.output
     found = read_rrd(rrd)
     header, rows = markdown_rows(document(found, ent.SEGMENTS), "## Segment errors")
-    assert header == ["drive", "#", "start (s)", "duration (s)", "against", "error (m)",
-                      "σ (m)", "error / σ"]  # fmt: skip
+    assert header == [
+        "drive",
+        "#",
+        "start (s)",
+        "duration (s)",
+        "against",
+        "error (m)",
+        "σ (m)",
+        "error / σ",
+    ]
     expected_rows, z_all = [], []
     for drive_id in DRIVES:
         segments = pq.read_table(ins_out / drive_id / cols.SEGMENTS.file_name).to_pylist()

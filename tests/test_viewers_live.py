@@ -34,8 +34,11 @@ def feed(live: LiveView, session) -> None:
     """Feed every frame, reference and event, as a recorder would."""
     imu = session.imu
     for i in range(0, len(imu), BATCH):
-        live.add_frames(imu.stamp_ns[i : i + BATCH], imu.specific_force[i : i + BATCH],
-                        imu.angular_rate[i : i + BATCH])  # fmt: skip
+        live.add_frames(
+            imu.stamp_ns[i : i + BATCH],
+            imu.specific_force[i : i + BATCH],
+            imu.angular_rate[i : i + BATCH],
+        )
     for topic, readings in session.speed.items():
         live.add_speed(topic, readings.stamp_ns, readings.speed)
     ev = session.events
@@ -91,8 +94,11 @@ def test_live_view_with_a_given_bias(drive, tmp_path: Path) -> None:
         live.flush()
         live.set_bias(imu.specific_force[:300].mean(axis=0))
         for i in range(300, len(imu), BATCH):
-            live.add_frames(imu.stamp_ns[i : i + BATCH], imu.specific_force[i : i + BATCH],
-                            imu.angular_rate[i : i + BATCH])  # fmt: skip
+            live.add_frames(
+                imu.stamp_ns[i : i + BATCH],
+                imu.specific_force[i : i + BATCH],
+                imu.angular_rate[i : i + BATCH],
+            )
     found = read_rrd(rrd)
     t, velocity = series(found[ent.VELOCITY_ESTIMATE])
     assert t[0] == imu.stamp_ns[300] - imu.stamp_ns[0] and velocity[0] == 0.0

@@ -41,8 +41,14 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Path:
     sampled from the truth), processed by the pipeline into ``OUT``."""
     root = tmp_path_factory.mktemp("viewers")
     for drive_id, (kmh, metres, seed) in DRIVES.items():
-        opts = DriveOptions(speed_kmh=kmh, distance_m=metres, static_s=10.0, end_static_s=5.0,
-                            seed=seed, started_at=f"2010-05-11T1{seed}:00:00Z")  # fmt: skip
+        opts = DriveOptions(
+            speed_kmh=kmh,
+            distance_m=metres,
+            static_s=10.0,
+            end_static_s=5.0,
+            seed=seed,
+            started_at=f"2010-05-11T1{seed}:00:00Z",
+        )
         sim = simulate_drive(opts, name=Path(drive_id).name)
         stamp = sim.truth["stamp_ns"].to_numpy()[::60]
         v = sim.truth["velocity"].to_numpy()[::60]
@@ -66,8 +72,9 @@ def read_rrd(path: Path) -> dict[str, list[pa.RecordBatch]]:
     return found
 
 
-def series(batches: list[pa.RecordBatch], component: str = "Scalars:scalars",
-           timeline: str = ent.TIME) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def series(
+    batches: list[pa.RecordBatch], component: str = "Scalars:scalars", timeline: str = ent.TIME
+) -> tuple[np.ndarray, np.ndarray]:
     """(time as int64 ns, values (n,) or (n, k)) of an entity, ordered by time."""
     times = np.concatenate([b.column(timeline).cast(pa.int64()).to_numpy() for b in batches])
     rows = [row for b in batches for row in b.column(component).to_pylist()]
@@ -108,12 +115,21 @@ def drive_rrd(results: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_drive_recording_has_every_entity(drive_rrd: Path) -> None:
     found = read_rrd(drive_rrd)
     expected = {
-        ent.RAW_ACCELERATION, ent.FORWARD_CORRECTED, ent.VELOCITY_ESTIMATE, ent.DISTANCE_ESTIMATE,
-        ent.EVENTS, ent.CALIBRATION, ent.SUMMARY, ent.reference(ent.DISTANCE, topics.ODOMETER),
+        ent.RAW_ACCELERATION,
+        ent.FORWARD_CORRECTED,
+        ent.VELOCITY_ESTIMATE,
+        ent.DISTANCE_ESTIMATE,
+        ent.EVENTS,
+        ent.CALIBRATION,
+        ent.SUMMARY,
+        ent.reference(ent.DISTANCE, topics.ODOMETER),
         *(ent.reference(ent.VELOCITY, t) for t in topics.SPEED_TOPICS),
-        *(ent.event_marks(plot, m) for plot in ent.MARKED_PLOTS
-          for m in ("static", "accelerate", "cruise", "brake")),
-    }  # fmt: skip
+        *(
+            ent.event_marks(plot, m)
+            for plot in ent.MARKED_PLOTS
+            for m in ("static", "accelerate", "cruise", "brake")
+        ),
+    }
     assert expected <= set(found), expected - set(found)
 
 
@@ -184,11 +200,20 @@ def test_drive_text_panels(drive_rrd: Path) -> None:
 
 def test_drive_blueprint_is_stored(drive_rrd: Path) -> None:
     names, overridden = blueprint_names(drive_rrd)
-    assert {"Velocity (km/h)", "Distance (m)", "Forward acceleration, corrected (m/s²)",
-            "Summary", "Calibration applied", "Events"} <= names  # fmt: skip
-    assert {ent.VELOCITY_ESTIMATE, ent.DISTANCE_ESTIMATE,
-            *(ent.reference(ent.VELOCITY, t) for t in topics.SPEED_TOPICS),
-            ent.reference(ent.DISTANCE, topics.ODOMETER)} <= overridden  # fmt: skip
+    assert {
+        "Velocity (km/h)",
+        "Distance (m)",
+        "Forward acceleration, corrected (m/s²)",
+        "Summary",
+        "Calibration applied",
+        "Events",
+    } <= names
+    assert {
+        ent.VELOCITY_ESTIMATE,
+        ent.DISTANCE_ESTIMATE,
+        *(ent.reference(ent.VELOCITY, t) for t in topics.SPEED_TOPICS),
+        ent.reference(ent.DISTANCE, topics.ODOMETER),
+    } <= overridden
 
 
 def test_folder_recording(results: Path, tmp_path: Path) -> None:
@@ -243,8 +268,9 @@ def test_nested_drive_folder_and_missing_session(results: Path, tmp_path: Path) 
         meta = {k.decode(): v.decode() for k, v in table.schema.metadata.items()}
         meta[pio.KEY_INPUT_FILE] = gone
         if pio.KEY_SUMMARY in meta:
-            meta[pio.KEY_SUMMARY] = json.dumps({**json.loads(meta[pio.KEY_SUMMARY]),
-                                                cols.SOURCE_FILE: gone})  # fmt: skip
+            meta[pio.KEY_SUMMARY] = json.dumps(
+                {**json.loads(meta[pio.KEY_SUMMARY]), cols.SOURCE_FILE: gone}
+            )
         pq.write_table(table.replace_schema_metadata(meta), moved / spec.file_name)
     rrd = tmp_path / "moved.rrd"
     view(moved, Target.save(rrd))

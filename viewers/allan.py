@@ -65,12 +65,15 @@ def _tau_axis(tau_range: tuple[float, float] | None) -> rrb.TimeAxis:
     """The horizontal axis over the whole tau range, half an octave of margin on each side,
     not linked to the time cursor (rerun's default: a window around it)."""
     if tau_range is None:
-        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
-                             end=rrb.TimeRangeBoundary.infinite())  # fmt: skip
+        whole = rr.TimeRange(
+            start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+        )
     else:
         lo, hi = (int(v) for v in tau_index(np.array(tau_range)))
-        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seq=lo - 150),
-                             end=rrb.TimeRangeBoundary.absolute(seq=hi + 150))  # fmt: skip
+        whole = rr.TimeRange(
+            start=rrb.TimeRangeBoundary.absolute(seq=lo - 150),
+            end=rrb.TimeRangeBoundary.absolute(seq=hi + 150),
+        )
     return rrb.TimeAxis(link=rrb.components.LinkAxis.Independent, view_range=whole)
 
 
@@ -85,29 +88,35 @@ def allan_blueprint(tau_range: tuple[float, float] | None = None) -> rrb.Bluepri
         for i, axis in enumerate("xyz"):
             color = AXIS_COLORS[i]
             overrides[entity(sensor, axis, "sigma")] = rr.SeriesLines(
-                colors=color, names=f"{axis}", widths=2.0).visualizer()  # fmt: skip
+                colors=color, names=f"{axis}", widths=2.0
+            ).visualizer()
             for part in ("sigma_lo", "sigma_hi"):
                 overrides[entity(sensor, axis, part)] = rr.SeriesLines(
-                    colors=color, names=f"{axis} CI {part.removeprefix('sigma_')}",
-                    widths=0.5).visualizer()  # fmt: skip
+                    colors=color, names=f"{axis} CI {part.removeprefix('sigma_')}", widths=0.5
+                ).visualizer()
             for part in LINES:
                 overrides[entity(sensor, axis, part)] = rr.SeriesLines(
-                    colors=_lighter(color), names=f"{axis} {LINE_NAMES[part]}",
-                    widths=1.0).visualizer()  # fmt: skip
-        views.append(rrb.TimeSeriesView(
-            origin=f"{ROOT}/{sensor}",
-            name=f"{title}: log10 Allan deviation, log10(sigma / ({unit})) against "
-                 f"1000 log10(tau / s)",
-            overrides=overrides, plot_legend=rrb.Corner2D.LeftBottom,
-            axis_x=_tau_axis(tau_range),
-        ))  # fmt: skip
+                    colors=_lighter(color), names=f"{axis} {LINE_NAMES[part]}", widths=1.0
+                ).visualizer()
+        views.append(
+            rrb.TimeSeriesView(
+                origin=f"{ROOT}/{sensor}",
+                name=f"{title}: log10 Allan deviation, log10(sigma / ({unit})) against "
+                f"1000 log10(tau / s)",
+                overrides=overrides,
+                plot_legend=rrb.Corner2D.LeftBottom,
+                axis_x=_tau_axis(tau_range),
+            )
+        )
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*views), rrb.TextDocumentView(origin=TERMS_DOC,
-                                                                  name="Noise terms"),
-                       column_shares=[5, 2]),
+        rrb.Horizontal(
+            rrb.Vertical(*views),
+            rrb.TextDocumentView(origin=TERMS_DOC, name="Noise terms"),
+            column_shares=[5, 2],
+        ),
         rrb.TimePanel(timeline=TAU_TIMELINE, state="collapsed"),
         collapse_panels=False,
-    )  # fmt: skip
+    )
 
 
 def _fit_lines(tau: np.ndarray, terms: dict) -> dict[str, np.ndarray]:
@@ -129,15 +138,21 @@ def _fit_lines(tau: np.ndarray, terms: dict) -> dict[str, np.ndarray]:
 def _send(rec: rr.RecordingStream, path: str, tau: np.ndarray, sigma: np.ndarray) -> None:
     ok = np.isfinite(sigma) & (sigma > 0)
     if ok.any():
-        rec.send_columns(path, indexes=[rr.TimeColumn(TAU_TIMELINE, sequence=tau_index(tau[ok]))],
-                         columns=rr.Scalars.columns(scalars=np.log10(sigma[ok])))  # fmt: skip
+        rec.send_columns(
+            path,
+            indexes=[rr.TimeColumn(TAU_TIMELINE, sequence=tau_index(tau[ok]))],
+            columns=rr.Scalars.columns(scalars=np.log10(sigma[ok])),
+        )
 
 
 def log_allan(rec: rr.RecordingStream, table: pa.Table, document: dict) -> None:
     """Log an ``allan`` table (:data:`imulog.pipeline.noise.ALLAN`) and its noise document
     (:func:`imulog.pipeline.noise.noise_document`) to ``rec``."""
-    rec.log(TERMS_DOC, rr.TextDocument(terms_markdown(document),
-                                       media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
+    rec.log(
+        TERMS_DOC,
+        rr.TextDocument(terms_markdown(document), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
     axis_col = np.array(table[nz.SENSOR_AXIS].to_pylist(), dtype=object)
     tau_all = table[nz.TAU].to_numpy(zero_copy_only=False)
     axes_doc = document.get("axes", {})
@@ -155,29 +170,43 @@ def log_allan(rec: rr.RecordingStream, table: pa.Table, document: dict) -> None:
 
 
 def _g(value: object, fmt: str = ".3g") -> str:
-    return "-" if value is None or (isinstance(value, float) and not math.isfinite(value)) \
-        else format(value, fmt)  # fmt: skip
+    return (
+        "-"
+        if value is None or (isinstance(value, float) and not math.isfinite(value))
+        else format(value, fmt)
+    )
 
 
 def terms_markdown(document: dict) -> str:
     """The fitted figures (SI and datasheet units), the model and the notes, as markdown."""
     record = document.get("record") or {}
-    lines = [f"**{record.get('session', '')}**", "",
-             f"{record.get('kind', '')}, {_g(record.get('duration_s'), '.4g')} s at "
-             f"{_g(record.get('rate_hz'), '.4g')} Hz; confidence "
-             f"{_g(100 * (document.get('confidence') or 0), '.3g')} %", "",
-             "| axis | white N | B (at tau) | K |", "|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"**{record.get('session', '')}**",
+        "",
+        f"{record.get('kind', '')}, {_g(record.get('duration_s'), '.4g')} s at "
+        f"{_g(record.get('rate_hz'), '.4g')} Hz; confidence "
+        f"{_g(100 * (document.get('confidence') or 0), '.3g')} %",
+        "",
+        "| axis | white N | B (at tau) | K |",
+        "|---|---|---|---|",
+    ]
     for name in nz.AXES:
         t = document.get("axes", {}).get(name)
         if not t:
             continue
         n, b, k = t["white_noise"], t["bias_instability"], t["random_walk"]
         unit = "m/s^2" if name in nz.ACCEL_AXES else "rad/s"
-        lines.append(f"| {name} | {_g(n['value'])} {unit}/√Hz | {_g(b['value'])} {unit} "
-                     f"({_g(b['tau'])} s) | {_g(k['value'])} {unit}/√s |")  # fmt: skip
+        lines.append(
+            f"| {name} | {_g(n['value'])} {unit}/√Hz | {_g(b['value'])} {unit} "
+            f"({_g(b['tau'])} s) | {_g(k['value'])} {unit}/√s |"
+        )
     lines += ["", "Model (largest axis, Kalibr keys):", ""]
-    for key in ("accelerometer_noise_density", "accelerometer_random_walk",
-                "gyroscope_noise_density", "gyroscope_random_walk"):  # fmt: skip
+    for key in (
+        "accelerometer_noise_density",
+        "accelerometer_random_walk",
+        "gyroscope_noise_density",
+        "gyroscope_random_walk",
+    ):
         lines.append(f"- `{key}`: {_g(document.get(key))}")
     notes = document.get("notes") or []
     if notes:

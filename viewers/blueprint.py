@@ -41,12 +41,27 @@ MARK_COLORS: dict[str, Rgb] = {
     "cruise": (23, 190, 207),
     "brake": (227, 119, 194),
 }
-MARK_CYCLE: tuple[Rgb, ...] = ((255, 187, 120), (152, 223, 138), (255, 152, 150),
-                               (197, 176, 213), (196, 156, 148), (219, 219, 141))  # fmt: skip
+MARK_CYCLE: tuple[Rgb, ...] = (
+    (255, 187, 120),
+    (152, 223, 138),
+    (255, 152, 150),
+    (197, 176, 213),
+    (196, 156, 148),
+    (219, 219, 141),
+)
 #: One colour per drive in a folder's view (cycled).
-DRIVE_COLORS: tuple[Rgb, ...] = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
-                                 (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127),
-                                 (188, 189, 34), (23, 190, 207))  # fmt: skip
+DRIVE_COLORS: tuple[Rgb, ...] = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
 
 ESTIMATE_WIDTH = 2.0
 REFERENCE_MARKER_SIZE = 5.0
@@ -102,16 +117,19 @@ def mark_colors(marks: Sequence[str]) -> dict[str, Rgb]:
     return {m: MARK_COLORS.get(m) or cycled[m] for m in marks}
 
 
-def _line(color: Rgb, name: str | list[str], width: float = ESTIMATE_WIDTH,
-          aggregation: str | None = None) -> rrb.Visualizer:  # fmt: skip
+def _line(
+    color: Rgb, name: str | list[str], width: float = ESTIMATE_WIDTH, aggregation: str | None = None
+) -> rrb.Visualizer:
     """A line; ``aggregation`` ``"off"``: every point drawn even when zoomed out (rerun averages
     the points of one pixel column by default, which would fold a vertical stroke to a dot)."""
-    return rr.SeriesLines(colors=color, names=name, widths=width,
-                          aggregation_policy=aggregation).visualizer()  # fmt: skip
+    return rr.SeriesLines(
+        colors=color, names=name, widths=width, aggregation_policy=aggregation
+    ).visualizer()
 
 
-def _points(color: Rgb, name: str, marker: str = "circle",
-            size: float = REFERENCE_MARKER_SIZE) -> rrb.Visualizer:  # fmt: skip
+def _points(
+    color: Rgb, name: str, marker: str = "circle", size: float = REFERENCE_MARKER_SIZE
+) -> rrb.Visualizer:
     return rr.SeriesPoints(colors=color, names=name, markers=marker, marker_sizes=size).visualizer()
 
 
@@ -124,15 +142,20 @@ def _whole_drive(
     the time cursor and takes no range for them from the blueprint; a user can still link them
     in each view's properties, "Time axis".) ``window_s``: that span (s) instead, no margin."""
     if window_s is not None:
-        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=window_s[0]),
-                             end=rrb.TimeRangeBoundary.absolute(seconds=window_s[1]))  # fmt: skip
+        whole = rr.TimeRange(
+            start=rrb.TimeRangeBoundary.absolute(seconds=window_s[0]),
+            end=rrb.TimeRangeBoundary.absolute(seconds=window_s[1]),
+        )
     elif duration_s is None or not duration_s > 0:
-        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
-                             end=rrb.TimeRangeBoundary.infinite())  # fmt: skip
+        whole = rr.TimeRange(
+            start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+        )
     else:
         margin = 0.02 * duration_s
-        whole = rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=-margin),
-                             end=rrb.TimeRangeBoundary.absolute(seconds=duration_s + margin))  # fmt: skip
+        whole = rr.TimeRange(
+            start=rrb.TimeRangeBoundary.absolute(seconds=-margin),
+            end=rrb.TimeRangeBoundary.absolute(seconds=duration_s + margin),
+        )
     return rrb.TimeAxis(view_range=whole)
 
 
@@ -144,10 +167,14 @@ def _last_minute(from_start: bool = False) -> rrb.TimeAxis:
     """The time axis of the live plots: the minute before the newest sample; ``from_start``:
     from the first sample to the newest (the first minute, which a window of a minute before
     the newest would show mostly empty)."""
-    start = (rrb.TimeRangeBoundary.absolute(seconds=0.0) if from_start
-             else rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S))  # fmt: skip
-    return rrb.TimeAxis(view_range=rr.TimeRange(start=start,
-                                                end=rrb.TimeRangeBoundary.cursor_relative()))  # fmt: skip
+    start = (
+        rrb.TimeRangeBoundary.absolute(seconds=0.0)
+        if from_start
+        else rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S)
+    )
+    return rrb.TimeAxis(
+        view_range=rr.TimeRange(start=start, end=rrb.TimeRangeBoundary.cursor_relative())
+    )
 
 
 def _with_headroom(span: tuple[float, float] | None) -> rrb.ScalarAxis | None:
@@ -173,8 +200,9 @@ def _reference(topic: str, dense: bool = False) -> rrb.Visualizer:
 
 def _band() -> rrb.Visualizer:
     """The +-2 sigma band: the two series of one entity, thin lines in the band's colour."""
-    return rr.SeriesLines(colors=[BAND_COLOR, BAND_COLOR], names=list(BAND_NAMES),
-                          widths=BAND_WIDTH).visualizer()  # fmt: skip
+    return rr.SeriesLines(
+        colors=[BAND_COLOR, BAND_COLOR], names=list(BAND_NAMES), widths=BAND_WIDTH
+    ).visualizer()
 
 
 def _mark_overrides(plot: str, marks: Sequence[str]) -> dict[str, rrb.Visualizer]:
@@ -187,8 +215,11 @@ def _mark_overrides(plot: str, marks: Sequence[str]) -> dict[str, rrb.Visualizer
 def _panels() -> list[rrb.BlueprintPart]:
     """Side panels folded away; the time cursor follows the newest data, so a whole recording is
     in view as soon as it is loaded."""
-    return [rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-            rrb.TimePanel(state="collapsed", timeline=ent.TIME, play_state="following")]  # fmt: skip
+    return [
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=ent.TIME, play_state="following"),
+    ]
 
 
 def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
@@ -198,49 +229,88 @@ def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
     the segments, the calibration and the event log beside them."""
     plots: list[rrb.View] = []
     if layout.raw:
-        plots.append(rrb.TimeSeriesView(
-            origin=ent.RAW_ACCELERATION, name="Raw specific force, sensor frame (m/s²)",
-            axis_x=_whole_drive(layout.duration_s, layout.window_s),
-            overrides={ent.RAW_ACCELERATION: rr.SeriesLines(
-                colors=list(AXIS_COLORS), names=["raw x", "raw y", "raw z"], widths=1.0,
-            ).visualizer()},
-        ))  # fmt: skip
+        plots.append(
+            rrb.TimeSeriesView(
+                origin=ent.RAW_ACCELERATION,
+                name="Raw specific force, sensor frame (m/s²)",
+                axis_x=_whole_drive(layout.duration_s, layout.window_s),
+                overrides={
+                    ent.RAW_ACCELERATION: rr.SeriesLines(
+                        colors=list(AXIS_COLORS),
+                        names=["raw x", "raw y", "raw z"],
+                        widths=1.0,
+                    ).visualizer()
+                },
+            )
+        )
     axis = _whole_drive(layout.duration_s, layout.window_s)
-    plots.append(rrb.TimeSeriesView(
-        origin=ent.FORWARD, name="Forward acceleration, corrected (m/s²)",
-        axis_x=axis,
-        overrides={ent.FORWARD_CORRECTED: _line(ESTIMATE_COLOR, "corrected x", 1.0),
-                   **_mark_overrides(ent.FORWARD, layout.marks)},
-    ))  # fmt: skip
-    plots.append(rrb.TimeSeriesView(
-        origin=ent.VELOCITY, name="Velocity (km/h)", axis_x=axis,
-        axis_y=_with_headroom(layout.velocity_range), plot_legend=rrb.Corner2D.LeftTop,
-        overrides={ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
-                   **({ent.VELOCITY_BAND: _band()} if layout.velocity_band else {}),
-                   **{ent.reference(ent.VELOCITY, t): _reference(t, t in layout.dense_topics)
-                      for t in layout.speed_topics}},
-    ))  # fmt: skip
+    plots.append(
+        rrb.TimeSeriesView(
+            origin=ent.FORWARD,
+            name="Forward acceleration, corrected (m/s²)",
+            axis_x=axis,
+            overrides={
+                ent.FORWARD_CORRECTED: _line(ESTIMATE_COLOR, "corrected x", 1.0),
+                **_mark_overrides(ent.FORWARD, layout.marks),
+            },
+        )
+    )
+    plots.append(
+        rrb.TimeSeriesView(
+            origin=ent.VELOCITY,
+            name="Velocity (km/h)",
+            axis_x=axis,
+            axis_y=_with_headroom(layout.velocity_range),
+            plot_legend=rrb.Corner2D.LeftTop,
+            overrides={
+                ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
+                **({ent.VELOCITY_BAND: _band()} if layout.velocity_band else {}),
+                **{
+                    ent.reference(ent.VELOCITY, t): _reference(t, t in layout.dense_topics)
+                    for t in layout.speed_topics
+                },
+            },
+        )
+    )
     odometer = reference_color(topics.ODOMETER)
-    plots.append(rrb.TimeSeriesView(
-        origin=ent.DISTANCE, name="Distance (m)", axis_x=axis,
-        axis_y=_with_headroom(layout.distance_range), plot_legend=rrb.Corner2D.LeftTop,
-        overrides={ent.DISTANCE_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
-                   **({ent.DISTANCE_BAND: _band()} if layout.distance_band else {}),
-                   **{ent.reference(ent.DISTANCE, t): _points(reference_color(t),
-                                                              ent.reference_name(t), "square",
-                                                              ODOMETER_MARKER_SIZE)
-                      for t in layout.distance_topics},
-                   **({ent.ODOMETER_RANGE: _line(odometer, "odometer ± resolution",
-                                                 ODOMETER_RANGE_WIDTH, "off")}
-                      if layout.odometer_range else {})},
-    ))  # fmt: skip
+    plots.append(
+        rrb.TimeSeriesView(
+            origin=ent.DISTANCE,
+            name="Distance (m)",
+            axis_x=axis,
+            axis_y=_with_headroom(layout.distance_range),
+            plot_legend=rrb.Corner2D.LeftTop,
+            overrides={
+                ent.DISTANCE_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
+                **({ent.DISTANCE_BAND: _band()} if layout.distance_band else {}),
+                **{
+                    ent.reference(ent.DISTANCE, t): _points(
+                        reference_color(t), ent.reference_name(t), "square", ODOMETER_MARKER_SIZE
+                    )
+                    for t in layout.distance_topics
+                },
+                **(
+                    {
+                        ent.ODOMETER_RANGE: _line(
+                            odometer, "odometer ± resolution", ODOMETER_RANGE_WIDTH, "off"
+                        )
+                    }
+                    if layout.odometer_range
+                    else {}
+                ),
+            },
+        )
+    )
     if layout.road_pitch:
-        plots.append(rrb.TimeSeriesView(
-            origin=ent.ROAD_PITCH, name="Road pitch, estimated (deg)",
-            axis_x=_whole_drive(layout.duration_s, layout.window_s),
-            plot_legend=rrb.PlotLegend(visible=False),  # one curve, named by the title
-            overrides={ent.ROAD_PITCH_ESTIMATE: _line(ESTIMATE_COLOR, "road pitch", 1.5)},
-        ))  # fmt: skip
+        plots.append(
+            rrb.TimeSeriesView(
+                origin=ent.ROAD_PITCH,
+                name="Road pitch, estimated (deg)",
+                axis_x=_whole_drive(layout.duration_s, layout.window_s),
+                plot_legend=rrb.PlotLegend(visible=False),  # one curve, named by the title
+                overrides={ent.ROAD_PITCH_ESTIMATE: _line(ESTIMATE_COLOR, "road pitch", 1.5)},
+            )
+        )
     # the forward plot tall enough for its legend of the marks
     shares = ([2, 3] if layout.raw else [3]) + [3, 3] + ([2] if layout.road_pitch else [])
     summary = rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary")
@@ -257,10 +327,14 @@ def drive_blueprint(layout: DriveLayout) -> rrb.Blueprint:
     )
 
 
-def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
-                     segment_drives: Sequence[str] = (), segments: bool = False,
-                     flags: Mapping[str, str] | None = None,
-                     spans: Sequence[tuple[float, float] | None] = (None, None)) -> rrb.Blueprint:  # fmt: skip
+def folder_blueprint(
+    drive_ids: Sequence[str],
+    duration_s: float | None = None,
+    segment_drives: Sequence[str] = (),
+    segments: bool = False,
+    flags: Mapping[str, str] | None = None,
+    spans: Sequence[tuple[float, float] | None] = (None, None),
+) -> rrb.Blueprint:
     """Every drive of a results folder: velocity and distance overlaid (one colour per drive, the
     same in every plot, time since each drive's start) above the summary table. ``duration_s``:
     the longest drive (s). ``segment_drives``: the drives whose segment errors over sigma are
@@ -275,21 +349,31 @@ def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
 
     def plot(origin: str, name: str, span: tuple[float, float] | None) -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(
-            origin=origin, name=name, axis_x=_whole_drive(duration_s),
-            axis_y=_with_headroom(span), plot_legend=rrb.Corner2D.LeftTop,
-            overrides={ent.drive(origin, d): _line(colors[d], names[d]) for d in drive_ids},
-        )  # fmt: skip
-
-    plots: list[rrb.View] = [plot(ent.VELOCITY, "Velocity (km/h)", spans[0]),
-                             plot(ent.DISTANCE, "Distance (m)", spans[1])]  # fmt: skip
-    if segment_drives:
-        plots.append(rrb.TimeSeriesView(
-            origin=ent.SEGMENT_ERRORS, name="Segment error / σ, against the best reference",
+            origin=origin,
+            name=name,
             axis_x=_whole_drive(duration_s),
-            overrides={ent.drive(ent.SEGMENT_ERRORS, d): _points(colors[d], names[d], "diamond",
-                                                                 8.0)
-                       for d in segment_drives if d in colors},
-        ))  # fmt: skip
+            axis_y=_with_headroom(span),
+            plot_legend=rrb.Corner2D.LeftTop,
+            overrides={ent.drive(origin, d): _line(colors[d], names[d]) for d in drive_ids},
+        )
+
+    plots: list[rrb.View] = [
+        plot(ent.VELOCITY, "Velocity (km/h)", spans[0]),
+        plot(ent.DISTANCE, "Distance (m)", spans[1]),
+    ]
+    if segment_drives:
+        plots.append(
+            rrb.TimeSeriesView(
+                origin=ent.SEGMENT_ERRORS,
+                name="Segment error / σ, against the best reference",
+                axis_x=_whole_drive(duration_s),
+                overrides={
+                    ent.drive(ent.SEGMENT_ERRORS, d): _points(colors[d], names[d], "diamond", 8.0)
+                    for d in segment_drives
+                    if d in colors
+                },
+            )
+        )
     summary = rrb.TextDocumentView(origin=ent.SUMMARY, name="Summary")
     texts: rrb.Container | rrb.View = summary
     if segments:
@@ -304,8 +388,12 @@ def folder_blueprint(drive_ids: Sequence[str], duration_s: float | None = None,
     )
 
 
-def live_blueprint(speed_topics: Sequence[str] = topics.SPEED_TOPICS, *,
-                   first_minute: bool = True, velocity_note: str = "") -> rrb.Blueprint:  # fmt: skip
+def live_blueprint(
+    speed_topics: Sequence[str] = topics.SPEED_TOPICS,
+    *,
+    first_minute: bool = True,
+    velocity_note: str = "",
+) -> rrb.Blueprint:
     """A recording in progress: raw specific force, angular rate and the running velocity
     estimate (with any speed reference typed or read meanwhile), the events beside them. The
     plots show the newest minute; ``first_minute``: from the first sample on (until the recording
@@ -315,23 +403,37 @@ def live_blueprint(speed_topics: Sequence[str] = topics.SPEED_TOPICS, *,
     velocity = "Velocity, running estimate (km/h)" + (f": {velocity_note}" if velocity_note else "")
     plots = rrb.Vertical(
         rrb.TimeSeriesView(
-            origin=ent.RAW_ACCELERATION, name="Raw specific force (m/s²)", axis_x=axis,
-            overrides={ent.RAW_ACCELERATION: rr.SeriesLines(
-                colors=list(AXIS_COLORS), names=["x", "y", "z"], widths=1.0).visualizer()},
+            origin=ent.RAW_ACCELERATION,
+            name="Raw specific force (m/s²)",
+            axis_x=axis,
+            overrides={
+                ent.RAW_ACCELERATION: rr.SeriesLines(
+                    colors=list(AXIS_COLORS), names=["x", "y", "z"], widths=1.0
+                ).visualizer()
+            },
         ),
         rrb.TimeSeriesView(
-            origin=ent.ANGULAR_RATE, name="Angular rate (rad/s)", axis_x=axis,
-            overrides={ent.ANGULAR_RATE: rr.SeriesLines(
-                colors=list(AXIS_COLORS), names=["x", "y", "z"], widths=1.0).visualizer()},
+            origin=ent.ANGULAR_RATE,
+            name="Angular rate (rad/s)",
+            axis_x=axis,
+            overrides={
+                ent.ANGULAR_RATE: rr.SeriesLines(
+                    colors=list(AXIS_COLORS), names=["x", "y", "z"], widths=1.0
+                ).visualizer()
+            },
         ),
         rrb.TimeSeriesView(
-            origin=ent.VELOCITY, name=velocity, axis_x=axis,
-            overrides={ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
-                       **{ent.reference(ent.VELOCITY, t): _reference(t) for t in speed_topics}},
+            origin=ent.VELOCITY,
+            name=velocity,
+            axis_x=axis,
+            overrides={
+                ent.VELOCITY_ESTIMATE: _line(ESTIMATE_COLOR, "estimate"),
+                **{ent.reference(ent.VELOCITY, t): _reference(t) for t in speed_topics},
+            },
         ),
-    )  # fmt: skip
+    )
     events = rrb.TextDocumentView(origin=ent.EVENTS_TABLE, name="Events")
     return rrb.Blueprint(
         rrb.Horizontal(plots, events, column_shares=[3, 1]),
         *_panels(),
-    )  # fmt: skip
+    )

@@ -67,16 +67,24 @@ class SegmentReference:
     error_percent: str | None
 
 
-_SHORT_NAMES = {topics.SPEEDOMETER: "speedometer", topics.OBD_SPEED: "OBD",
-                topics.GPS_SPEED: "GPS"}  # fmt: skip
+_SHORT_NAMES = {topics.SPEEDOMETER: "speedometer", topics.OBD_SPEED: "OBD", topics.GPS_SPEED: "GPS"}
 #: The references of the segments table, in the order of its columns.
 SEGMENT_REFERENCES: tuple[SegmentReference, ...] = (
-    *(SegmentReference(topic, _SHORT_NAMES.get(topic, prefix), f"{prefix}_distance",
-                       f"{prefix}_distance_std", f"{prefix}_error", f"{prefix}_error_percent")
-      for topic, prefix in cols.SEGMENT_REFERENCES),
-    SegmentReference(topics.ODOMETER, "odometer", cols.ODOMETER_DELTA, None, cols.ODOMETER_ERROR,
-                     None),
-)  # fmt: skip
+    *(
+        SegmentReference(
+            topic,
+            _SHORT_NAMES.get(topic, prefix),
+            f"{prefix}_distance",
+            f"{prefix}_distance_std",
+            f"{prefix}_error",
+            f"{prefix}_error_percent",
+        )
+        for topic, prefix in cols.SEGMENT_REFERENCES
+    ),
+    SegmentReference(
+        topics.ODOMETER, "odometer", cols.ODOMETER_DELTA, None, cols.ODOMETER_ERROR, None
+    ),
+)
 #: The reference a segment's error is judged against: the first of these it has.
 BEST_REFERENCE_ORDER = (topics.OBD_SPEED, topics.SPEEDOMETER, topics.GPS_SPEED, topics.ODOMETER)
 
@@ -122,8 +130,11 @@ def segment_references(rows: Sequence[dict[str, Any]]) -> list[SegmentReference]
     """The references with a distance in at least one of ``rows`` (segments table rows), the
     best first (``BEST_REFERENCE_ORDER``)."""
     by_topic = {ref.topic: ref for ref in SEGMENT_REFERENCES}
-    return [by_topic[t] for t in BEST_REFERENCE_ORDER
-            if any(math.isfinite(segment_figures(r, by_topic[t]).distance) for r in rows)]  # fmt: skip
+    return [
+        by_topic[t]
+        for t in BEST_REFERENCE_ORDER
+        if any(math.isfinite(segment_figures(r, by_topic[t]).distance) for r in rows)
+    ]
 
 
 def best_reference(row: dict[str, Any]) -> tuple[SegmentReference, SegmentFigures] | None:
@@ -183,25 +194,37 @@ class DriveData:
         comparison = self.table(cols.COMPARISON)
         topic = comparison[cols.TOPIC].to_pylist()
         quantity = comparison[cols.QUANTITY].to_pylist()
-        speed = list(dict.fromkeys(t for t, q in zip(topic, quantity, strict=True)
-                                   if q == cols.SPEED_QUANTITY))  # fmt: skip
+        speed = list(
+            dict.fromkeys(
+                t for t, q in zip(topic, quantity, strict=True) if q == cols.SPEED_QUANTITY
+            )
+        )
         counts = Counter(topic)
         dense = [t for t in speed if counts[t] > DENSE_READINGS]
-        distance = list(dict.fromkeys(t for t, q in zip(topic, quantity, strict=True)
-                                      if q == cols.DISTANCE_QUANTITY))  # fmt: skip
+        distance = list(
+            dict.fromkeys(
+                t for t, q in zip(topic, quantity, strict=True) if q == cols.DISTANCE_QUANTITY
+            )
+        )
         stamps = self.table(cols.INTEGRATED)[cols.STAMP_NS]
         duration = (stamps[-1].as_py() - stamps[0].as_py()) / 1e9 if len(stamps) > 1 else None
         integrated = self.table(cols.INTEGRATED)
         velocity, distance_values, strokes = self._plotted()
-        return DriveLayout(speed_topics=speed, dense_topics=dense, distance_topics=distance,
-                           marks=self.marks(), raw=self.raw is not None and len(self.raw) > 0,
-                           duration_s=duration,
-                           velocity_band=_finite_any(integrated, cols.VELOCITY_STD),
-                           distance_band=_finite_any(integrated, cols.DISTANCE_STD),
-                           road_pitch=_finite_any(integrated, cols.ROAD_PITCH),
-                           segments=self.segments is not None,
-                           velocity_range=_span(velocity), distance_range=_span(distance_values),
-                           odometer_range=bool(strokes))  # fmt: skip
+        return DriveLayout(
+            speed_topics=speed,
+            dense_topics=dense,
+            distance_topics=distance,
+            marks=self.marks(),
+            raw=self.raw is not None and len(self.raw) > 0,
+            duration_s=duration,
+            velocity_band=_finite_any(integrated, cols.VELOCITY_STD),
+            distance_band=_finite_any(integrated, cols.DISTANCE_STD),
+            road_pitch=_finite_any(integrated, cols.ROAD_PITCH),
+            segments=self.segments is not None,
+            velocity_range=_span(velocity),
+            distance_range=_span(distance_values),
+            odometer_range=bool(strokes),
+        )
 
     def _plotted(self) -> tuple[list[np.ndarray], list[np.ndarray], int]:
         """The values the velocity (km/h) and distance (m) plots draw (estimate, band,
@@ -211,8 +234,10 @@ class DriveData:
         v = _column(integrated, cols.VELOCITY).astype(np.float64)
         d = _column(integrated, cols.DISTANCE).astype(np.float64)
         velocity, distance = [v * KMH_PER_MPS], [d]
-        for std, values, out, scale in ((cols.VELOCITY_STD, v, velocity, KMH_PER_MPS),
-                                        (cols.DISTANCE_STD, d, distance, 1.0)):  # fmt: skip
+        for std, values, out, scale in (
+            (cols.VELOCITY_STD, v, velocity, KMH_PER_MPS),
+            (cols.DISTANCE_STD, d, distance, 1.0),
+        ):
             if std in integrated.schema.names:
                 sigma = BAND_SIGMAS * _column(integrated, std).astype(np.float64)
                 out += [(values + sigma) * scale, (values - sigma) * scale]
@@ -231,8 +256,11 @@ class DriveData:
 
 def _span(parts: Sequence[np.ndarray]) -> tuple[float, float] | None:
     """(lowest, highest) finite value of ``parts``; ``None`` when none is finite."""
-    values = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts]) \
-        if parts else np.empty(0)  # fmt: skip
+    values = (
+        np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts])
+        if parts
+        else np.empty(0)
+    )
     values = values[np.isfinite(values)]
     return (float(values.min()), float(values.max())) if len(values) else None
 
@@ -250,8 +278,15 @@ def _references(
     out = []
     for name in dict.fromkeys(topic.tolist()):
         sel = (topic == name) & np.isfinite(reference)
-        out.append((str(name), stamp[sel], reference[sel], resolution[sel],
-                    bool((quantity[sel] == cols.SPEED_QUANTITY).all())))  # fmt: skip
+        out.append(
+            (
+                str(name),
+                stamp[sel],
+                reference[sel],
+                resolution[sel],
+                bool((quantity[sel] == cols.SPEED_QUANTITY).all()),
+            )
+        )
     return out
 
 
@@ -325,20 +360,25 @@ def load_drive_folder(folder: str | Path) -> DriveData:
     source = meta.get(pio.KEY_INPUT_FILE) or str(summary.get(cols.SOURCE_FILE) or "")
     found = next((p for p in _source_candidates(source, folder, drive_id) if p.is_file()), None)
     if not source or found is None:
-        data.notes.append(f"session {source or '(not named in the outputs)'} not found: raw "
-                          f"acceleration and events not shown")  # fmt: skip
+        data.notes.append(
+            f"session {source or '(not named in the outputs)'} not found: raw "
+            f"acceleration and events not shown"
+        )
         return data
     session = read_session(found)
     sha = meta.get(pio.KEY_INPUT_SHA256)
     if sha and pio.sha256_file(found) != sha:
-        data.notes.append(f"{found} has changed since it was processed: raw acceleration and "
-                          f"events are from the current file")  # fmt: skip
+        data.notes.append(
+            f"{found} has changed since it was processed: raw acceleration and "
+            f"events are from the current file"
+        )
     data.raw, data.events = session.imu, session.events
     return data
 
 
-def drive_from_session(path: str | Path, calibration: str | Path | None = None,
-                       params: Params | None = None) -> DriveData:  # fmt: skip
+def drive_from_session(
+    path: str | Path, calibration: str | Path | None = None, params: Params | None = None
+) -> DriveData:
     """A drive session processed in memory with the pipeline's default parameters (or ``params``),
     with ``calibration`` (a calibration session or file) or, without one, the drive's in-run bias.
 
@@ -348,13 +388,17 @@ def drive_from_session(path: str | Path, calibration: str | Path | None = None,
     path = Path(path)
     session: Session = read_session(path)
     if session.metadata.kind == "calibration":
-        raise ViewerError(path, "is a calibration session, not a drive session: `imulog view` "
-                          "shows a drive session (.mcap), a processed drive or a results "
-                          f"folder; run `imulog calibrate {path}` for a calibration session")  # fmt: skip
+        raise ViewerError(
+            path,
+            "is a calibration session, not a drive session: `imulog view` "
+            "shows a drive session (.mcap), a processed drive or a results "
+            f"folder; run `imulog calibrate {path}` for a calibration session",
+        )
     params = params or Params()
     cal = load_calibration(calibration, params) if calibration is not None else None
-    out = process_drive(session, cal, params, drive_id=path.stem,
-                        source_sha256=pio.sha256_file(path))  # fmt: skip
+    out = process_drive(
+        session, cal, params, drive_id=path.stem, source_sha256=pio.sha256_file(path)
+    )
     out.summary[cols.SOURCE_FILE] = str(path)
     return DriveData(path.stem, dict(out.tables), out.summary, session.imu, session.events)
 
@@ -374,13 +418,22 @@ def time_columns(
     return columns
 
 
-def send_scalars(rec: rr.RecordingStream, entity: str, stamp_ns: np.ndarray, values: np.ndarray,
-                 start_ns: int, sensor_time: bool = True) -> None:  # fmt: skip
+def send_scalars(
+    rec: rr.RecordingStream,
+    entity: str,
+    stamp_ns: np.ndarray,
+    values: np.ndarray,
+    start_ns: int,
+    sensor_time: bool = True,
+) -> None:
     """One whole column (n,) or (n, k) of scalars on ``entity``; nothing when it is empty."""
     if len(stamp_ns) == 0:
         return
-    rec.send_columns(entity, indexes=time_columns(stamp_ns, start_ns, sensor_time),
-                     columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))  # fmt: skip
+    rec.send_columns(
+        entity,
+        indexes=time_columns(stamp_ns, start_ns, sensor_time),
+        columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+    )
 
 
 def _column(table: pa.Table, name: str) -> np.ndarray:
@@ -388,39 +441,58 @@ def _column(table: pa.Table, name: str) -> np.ndarray:
 
 
 def _mark_names(events: Events) -> list[str]:
-    return [str(label) if label else str(kind) for kind, label in
-            zip(events.kind, events.label, strict=True)]  # fmt: skip
+    return [
+        str(label) if label else str(kind)
+        for kind, label in zip(events.kind, events.label, strict=True)
+    ]
 
 
 #: Text log level per kind of event (anything else: INFO).
 _LEVELS = {"gap": rr.TextLogLevel.WARN}
 
 
-def send_events(rec: rr.RecordingStream, events: Events, start_ns: int,
-                curves: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:  # fmt: skip
+def send_events(
+    rec: rr.RecordingStream,
+    events: Events,
+    start_ns: int,
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> None:
     """The events as a text log on ``/events``, and as marks on each curve of ``curves``
     (plot entity -> (stamp_ns, values)): one series per kind of event, at the curve's value."""
     if len(events) == 0:
         return
     stamp = events.stamp_ns
-    text = [f"{kind} {label}".strip() + (f": {body}" if body else "")
-            for kind, label, body in zip(events.kind, events.label, events.text, strict=True)]  # fmt: skip
+    text = [
+        f"{kind} {label}".strip() + (f": {body}" if body else "")
+        for kind, label, body in zip(events.kind, events.label, events.text, strict=True)
+    ]
     levels = [_LEVELS.get(str(k), rr.TextLogLevel.INFO) for k in events.kind]
-    rec.send_columns(ent.EVENTS, indexes=time_columns(stamp, start_ns),
-                     columns=rr.TextLog.columns(text=text, level=levels))  # fmt: skip
+    rec.send_columns(
+        ent.EVENTS,
+        indexes=time_columns(stamp, start_ns),
+        columns=rr.TextLog.columns(text=text, level=levels),
+    )
     names = np.array(_mark_names(events), dtype=object)
     for plot, (curve_ns, curve) in curves.items():
         if len(curve_ns) == 0:
             continue
-        at = np.interp((stamp - start_ns).astype(np.float64),
-                       (curve_ns - start_ns).astype(np.float64), curve)  # fmt: skip
+        at = np.interp(
+            (stamp - start_ns).astype(np.float64), (curve_ns - start_ns).astype(np.float64), curve
+        )
         for mark in dict.fromkeys(names.tolist()):
             sel = names == mark
             send_scalars(rec, ent.event_marks(plot, mark), stamp[sel], at[sel], start_ns)
 
 
-def send_band(rec: rr.RecordingStream, entity: str, table: pa.Table, value: str, std: str,
-              start_ns: int, scale: float = 1.0) -> None:  # fmt: skip
+def send_band(
+    rec: rr.RecordingStream,
+    entity: str,
+    table: pa.Table,
+    value: str,
+    std: str,
+    start_ns: int,
+    scale: float = 1.0,
+) -> None:
     """The band ``value +- BAND_SIGMAS * std`` of ``table`` (columns in SI units, times
     ``scale`` for the view: e.g. ``KMH_PER_MPS``) as one entity of two series, upper then
     lower, at the samples where the standard deviation is finite; nothing when the table has no
@@ -433,12 +505,22 @@ def send_band(rec: rr.RecordingStream, entity: str, table: pa.Table, value: str,
         return
     centre = _column(table, value).astype(np.float64)[ok]
     half = BAND_SIGMAS * sigma[ok]
-    send_scalars(rec, entity, _column(table, cols.STAMP_NS)[ok],
-                 np.column_stack((centre + half, centre - half)) * scale, start_ns)  # fmt: skip
+    send_scalars(
+        rec,
+        entity,
+        _column(table, cols.STAMP_NS)[ok],
+        np.column_stack((centre + half, centre - half)) * scale,
+        start_ns,
+    )
 
 
-def send_odometer_range(rec: rr.RecordingStream, stamp_ns: np.ndarray, at: np.ndarray,
-                        resolution: np.ndarray, start_ns: int) -> None:  # fmt: skip
+def send_odometer_range(
+    rec: rr.RecordingStream,
+    stamp_ns: np.ndarray,
+    at: np.ndarray,
+    resolution: np.ndarray,
+    start_ns: int,
+) -> None:
     """Each odometer reading's +- resolution (m) as a vertical stroke from ``at - resolution``
     to ``at + resolution`` at its time, all on ``ent.ODOMETER_RANGE``: two values at the
     reading's stamp, then a NaN 1 ns later that ends the stroke (rerun draws no line through
@@ -448,8 +530,9 @@ def send_odometer_range(rec: rr.RecordingStream, stamp_ns: np.ndarray, at: np.nd
         return
     t = np.asarray(stamp_ns, dtype=np.int64)[ok]
     stamps = np.column_stack([t, t, t + 1]).reshape(-1)
-    values = np.column_stack([at[ok] - resolution[ok], at[ok] + resolution[ok],
-                              np.full(ok.sum(), np.nan)]).reshape(-1)  # fmt: skip
+    values = np.column_stack(
+        [at[ok] - resolution[ok], at[ok] + resolution[ok], np.full(ok.sum(), np.nan)]
+    ).reshape(-1)
     send_scalars(rec, ent.ODOMETER_RANGE, stamps, values, start_ns)
 
 
@@ -459,8 +542,13 @@ def _odometer_offset(comparison_ns: np.ndarray, integrated: pa.Table) -> float:
     if len(comparison_ns) == 0:
         return 0.0
     t = _column(integrated, cols.STAMP_NS)
-    return float(np.interp(float(comparison_ns.min() - t[0]), (t - t[0]).astype(np.float64),
-                           _column(integrated, cols.DISTANCE)))  # fmt: skip
+    return float(
+        np.interp(
+            float(comparison_ns.min() - t[0]),
+            (t - t[0]).astype(np.float64),
+            _column(integrated, cols.DISTANCE),
+        )
+    )
 
 
 def log_drive(rec: rr.RecordingStream, data: DriveData) -> None:
@@ -468,10 +556,16 @@ def log_drive(rec: rr.RecordingStream, data: DriveData) -> None:
     start = data.start_ns
     corrected, integrated = data.table(cols.CORRECTED), data.table(cols.INTEGRATED)
     comparison = data.table(cols.COMPARISON)
-    rec.log(ent.SUMMARY, rr.TextDocument(summary_markdown(data), media_type=rr.MediaType.MARKDOWN),
-            static=True)  # fmt: skip
-    rec.log(ent.CALIBRATION, rr.TextDocument(calibration_markdown(data),
-                                             media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
+    rec.log(
+        ent.SUMMARY,
+        rr.TextDocument(summary_markdown(data), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
+    rec.log(
+        ent.CALIBRATION,
+        rr.TextDocument(calibration_markdown(data), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
     if data.raw is not None:
         send_scalars(rec, ent.RAW_ACCELERATION, data.raw.stamp_ns, data.raw.specific_force, start)
     c_ns = _column(corrected, cols.STAMP_NS)
@@ -482,28 +576,36 @@ def log_drive(rec: rr.RecordingStream, data: DriveData) -> None:
     distance = _column(integrated, cols.DISTANCE)
     send_scalars(rec, ent.VELOCITY_ESTIMATE, i_ns, velocity_kmh, start)
     send_scalars(rec, ent.DISTANCE_ESTIMATE, i_ns, distance, start)
-    send_band(rec, ent.VELOCITY_BAND, integrated, cols.VELOCITY, cols.VELOCITY_STD, start,
-              KMH_PER_MPS)  # fmt: skip
+    send_band(
+        rec, ent.VELOCITY_BAND, integrated, cols.VELOCITY, cols.VELOCITY_STD, start, KMH_PER_MPS
+    )
     send_band(rec, ent.DISTANCE_BAND, integrated, cols.DISTANCE, cols.DISTANCE_STD, start)
     if cols.ROAD_PITCH in integrated.schema.names:
         pitch = _column(integrated, cols.ROAD_PITCH).astype(np.float64)
         ok = np.isfinite(pitch)
         send_scalars(rec, ent.ROAD_PITCH_ESTIMATE, i_ns[ok], pitch[ok], start)
     if data.segments is not None:
-        rec.log(ent.SEGMENTS, rr.TextDocument(segments_markdown(data.segments),
-                                              media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
+        rec.log(
+            ent.SEGMENTS,
+            rr.TextDocument(segments_markdown(data.segments), media_type=rr.MediaType.MARKDOWN),
+            static=True,
+        )
     for name, ref_ns, reference, resolution, speed in _references(comparison):
         if speed:
-            send_scalars(rec, ent.reference(ent.VELOCITY, name), ref_ns,
-                         reference * KMH_PER_MPS, start)  # fmt: skip
+            send_scalars(
+                rec, ent.reference(ent.VELOCITY, name), ref_ns, reference * KMH_PER_MPS, start
+            )
             continue
         at = reference + _odometer_offset(ref_ns, integrated)
         send_scalars(rec, ent.reference(ent.DISTANCE, name), ref_ns, at, start)
         if name == topics.ODOMETER:
             send_odometer_range(rec, ref_ns, at, resolution, start)
     send_events(rec, data.events, start, {ent.FORWARD: (c_ns, forward)})
-    rec.log(ent.EVENTS_TABLE, rr.TextDocument(events_markdown(data.events, start),
-                                              media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
+    rec.log(
+        ent.EVENTS_TABLE,
+        rr.TextDocument(events_markdown(data.events, start), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
 
 
 # ---- the text panels -------------------------------------------------------------------------
@@ -551,8 +653,9 @@ def _ins_rows(s: dict[str, Any]) -> list[list[str]]:
     rows = []
     acc = [s.get(c) for c in cols.INS_ACC_BIAS_XYZ]
     if any(math.isfinite(_number(v)) for v in acc):
-        rows.append(["accelerometer bias, ins (x, y, z)",
-                     ", ".join(fmt(v, 4) for v in acc) + " m/s²"])  # fmt: skip
+        rows.append(
+            ["accelerometer bias, ins (x, y, z)", ", ".join(fmt(v, 4) for v in acc) + " m/s²"]
+        )
     gyro = [s.get(c) for c in cols.INS_GYRO_BIAS_XYZ]
     if any(math.isfinite(_number(v)) for v in gyro):
         rows.append(["gyro bias, ins (x, y, z)", ", ".join(fmt(v, 5) for v in gyro) + " rad/s"])
@@ -569,20 +672,39 @@ def summary_markdown(data: DriveData) -> str:
     rows = [
         ["drive", data.drive_id],
         ["started", iso(s.get(cols.STARTED_AT))],
-        ["duration", f"{fmt(s.get(cols.DURATION_S), 1, 's')}, {s.get(cols.SAMPLES, '-')} samples "
-                     f"at {fmt(s.get(cols.RATE_HZ), 1, 'Hz')}"],
-        ["integration", f"{s.get(cols.METHOD, '-')}; {s.get(cols.STATIC_COUNT, '-')} static "
-                        f"interval(s), {fmt(s.get(cols.STATIC_S), 1, 's')}"],
+        [
+            "duration",
+            f"{fmt(s.get(cols.DURATION_S), 1, 's')}, {s.get(cols.SAMPLES, '-')} samples "
+            f"at {fmt(s.get(cols.RATE_HZ), 1, 'Hz')}",
+        ],
+        [
+            "integration",
+            f"{s.get(cols.METHOD, '-')}; {s.get(cols.STATIC_COUNT, '-')} static "
+            f"interval(s), {fmt(s.get(cols.STATIC_S), 1, 's')}",
+        ],
         ["distance, estimate", _with_sigma(s.get(cols.DISTANCE), s.get(cols.DISTANCE_STD), 1, "m")],
-        *([["odometer", f"{fmt(s.get(cols.ODOMETER_DELTA), 0, 'm')} "
-                        f"(± {fmt(s.get(cols.ODOMETER_RESOLUTION), 0, 'm')})"],
-           ["estimate over the odometer span", fmt(s.get(cols.DISTANCE_OVER_ODOMETER), 1, "m")],
-           ["distance error", f"{fmt(s.get(cols.DISTANCE_ERROR), 1, 'm', True)} "
-                              f"({fmt(s.get(cols.DISTANCE_ERROR_PERCENT), 1, '%', True)})"]]
-          if math.isfinite(_number(s.get(cols.ODOMETER_DELTA))) else
-          [["odometer", "none (no two readings)"]]),
+        *(
+            [
+                [
+                    "odometer",
+                    f"{fmt(s.get(cols.ODOMETER_DELTA), 0, 'm')} "
+                    f"(± {fmt(s.get(cols.ODOMETER_RESOLUTION), 0, 'm')})",
+                ],
+                [
+                    "estimate over the odometer span",
+                    fmt(s.get(cols.DISTANCE_OVER_ODOMETER), 1, "m"),
+                ],
+                [
+                    "distance error",
+                    f"{fmt(s.get(cols.DISTANCE_ERROR), 1, 'm', True)} "
+                    f"({fmt(s.get(cols.DISTANCE_ERROR_PERCENT), 1, '%', True)})",
+                ],
+            ]
+            if math.isfinite(_number(s.get(cols.ODOMETER_DELTA)))
+            else [["odometer", "none (no two readings)"]]
+        ),
         ["max speed, estimate", fmt(_kmh(s.get(cols.MAX_SPEED)), 1, "km/h")],
-    ]  # fmt: skip
+    ]
     if s.get(cols.SEGMENT_COUNT) is not None:
         rows.append(["segments (between stops)", str(s[cols.SEGMENT_COUNT])])
     for topic, column in cols.RMSE_COLUMNS:
@@ -618,8 +740,9 @@ def events_markdown(events: Events, start_ns: int) -> str:
     if len(events) == 0:
         return "## Events\n\nNo events in the session.\n"
     rows = []
-    for stamp, kind, label, text in zip(events.stamp_ns.tolist(), events.kind, events.label,
-                                        events.text, strict=True):  # fmt: skip
+    for stamp, kind, label, text in zip(
+        events.stamp_ns.tolist(), events.kind, events.label, events.text, strict=True
+    ):
         body = _END_NS.sub(lambda m: f"end={clock(int(m.group(1)) - start_ns)}", str(text))
         rows.append([clock(int(stamp) - start_ns), str(kind), str(label), body])
     return "## Events\n\n" + markdown_table(["time", "kind", "label", "text"], rows) + "\n"
@@ -645,10 +768,17 @@ def calibration_markdown(data: DriveData) -> str:
     source = Path(str(cal[0].get(cols.SOURCE) or "-")).name if cal else "-"
     method = cal[0].get(cols.METHOD, "-") if cal else "-"
     gravity = next((r[cols.GRAVITY] for r in cal if r.get(cols.GRAVITY) is not None), None)
-    rows = [[str(r.get(cols.AXIS, "?")),
-             fmt(r.get(cols.BIAS), 4), fmt(r.get(cols.BIAS_DEVIATION), 4),
-             fmt(r.get(cols.SCALE_FACTOR), 5), fmt(r.get(cols.SCALE_FACTOR_DEVIATION), 5),
-             fmt(r.get(cols.IN_RUN_BIAS), 4)] for r in cal]  # fmt: skip
+    rows = [
+        [
+            str(r.get(cols.AXIS, "?")),
+            fmt(r.get(cols.BIAS), 4),
+            fmt(r.get(cols.BIAS_DEVIATION), 4),
+            fmt(r.get(cols.SCALE_FACTOR), 5),
+            fmt(r.get(cols.SCALE_FACTOR_DEVIATION), 5),
+            fmt(r.get(cols.IN_RUN_BIAS), 4),
+        ]
+        for r in cal
+    ]
     header = ["axis", "bias (m/s²)", "± (m/s²)", "scale factor", "±", "in-run bias (m/s²)"]
     lines = [
         "## Calibration applied",
@@ -660,8 +790,11 @@ def calibration_markdown(data: DriveData) -> str:
         "",
     ]
     if s.get(cols.ALIGNED):
-        lines += [f"levelled: roll {fmt(s.get(cols.ALIGN_ROLL), 2, '°')}, pitch "
-                  f"{fmt(s.get(cols.ALIGN_PITCH), 2, '°')}", ""]  # fmt: skip
+        lines += [
+            f"levelled: roll {fmt(s.get(cols.ALIGN_ROLL), 2, '°')}, pitch "
+            f"{fmt(s.get(cols.ALIGN_PITCH), 2, '°')}",
+            "",
+        ]
     return "\n".join(lines)
 
 
@@ -671,13 +804,21 @@ def segments_markdown(segments: pa.Table) -> str:
     +- its own standard deviation (m) and the error ``estimate - reference`` in m and %."""
     rows = segments.to_pylist()
     refs = segment_references(rows)
-    header = ["#", "start (s)", "duration (s)", "estimate (m)",
-              *(h for ref in refs for h in (f"{ref.name} (m)", "error"))]  # fmt: skip
+    header = [
+        "#",
+        "start (s)",
+        "duration (s)",
+        "estimate (m)",
+        *(h for ref in refs for h in (f"{ref.name} (m)", "error")),
+    ]
     body = []
     for r in rows:
-        cells = [str(r.get(cols.SEGMENT, "-")), fmt(r.get(cols.START_S), 1),
-                 fmt(r.get(cols.DURATION_S), 1),
-                 _with_sigma(r.get(cols.DISTANCE), r.get(cols.DISTANCE_STD))]  # fmt: skip
+        cells = [
+            str(r.get(cols.SEGMENT, "-")),
+            fmt(r.get(cols.START_S), 1),
+            fmt(r.get(cols.DURATION_S), 1),
+            _with_sigma(r.get(cols.DISTANCE), r.get(cols.DISTANCE_STD)),
+        ]
         for ref in refs:
             f = segment_figures(r, ref)
             error = fmt(f.error, 1, "m", True)
@@ -690,10 +831,16 @@ def segments_markdown(segments: pa.Table) -> str:
         lines += ["No segment: the drive has no sample outside its stops.", ""]
         return "\n".join(lines)
     lines += [markdown_table(header, body), ""]
-    sigma = "estimate ± 1σ" if any(math.isfinite(_number(r.get(cols.DISTANCE_STD)))
-                                   for r in rows) else "the method gives no σ"  # fmt: skip
-    lines += [f"One row per part of the drive between stops, and before the first and after the "
-              f"last ({sigma}); each reference over the same span, ± its own σ (a speed "
-              "reference: duration × resolution / √12; the odometer: resolution / √6); error = "
-              "estimate − reference.", ""]  # fmt: skip
+    sigma = (
+        "estimate ± 1σ"
+        if any(math.isfinite(_number(r.get(cols.DISTANCE_STD))) for r in rows)
+        else "the method gives no σ"
+    )
+    lines += [
+        f"One row per part of the drive between stops, and before the first and after the "
+        f"last ({sigma}); each reference over the same span, ± its own σ (a speed "
+        "reference: duration × resolution / √12; the odometer: resolution / √6); error = "
+        "estimate − reference.",
+        "",
+    ]
     return "\n".join(lines)

@@ -91,7 +91,8 @@ def segment_drives(data: FolderData) -> list[str]:
 def is_results_folder(path: Path) -> bool:
     """Whether ``path`` holds processed drives (``summary.parquet`` or ``*/integrated.parquet``)."""
     return (path / cols.SUMMARY.file_name).is_file() or next(
-        path.rglob(cols.INTEGRATED.file_name), None) is not None  # fmt: skip
+        path.rglob(cols.INTEGRATED.file_name), None
+    ) is not None
 
 
 def load_folder(root: str | Path) -> FolderData:
@@ -125,8 +126,11 @@ def load_folder(root: str | Path) -> FolderData:
         else:
             notes.append(f"{drive_id}: {path} missing, not shown")
     if not drives:
-        raise ViewerError(root, "no processed drives here (no summary.parquet or "
-                          "<drive>/integrated.parquet): run `imulog process DIR -o OUT`, then view OUT")  # fmt: skip
+        raise ViewerError(
+            root,
+            "no processed drives here (no summary.parquet or "
+            "<drive>/integrated.parquet): run `imulog process DIR -o OUT`, then view OUT",
+        )
     return FolderData(root, drives, rows, notes, segments)
 
 
@@ -134,22 +138,35 @@ def log_folder(rec: rr.RecordingStream, data: FolderData) -> None:
     """Log every drive's velocity (km/h) and distance (m), the summary table, and each
     segment's error over its sigma (at the segment's middle, time since its drive's start) with
     the table of them."""
-    rec.log(ent.SUMMARY, rr.TextDocument(summary_markdown(data), media_type=rr.MediaType.MARKDOWN),
-            static=True)  # fmt: skip
+    rec.log(
+        ent.SUMMARY,
+        rr.TextDocument(summary_markdown(data), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
     errors = segment_errors(data)
     if data.segments:
-        rec.log(ent.SEGMENTS, rr.TextDocument(segments_markdown(errors),
-                                              media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
+        rec.log(
+            ent.SEGMENTS,
+            rr.TextDocument(segments_markdown(errors), media_type=rr.MediaType.MARKDOWN),
+            static=True,
+        )
     for drive_id in dict.fromkeys(e.drive_id for e in errors):
         mine = [e for e in errors if e.drive_id == drive_id and math.isfinite(e.z)]
         if not mine:
             continue
         stamps = data.drives[drive_id][cols.STAMP_NS]
         start = int(stamps[0].as_py()) if len(stamps) else 0  # as the drive's curves
-        middle = np.array([(e.row[cols.START_NS] + e.row[cols.END_NS]) // 2 for e in mine],
-                          dtype=np.int64)  # fmt: skip
-        send_scalars(rec, ent.drive(ent.SEGMENT_ERRORS, drive_id), middle,
-                     np.array([e.z for e in mine]), start, False)  # fmt: skip
+        middle = np.array(
+            [(e.row[cols.START_NS] + e.row[cols.END_NS]) // 2 for e in mine], dtype=np.int64
+        )
+        send_scalars(
+            rec,
+            ent.drive(ent.SEGMENT_ERRORS, drive_id),
+            middle,
+            np.array([e.z for e in mine]),
+            start,
+            False,
+        )
     for drive_id, integrated in data.drives.items():
         stamp = integrated[cols.STAMP_NS].to_numpy()
         if len(stamp) == 0:
@@ -172,24 +189,41 @@ def summary_markdown(data: FolderData) -> str:
     ``ok``, with the reason."""
     rmse = any(_finite(r.get(name)) for r in data.summary for _, name in cols.RMSE_COLUMNS)
     quality = any(r.get(cols.QUALITY) for r in data.summary)  # older outputs have none
-    header = ["drive", *(["quality"] if quality else []), "started", "duration (s)", "method",
-              "calibration", "distance (m)", "odometer (m)", "error (m)", "error (%)",
-              "max (km/h)", *(["speed RMSE (m/s)"] if rmse else [])]  # fmt: skip
+    header = [
+        "drive",
+        *(["quality"] if quality else []),
+        "started",
+        "duration (s)",
+        "method",
+        "calibration",
+        "distance (m)",
+        "odometer (m)",
+        "error (m)",
+        "error (%)",
+        "max (km/h)",
+        *(["speed RMSE (m/s)"] if rmse else []),
+    ]
     rows = []
     for r in data.summary:
         calibration = str(r.get(cols.CALIBRATION_SOURCE) or "-")
         max_speed = r.get(cols.MAX_SPEED)
         flag = [QUALITY_SHOWN.get(str(r.get(cols.QUALITY)), str(r.get(cols.QUALITY) or "-"))]
-        rows.append([
-            str(r.get(cols.DRIVE_ID)), *(flag if quality else []), iso(r.get(cols.STARTED_AT)),
-            fmt(r.get(cols.DURATION_S), 1),
-            str(r.get(cols.METHOD) or "-"), Path(calibration).name or calibration,
-            fmt(r.get(cols.DISTANCE), 1), fmt(r.get(cols.ODOMETER_DELTA), 0),
-            fmt(r.get(cols.DISTANCE_ERROR), 1, signed=True),
-            fmt(r.get(cols.DISTANCE_ERROR_PERCENT), 1, signed=True),
-            fmt(max_speed * KMH_PER_MPS if _finite(max_speed) else None, 1),
-            *([_first_rmse(r)] if rmse else []),
-        ])  # fmt: skip
+        rows.append(
+            [
+                str(r.get(cols.DRIVE_ID)),
+                *(flag if quality else []),
+                iso(r.get(cols.STARTED_AT)),
+                fmt(r.get(cols.DURATION_S), 1),
+                str(r.get(cols.METHOD) or "-"),
+                Path(calibration).name or calibration,
+                fmt(r.get(cols.DISTANCE), 1),
+                fmt(r.get(cols.ODOMETER_DELTA), 0),
+                fmt(r.get(cols.DISTANCE_ERROR), 1, signed=True),
+                fmt(r.get(cols.DISTANCE_ERROR_PERCENT), 1, signed=True),
+                fmt(max_speed * KMH_PER_MPS if _finite(max_speed) else None, 1),
+                *([_first_rmse(r)] if rmse else []),
+            ]
+        )
     text = (
         f"## {len(data.drives)} drive(s) in `{data.root.resolve().name}`\n\n"
         + markdown_table(header, rows)
@@ -197,8 +231,10 @@ def summary_markdown(data: FolderData) -> str:
     )
     flagged = [r for r in data.summary if r.get(cols.QUALITY) not in (None, "", "ok")]
     for r in flagged:
-        text += (f"\n**{r.get(cols.DRIVE_ID)}: {QUALITY_SHOWN.get(str(r[cols.QUALITY]), r[cols.QUALITY])}"
-                 f"**: {r.get(cols.QUALITY_REASON) or ''}\n")  # fmt: skip
+        text += (
+            f"\n**{r.get(cols.DRIVE_ID)}: {QUALITY_SHOWN.get(str(r[cols.QUALITY]), r[cols.QUALITY])}"
+            f"**: {r.get(cols.QUALITY_REASON) or ''}\n"
+        )
     if data.segments:
         text += "\n" + within_sigma_line(segment_errors(data)) + "\n"
     if data.notes:
@@ -218,8 +254,11 @@ def _first_rmse(row: dict[str, Any]) -> str:
 def quality_flags(data: FolderData) -> dict[str, str]:
     """Drive id -> its ``quality`` flag, for the drives whose flag is not ``ok`` (their legend
     entries say it)."""
-    return {str(r.get(cols.DRIVE_ID)): str(r[cols.QUALITY]) for r in data.summary
-            if r.get(cols.QUALITY) not in (None, "", "ok")}  # fmt: skip
+    return {
+        str(r.get(cols.DRIVE_ID)): str(r[cols.QUALITY])
+        for r in data.summary
+        if r.get(cols.QUALITY) not in (None, "", "ok")
+    }
 
 
 def value_spans(data: FolderData) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
@@ -227,8 +266,11 @@ def value_spans(data: FolderData) -> tuple[tuple[float, float] | None, tuple[flo
     when no value is finite (the plots then fit the data)."""
 
     def span(name: str, scale: float) -> tuple[float, float] | None:
-        parts = [t[name].to_numpy(zero_copy_only=False).astype(np.float64) * scale
-                 for t in data.drives.values() if t.num_rows]  # fmt: skip
+        parts = [
+            t[name].to_numpy(zero_copy_only=False).astype(np.float64) * scale
+            for t in data.drives.values()
+            if t.num_rows
+        ]
         values = np.concatenate(parts) if parts else np.empty(0)
         values = values[np.isfinite(values)]
         return (float(values.min()), float(values.max())) if len(values) else None
@@ -238,8 +280,11 @@ def value_spans(data: FolderData) -> tuple[tuple[float, float] | None, tuple[flo
 
 def longest_s(data: FolderData) -> float | None:
     """Duration of the longest drive shown (s)."""
-    spans = [(t[cols.STAMP_NS][-1].as_py() - t[cols.STAMP_NS][0].as_py()) / 1e9
-             for t in data.drives.values() if t.num_rows > 1]  # fmt: skip
+    spans = [
+        (t[cols.STAMP_NS][-1].as_py() - t[cols.STAMP_NS][0].as_py()) / 1e9
+        for t in data.drives.values()
+        if t.num_rows > 1
+    ]
     return max(spans) if spans else None
 
 
@@ -248,13 +293,17 @@ def within_sigma_line(errors: Sequence[SegmentError]) -> str:
     sigma), and how many could not be counted."""
     judged = [e for e in errors if math.isfinite(e.z)]
     if not judged:
-        return ("**Segments**: no segment has a standard deviation to judge its error by (the "
-                "`ins` method gives one; `paper` and `zupt` do not).")  # fmt: skip
+        return (
+            "**Segments**: no segment has a standard deviation to judge its error by (the "
+            "`ins` method gives one; `paper` and `zupt` do not)."
+        )
     n = len(judged)
     one = sum(abs(e.z) <= 1.0 for e in judged)
     two = sum(abs(e.z) <= 2.0 for e in judged)
-    text = (f"**Segments**: {one} of {n} within 1σ of their best reference ({100 * one / n:.0f} %), "
-            f"{two} within 2σ ({100 * two / n:.0f} %)")  # fmt: skip
+    text = (
+        f"**Segments**: {one} of {n} within 1σ of their best reference ({100 * one / n:.0f} %), "
+        f"{two} within 2σ ({100 * two / n:.0f} %)"
+    )
     left = len(errors) - n
     if left:
         text += f"; {left} without σ (`paper`, `zupt`) not counted"
@@ -265,17 +314,38 @@ def segments_markdown(errors: Sequence[SegmentError]) -> str:
     """Every segment a reference covers, one row each: its drive, number, start and duration
     (s), the best reference it has, the error ``estimate - reference`` (m), the combined
     sigma (m) and the error over it."""
-    header = ["drive", "#", "start (s)", "duration (s)", "against", "error (m)", "σ (m)",
-              "error / σ"]  # fmt: skip
-    rows = [[e.drive_id, str(e.row.get(cols.SEGMENT, "-")), fmt(e.row.get(cols.START_S), 1),
-             fmt(e.row.get(cols.DURATION_S), 1), e.reference.name,
-             fmt(e.figures.error, 1, signed=True), fmt(e.sigma, 1),
-             fmt(e.z, 2, signed=True)] for e in errors]  # fmt: skip
+    header = [
+        "drive",
+        "#",
+        "start (s)",
+        "duration (s)",
+        "against",
+        "error (m)",
+        "σ (m)",
+        "error / σ",
+    ]
+    rows = [
+        [
+            e.drive_id,
+            str(e.row.get(cols.SEGMENT, "-")),
+            fmt(e.row.get(cols.START_S), 1),
+            fmt(e.row.get(cols.DURATION_S), 1),
+            e.reference.name,
+            fmt(e.figures.error, 1, signed=True),
+            fmt(e.sigma, 1),
+            fmt(e.z, 2, signed=True),
+        ]
+        for e in errors
+    ]
     lines = ["## Segment errors", ""]
     if not rows:
         lines += ["No segment is covered by a reference.", ""]
         return "\n".join(lines)
-    lines += [markdown_table(header, rows), "",
-              "Each segment against the best reference it has (OBD, then speedometer, GPS, "
-              "odometer); σ = √(σ_estimate² + σ_reference²).", ""]  # fmt: skip
+    lines += [
+        markdown_table(header, rows),
+        "",
+        "Each segment against the best reference it has (OBD, then speedometer, GPS, "
+        "odometer); σ = √(σ_estimate² + σ_reference²).",
+        "",
+    ]
     return "\n".join(lines)

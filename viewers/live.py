@@ -57,11 +57,17 @@ class LiveView:
         ViewerError: the viewer to connect to does not answer.
     """
 
-    def __init__(self, recording_name: str, target: Target | None = None, *,
-                 period_s: float = DEFAULT_PERIOD_S, forward_axis: int = 0,
-                 auto_bias_s: float | None = DEFAULT_AUTO_BIAS_S,
-                 rest_std: float = DEFAULT_REST_STD,
-                 speed_topics: Sequence[str] = topics.SPEED_TOPICS) -> None:  # fmt: skip
+    def __init__(
+        self,
+        recording_name: str,
+        target: Target | None = None,
+        *,
+        period_s: float = DEFAULT_PERIOD_S,
+        forward_axis: int = 0,
+        auto_bias_s: float | None = DEFAULT_AUTO_BIAS_S,
+        rest_std: float = DEFAULT_REST_STD,
+        speed_topics: Sequence[str] = topics.SPEED_TOPICS,
+    ) -> None:
         if forward_axis not in (0, 1, 2):
             raise ValueError(f"forward_axis must be 0, 1 or 2, got {forward_axis!r}")
         self.speed_topics = tuple(speed_topics)
@@ -69,8 +75,7 @@ class LiveView:
         self._first_minute = True  # the plots show the recording from its first sample
         self._velocity_note = self._waiting_note()
         self._layout_changed = False
-        self._out = Output(target or Target(), APPLICATION_ID, recording_name,
-                           self._blueprint())  # fmt: skip
+        self._out = Output(target or Target(), APPLICATION_ID, recording_name, self._blueprint())
         self.rec = self._out.rec
         self.period_s = period_s
         self.forward_axis = forward_axis
@@ -101,8 +106,10 @@ class LiveView:
         force = np.array(specific_force, dtype=np.float64).reshape(-1, 3)
         rate = np.array(angular_rate, dtype=np.float64).reshape(-1, 3)
         if not len(stamp) == len(force) == len(rate):
-            raise ValueError(f"add_frames: {len(stamp)} stamps, {len(force)} specific forces, "
-                             f"{len(rate)} angular rates")  # fmt: skip
+            raise ValueError(
+                f"add_frames: {len(stamp)} stamps, {len(force)} specific forces, "
+                f"{len(rate)} angular rates"
+            )
         with self._lock:
             self._frames.append((stamp, force, rate))
 
@@ -145,8 +152,9 @@ class LiveView:
         return f"starts after the first {self.auto_bias_s:g} s at rest (keep the car still)"
 
     def _blueprint(self) -> Any:
-        return live_blueprint(self.speed_topics, first_minute=self._first_minute,
-                              velocity_note=self._velocity_note)  # fmt: skip
+        return live_blueprint(
+            self.speed_topics, first_minute=self._first_minute, velocity_note=self._velocity_note
+        )
 
     def _relayout(self, newest_ns: int) -> None:
         """Send the layout again once the recording is a minute long: the plots' window, from
@@ -179,8 +187,7 @@ class LiveView:
             if self._start_ns is None:
                 self._start_ns = int(stamp[0])
                 if self.bias is None:  # the velocity plot stays empty for now: say why
-                    events.insert(0, (self._start_ns, "note", "velocity",
-                                      self._waiting_note()))  # fmt: skip
+                    events.insert(0, (self._start_ns, "note", "velocity", self._waiting_note()))
             send_scalars(self.rec, ent.RAW_ACCELERATION, stamp, force, self._start_ns)
             send_scalars(self.rec, ent.ANGULAR_RATE, stamp, rate, self._start_ns)
             self.frames_sent += len(stamp)
@@ -188,8 +195,13 @@ class LiveView:
             self._relayout(int(stamp[-1]))
         start = self._start_ns
         for topic, stamp, value in speeds:
-            send_scalars(self.rec, ent.reference(ent.VELOCITY, topic), stamp, value * KMH_PER_MPS,
-                         start if start is not None else int(stamp[0]))  # fmt: skip
+            send_scalars(
+                self.rec,
+                ent.reference(ent.VELOCITY, topic),
+                stamp,
+                value * KMH_PER_MPS,
+                start if start is not None else int(stamp[0]),
+            )
         if events:
             self._send_events(events)
 
@@ -200,18 +212,24 @@ class LiveView:
         stamp = np.array([e[0] for e in events], dtype=np.int64)
         text = [f"{k} {lab}".strip() + (f": {t}" if t else "") for _, k, lab, t in events]
         start = self._start_ns if self._start_ns is not None else int(stamp[0])
-        self.rec.send_columns(ent.EVENTS, indexes=time_columns(stamp, start),
-                              columns=rr.TextLog.columns(text=text, level=[rr.TextLogLevel.INFO] * len(text)))  # fmt: skip
+        self.rec.send_columns(
+            ent.EVENTS,
+            indexes=time_columns(stamp, start),
+            columns=rr.TextLog.columns(text=text, level=[rr.TextLogLevel.INFO] * len(text)),
+        )
         self._all_events += events
         table = Events(
             np.array([e[0] for e in self._all_events], dtype=np.int64),
-            [e[1] for e in self._all_events], [e[2] for e in self._all_events],
+            [e[1] for e in self._all_events],
+            [e[2] for e in self._all_events],
             [e[3] for e in self._all_events],
-        )  # fmt: skip
+        )
         newest = int(table.stamp_ns.max())
         self.rec.set_time(ent.TIME, duration=np.timedelta64(newest - start, "ns"))
-        self.rec.log(ent.EVENTS_TABLE, rr.TextDocument(events_markdown(table, start),
-                                                       media_type=rr.MediaType.MARKDOWN))  # fmt: skip
+        self.rec.log(
+            ent.EVENTS_TABLE,
+            rr.TextDocument(events_markdown(table, start), media_type=rr.MediaType.MARKDOWN),
+        )
         self.rec.reset_time()
 
     def _find_rest(self, stamp: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -233,8 +251,10 @@ class LiveView:
                 self._send_events(
                     [(int(stamp[end - 1]), "note", "bias", f"{note}: {values} m/s^2")]
                 )
-                self._previous = (int(stamp[end - 1]), float(window[-1, self.forward_axis]
-                                                             - self._bias_forward()))  # fmt: skip
+                self._previous = (
+                    int(stamp[end - 1]),
+                    float(window[-1, self.forward_axis] - self._bias_forward()),
+                )
                 self._send_velocity(stamp[end - 1 : end], np.zeros(1))
                 return stamp[end:], force[end:]
             drop = max(1, end // 2)

@@ -86,9 +86,11 @@ class Target:
 
     @classmethod
     def serve_web(
-        cls, web_port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT,
+        cls,
+        web_port: int = DEFAULT_WEB_PORT,
+        grpc_port: int = DEFAULT_GRPC_PORT,
         bind: str = LOOPBACK,
-    ) -> Target:  # fmt: skip
+    ) -> Target:
         """rerun's web viewer and its data server, listening on ``bind`` only (default this
         machine only: 127.0.0.1)."""
         return cls(SERVE_WEB, grpc_port=grpc_port, web_port=web_port, bind=bind)
@@ -120,16 +122,19 @@ def check(target: Target) -> None:
         ``overwrite``), or its folder does not exist or cannot be written.
     """
     if target.kind == SPAWN and not display_available():
-        raise NoDisplayError("no display to open the viewer on (neither DISPLAY nor "
-                             "WAYLAND_DISPLAY is set)")  # fmt: skip
+        raise NoDisplayError(
+            "no display to open the viewer on (neither DISPLAY nor WAYLAND_DISPLAY is set)"
+        )
     if target.kind == SAVE:
         assert target.path is not None
         path = target.path
         if path.is_dir():
             raise ViewerError(path, "is a folder; give the .rrd file to write")
         if path.suffix != RRD_SUFFIX:
-            raise ViewerError(path, f"a recording is saved as {RRD_SUFFIX}: give a file name "
-                              f"ending in {RRD_SUFFIX}")  # fmt: skip
+            raise ViewerError(
+                path,
+                f"a recording is saved as {RRD_SUFFIX}: give a file name ending in {RRD_SUFFIX}",
+            )
         if not path.parent.is_dir():
             raise ViewerError(path, "its folder does not exist")
         if path.exists() and not target.overwrite:
@@ -207,12 +212,24 @@ def serve_web_process(bind: str, web_port: int, grpc_port: int) -> subprocess.Po
     for port in (grpc_port, web_port):
         if _listening(local, port, timeout_s=0.5):
             raise ViewerError("web viewer", f"cannot serve: port {port} is in use")
-    cmd = [*_rerun_cli(), "--serve-web", "--bind", bind.strip("[]"),
-           "--port", str(grpc_port), "--web-viewer-port", str(web_port)]  # fmt: skip
+    cmd = [
+        *_rerun_cli(),
+        "--serve-web",
+        "--bind",
+        bind.strip("[]"),
+        "--port",
+        str(grpc_port),
+        "--web-viewer-port",
+        str(web_port),
+    ]
     linux = sys.platform.startswith("linux")
-    server = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE,
-                              preexec_fn=_die_with_parent if linux else None)  # fmt: skip  # noqa: PLW1509
+    server = subprocess.Popen(
+        cmd,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        preexec_fn=_die_with_parent if linux else None,
+    )  # noqa: PLW1509
     deadline = time.monotonic() + SERVE_TIMEOUT_S
     while time.monotonic() < deadline:
         if server.poll() is not None:
@@ -244,8 +261,9 @@ class Output:
         ViewerError: the viewer at ``target.url`` does not answer.
     """
 
-    def __init__(self, target: Target, application_id: str, name: str,
-                 blueprint: rrb.Blueprint) -> None:  # fmt: skip
+    def __init__(
+        self, target: Target, application_id: str, name: str, blueprint: rrb.Blueprint
+    ) -> None:
         check(target)
         self.target = target
         self.blueprint = blueprint
@@ -276,8 +294,11 @@ class Output:
         elif target.kind == CONNECT:
             host, port = _host_port(target.url)
             if not _listening(host, port):
-                raise ViewerError(target.url, "no rerun viewer answers there (start one with "
-                                  "`rerun`, or leave out --connect to spawn one)")  # fmt: skip
+                raise ViewerError(
+                    target.url,
+                    "no rerun viewer answers there (start one with "
+                    "`rerun`, or leave out --connect to spawn one)",
+                )
             self.rec.connect_grpc(target.url, default_blueprint=blueprint)
             self.rec.send_blueprint(blueprint, make_active=True, make_default=True)
             self.message = f"sent to the viewer at {target.url}"
@@ -294,8 +315,9 @@ class Output:
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise NoDisplayError(f"the viewer could not be started ({first})") from err
         if not _listening("127.0.0.1", port):
-            raise NoDisplayError(f"the viewer did not start (nothing listens on port {port}; "
-                                 f"is the display usable?)")  # fmt: skip
+            raise NoDisplayError(
+                f"the viewer did not start (nothing listens on port {port}; is the display usable?)"
+            )
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         self.rec.connect_grpc(url, default_blueprint=self.blueprint)
         self.rec.send_blueprint(self.blueprint, make_active=True, make_default=True)
@@ -315,11 +337,16 @@ class Output:
         except (RuntimeError, OSError) as err:
             self._stop_server()
             raise ViewerError("web viewer", f"cannot serve ({err})") from err
-        shown = "localhost" if is_loopback(t.bind) else (
-            socket.gethostname() if t.bind in ("0.0.0.0", "::", "[::]") else t.bind
-        )  # fmt: skip
-        url = web_viewer_url(t.web_port, grpc_url.replace(f"//{local}:", f"//{shown}:")
-                             if not is_loopback(t.bind) else grpc_url, host=shown)  # fmt: skip
+        shown = (
+            "localhost"
+            if is_loopback(t.bind)
+            else (socket.gethostname() if t.bind in ("0.0.0.0", "::", "[::]") else t.bind)
+        )
+        url = web_viewer_url(
+            t.web_port,
+            grpc_url.replace(f"//{local}:", f"//{shown}:") if not is_loopback(t.bind) else grpc_url,
+            host=shown,
+        )
         self.message = f"serving rerun's web viewer: open {url} in a browser (Ctrl-C stops)"
 
     def _stop_server(self) -> None:

@@ -42,27 +42,49 @@ def recording_for(path: str | Path, calibration: str | Path | None = None) -> Re
         data = drive.load_drive_folder(path)
     elif path.is_dir() and folder.is_results_folder(path):
         results = folder.load_folder(path)
-        return Recording(folder.APPLICATION_ID, f"{path.resolve().name} ({len(results.drives)} drives)",
-                         folder_blueprint(list(results.drives), folder.longest_s(results),
-                                          folder.segment_drives(results), bool(results.segments),
-                                          folder.quality_flags(results),
-                                          folder.value_spans(results)),
-                         lambda rec: folder.log_folder(rec, results))  # fmt: skip
+        return Recording(
+            folder.APPLICATION_ID,
+            f"{path.resolve().name} ({len(results.drives)} drives)",
+            folder_blueprint(
+                list(results.drives),
+                folder.longest_s(results),
+                folder.segment_drives(results),
+                bool(results.segments),
+                folder.quality_flags(results),
+                folder.value_spans(results),
+            ),
+            lambda rec: folder.log_folder(rec, results),
+        )
     elif path.is_dir() and next(path.rglob("*.mcap"), None) is not None:
-        raise ViewerError(path, "holds sessions, not results: run `imulog process "
-                          f"{path} -o OUT` and view OUT (or view one drive session .mcap)")  # fmt: skip
+        raise ViewerError(
+            path,
+            "holds sessions, not results: run `imulog process "
+            f"{path} -o OUT` and view OUT (or view one drive session .mcap)",
+        )
     elif not path.exists():
         raise ViewerError(path, "no such file or folder")
     else:
-        raise ViewerError(path, "not a processed drive (<drive>/integrated.parquet), a results "
-                          "folder (summary.parquet) or a drive session (.mcap)")  # fmt: skip
-    return Recording(drive.APPLICATION_ID, data.drive_id, drive_blueprint(data.layout()),
-                     lambda rec: drive.log_drive(rec, data))  # fmt: skip
+        raise ViewerError(
+            path,
+            "not a processed drive (<drive>/integrated.parquet), a results "
+            "folder (summary.parquet) or a drive session (.mcap)",
+        )
+    return Recording(
+        drive.APPLICATION_ID,
+        data.drive_id,
+        drive_blueprint(data.layout()),
+        lambda rec: drive.log_drive(rec, data),
+    )
 
 
-def view(path: str | Path, target: Target, *, calibration: str | Path | None = None,
-         announce: Callable[[str], None] | None = None,
-         serve: Callable[[], None] | None = None) -> str:  # fmt: skip
+def view(
+    path: str | Path,
+    target: Target,
+    *,
+    calibration: str | Path | None = None,
+    announce: Callable[[str], None] | None = None,
+    serve: Callable[[], None] | None = None,
+) -> str:
     """Send the recording of ``path`` to ``target``; return what was done, for the user.
 
     For ``serve-web``, ``announce`` gets the address to open before serving starts, and the call

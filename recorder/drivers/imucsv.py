@@ -86,8 +86,11 @@ class ImuCsvParser:
         self.scanner = SentenceScanner(self.stats, max_len=max_len)
         self.seq = SequenceUnwrapper(32)
         self.clock = ClockUnwrapper(32, 1000)
-        self.checks = (Plausibility(ACC_LIMITS), Plausibility(GYRO_LIMITS),
-                       Plausibility(MAG_LIMITS))  # fmt: skip
+        self.checks = (
+            Plausibility(ACC_LIMITS),
+            Plausibility(GYRO_LIMITS),
+            Plausibility(MAG_LIMITS),
+        )
         self.period_us: float | None = None  # the sample period, from steps of one
         self.recent: list[tuple[int, int]] = []  # (seq, t_us) of the last two accepted lines
         self.held: tuple[int, int] | None = None  # the last line refused for its seq/t_us
@@ -292,8 +295,11 @@ class CsvParser:
         self.scanner = LineScanner(self.stats, max_len=max_len)
         self.seq = SequenceUnwrapper(32)
         self.clock = ClockUnwrapper(32, 1000)
-        self.checks = (Plausibility(ACC_LIMITS), Plausibility(GYRO_LIMITS),
-                       Plausibility(MAG_LIMITS))  # fmt: skip
+        self.checks = (
+            Plausibility(ACC_LIMITS),
+            Plausibility(GYRO_LIMITS),
+            Plausibility(MAG_LIMITS),
+        )
 
     def feed(self, data: bytes, host_ns: int) -> list[ImuSample]:
         """Consume ``data`` received at ``host_ns``; return one sample per line that parses and

@@ -117,18 +117,27 @@ class VectornavParser:
         self.accept_unchecked = accept_unchecked
         self.stats = ParserStats()
         self.scanner = SentenceScanner(self.stats, max_len=max_len)
-        self.checks = (Plausibility(ACC_LIMITS), Plausibility(GYRO_LIMITS),
-                       Plausibility(MAG_LIMITS))  # fmt: skip
+        self.checks = (
+            Plausibility(ACC_LIMITS),
+            Plausibility(GYRO_LIMITS),
+            Plausibility(MAG_LIMITS),
+        )
 
     def _plausible(self, r: VnReading) -> bool:
         """A sentence that passed its checksum but holds what the sensor cannot report (beyond
         its full scale, a jump no sensor makes, a temperature or pressure out of range)."""
-        for value, (low, high) in ((r.temperature_c, TEMPERATURE_RANGE_C),
-                                   (r.pressure_kpa, PRESSURE_RANGE_KPA)):  # fmt: skip
+        for value, (low, high) in (
+            (r.temperature_c, TEMPERATURE_RANGE_C),
+            (r.pressure_kpa, PRESSURE_RANGE_KPA),
+        ):
             if value is not None and not low <= value <= high:
                 return False
-        results = [c.accept(v) for c, v in zip(self.checks, (r.specific_force, r.angular_rate,
-                                                             r.magnetic_field), strict=True)]  # fmt: skip
+        results = [
+            c.accept(v)
+            for c, v in zip(
+                self.checks, (r.specific_force, r.angular_rate, r.magnetic_field), strict=True
+            )
+        ]
         return all(results)
 
     def feed(self, data: bytes, host_ns: int) -> list[ImuSample]:

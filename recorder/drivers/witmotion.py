@@ -169,8 +169,11 @@ class WitmotionParser:
         self.cycle_types: frozenset[int] = frozenset()
         self.gap = 0  # bytes skipped since the last accepted frame
         self.run_clean = True  # no bytes skipped inside the current run
-        self.plausible = {ACC: Plausibility(ACC_LIMITS), GYRO: Plausibility(GYRO_LIMITS),
-                          MAG: Plausibility(Limits(32768 * self.mag_scale_t))}  # fmt: skip
+        self.plausible = {
+            ACC: Plausibility(ACC_LIMITS),
+            GYRO: Plausibility(GYRO_LIMITS),
+            MAG: Plausibility(Limits(32768 * self.mag_scale_t)),
+        }
 
     def feed(self, data: bytes, host_ns: int) -> list[ImuSample]:
         """Consume ``data`` received at ``host_ns``; return the samples whose runs it completed."""

@@ -116,16 +116,33 @@ class DriveOptions(Common):
 #: written only when they differ from their defaults, so sessions made before them keep their
 #: metadata byte for byte.
 ROAD_FIELDS = (
-    "turns", "turn_deg", "turn_lateral_accel", "hills_deg", "hill_length_m", "grade_step_deg",
-    "grade_step_m", "bank_deg", "crossfall_deg", "body_pitch_deg_per_mps2",
-    "body_roll_deg_per_mps2", "duration_s", "obd_rate_hz", "gps_rate_hz", "odometer_at_stops",
+    "turns",
+    "turn_deg",
+    "turn_lateral_accel",
+    "hills_deg",
+    "hill_length_m",
+    "grade_step_deg",
+    "grade_step_m",
+    "bank_deg",
+    "crossfall_deg",
+    "body_pitch_deg_per_mps2",
+    "body_roll_deg_per_mps2",
+    "duration_s",
+    "obd_rate_hz",
+    "gps_rate_hz",
+    "odometer_at_stops",
     "road_truth",
-)  # fmt: skip
+)
 #: Road features that need the 3-D kinematics (the others keep the straight-drive model).
 KINEMATIC_FIELDS = (
-    "turns", "hills_deg", "grade_step_deg", "bank_deg", "crossfall_deg",
-    "body_pitch_deg_per_mps2", "body_roll_deg_per_mps2",
-)  # fmt: skip
+    "turns",
+    "hills_deg",
+    "grade_step_deg",
+    "bank_deg",
+    "crossfall_deg",
+    "body_pitch_deg_per_mps2",
+    "body_roll_deg_per_mps2",
+)
 
 
 def rng(opts: Common, stream: int) -> np.random.Generator:

@@ -43,21 +43,37 @@ TRUTH_METADATA_KEY = b"imulog.truth"
 #: Columns of the truth table, in order (units in samples/README.md).
 TRUTH_COLUMNS = (
     "stamp_ns",
-    "specific_force_x", "specific_force_y", "specific_force_z",
-    "angular_rate_x", "angular_rate_y", "angular_rate_z",
-    "acceleration", "velocity", "distance", "pitch",
-    "bias_x", "bias_y", "bias_z",
+    "specific_force_x",
+    "specific_force_y",
+    "specific_force_z",
+    "angular_rate_x",
+    "angular_rate_y",
+    "angular_rate_z",
+    "acceleration",
+    "velocity",
+    "distance",
+    "pitch",
+    "bias_x",
+    "bias_y",
+    "bias_z",
     "moving",
-)  # fmt: skip
+)
 #: Columns a drive's truth table has after :data:`TRUTH_COLUMNS` when ``road_truth`` is on (units
 #: and frames in samples/README.md): the road, the vehicle's attitude, its rates and velocity in
 #: the vehicle frame, and the drive between two stops each sample belongs to (-1 at rest).
 ROAD_TRUTH_COLUMNS = (
-    "road_pitch", "road_roll", "vehicle_pitch", "vehicle_roll", "yaw",
-    "yaw_rate", "lateral_acceleration",
-    "vehicle_velocity_x", "vehicle_velocity_y", "vehicle_velocity_z",
+    "road_pitch",
+    "road_roll",
+    "vehicle_pitch",
+    "vehicle_roll",
+    "yaw",
+    "yaw_rate",
+    "lateral_acceleration",
+    "vehicle_velocity_x",
+    "vehicle_velocity_y",
+    "vehicle_velocity_z",
     "segment",
-)  # fmt: skip
+)
 #: Order of the calibration positions within one repetition.
 POSITION_ORDER = ("x_up", "x_down", "y_up", "y_down", "z_up", "z_down")
 
@@ -144,9 +160,15 @@ def _sense(
     gyro = sm.gyro_output(motion.angular_rate, p) + gyro_bias
     gyro += sm.white_noise(st.rng(opts, st.GYRO_NOISE), n, p.gyro_noise_density, rate)
     if p.gyro_bias_instability > 0 or p.gyro_bias_random_walk > 0:
-        gyro += sm.bias_drift(st.rng(opts, st.GYRO_FLICKER), st.rng(opts, st.GYRO_BIAS_WALK), t_s,
-                              rate, p.gyro_bias_instability, p.gyro_bias_random_walk,
-                              p.bias_random_walk_step_s)  # fmt: skip
+        gyro += sm.bias_drift(
+            st.rng(opts, st.GYRO_FLICKER),
+            st.rng(opts, st.GYRO_BIAS_WALK),
+            t_s,
+            rate,
+            p.gyro_bias_instability,
+            p.gyro_bias_random_walk,
+            p.bias_random_walk_step_s,
+        )
     mag = motion.magnetic_field + st.rng(opts, st.MAG_NOISE).standard_normal((n, 3)) * p.mag_noise
     drawn = {
         "turn_on_bias": accel_turn_on.tolist(),

@@ -124,11 +124,21 @@ class SensorParameters:
 #: The fields :class:`SensorParameters` had when the committed samples were made.
 SAMPLE_FIELDS = frozenset(
     {
-        "bias", "scale_factor", "misalignment", "noise_density", "bias_random_walk",
-        "turn_on_bias_sigma", "gyro_bias", "gyro_noise_density", "gyro_turn_on_sigma",
-        "mag_noise", "engine_vibration", "road_vibration_per_speed", "vibration_axis_weights",
+        "bias",
+        "scale_factor",
+        "misalignment",
+        "noise_density",
+        "bias_random_walk",
+        "turn_on_bias_sigma",
+        "gyro_bias",
+        "gyro_noise_density",
+        "gyro_turn_on_sigma",
+        "mag_noise",
+        "engine_vibration",
+        "road_vibration_per_speed",
+        "vibration_axis_weights",
     }
-)  # fmt: skip
+)
 
 
 def _default(f: dataclasses.Field) -> object:

@@ -35,8 +35,12 @@ def noise_sensor() -> sm.SensorParameters:
     random walk of 1e-5 rad/s/sqrt(s) (124 deg/h/sqrt(h)), both random walks stepping at every
     sample. In two hours the accelerometer shows a flicker floor from ~15 s on, the gyro a
     random walk rising from ~70 s (its floor lies below the crossing, unseen)."""
-    return sm.SensorParameters(bias_instability=1e-3, gyro_bias_instability=2e-5,
-                               gyro_bias_random_walk=1e-5, bias_random_walk_step_s=0.0)  # fmt: skip
+    return sm.SensorParameters(
+        bias_instability=1e-3,
+        gyro_bias_instability=2e-5,
+        gyro_bias_random_walk=1e-5,
+        bias_random_walk_step_s=0.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -62,11 +66,13 @@ def simulate_static(opts: StaticOptions | None = None, name: str = "static") -> 
     _check_common(opts)
     n = int(round(opts.static_s * opts.rate_hz))
     if n < 3:
-        raise InputError("static", f"needs at least 3 samples, got {opts.static_s} s at "
-                         f"{opts.rate_hz} Hz")  # fmt: skip
+        raise InputError(
+            "static", f"needs at least 3 samples, got {opts.static_s} s at {opts.rate_hz} Hz"
+        )
     if opts.position not in tr.POSITIONS:
-        raise InputError("position", f"unknown {opts.position!r}; choose one of "
-                         f"{', '.join(tr.POSITIONS)}")  # fmt: skip
+        raise InputError(
+            "position", f"unknown {opts.position!r}; choose one of {', '.join(tr.POSITIONS)}"
+        )
     g = float(gravity(opts.latitude_deg, opts.height_m))
     sensor_to_level = np.broadcast_to(tr.POSITIONS[opts.position], (n, 3, 3))
     level_field = sm.earth_magnetic_field(opts.latitude_deg, opts.heading_deg)
@@ -85,11 +91,21 @@ def simulate_static(opts: StaticOptions | None = None, name: str = "static") -> 
         vehicle_to_sensor=np.eye(3),
     )
     scenario = {"name": "static", **_options_json(opts)}
-    notes = (f"simulated static noise recording: {opts.static_s:g} s at {opts.rate_hz:g} Hz, "
-             f"{opts.position}, engine off, seed {opts.seed}")  # fmt: skip
-    return _assemble(name=name, kind="drive", opts=opts, motion=motion,
-                     events=[(0, "phase", "static", "")], speed={}, distance={},
-                     scenario=scenario, notes=notes)  # fmt: skip
+    notes = (
+        f"simulated static noise recording: {opts.static_s:g} s at {opts.rate_hz:g} Hz, "
+        f"{opts.position}, engine off, seed {opts.seed}"
+    )
+    return _assemble(
+        name=name,
+        kind="drive",
+        opts=opts,
+        motion=motion,
+        events=[(0, "phase", "static", "")],
+        speed={},
+        distance={},
+        scenario=scenario,
+        notes=notes,
+    )
 
 
 def expected_allan_deviation(tau: np.ndarray, opts: StaticOptions) -> dict[str, np.ndarray]:
@@ -111,8 +127,10 @@ def expected_allan_deviation(tau: np.ndarray, opts: StaticOptions) -> dict[str, 
     """
     p, rate = opts.sensor, opts.rate_hz
     if p.bias_random_walk_step_s > 0 and (p.bias_random_walk > 0 or p.gyro_bias_random_walk > 0):
-        raise ValueError("the expected curve is for random walks stepping at every sample "
-                         "(bias_random_walk_step_s = 0)")  # fmt: skip
+        raise ValueError(
+            "the expected curve is for random walks stepping at every sample "
+            "(bias_random_walk_step_s = 0)"
+        )
     tau = np.asarray(tau, dtype=np.float64)
     n = int(round(opts.static_s * rate))
     dt = 1.0 / rate
@@ -123,9 +141,10 @@ def expected_allan_deviation(tau: np.ndarray, opts: StaticOptions) -> dict[str, 
             var = var + sm.flicker_allan_variance(tau, n, instability, rate)
         return np.sqrt(var)
 
-    return {"accelerometer": curve(p.noise_density, p.bias_instability, p.bias_random_walk),
-            "gyroscope": curve(p.gyro_noise_density, p.gyro_bias_instability,
-                               p.gyro_bias_random_walk)}  # fmt: skip
+    return {
+        "accelerometer": curve(p.noise_density, p.bias_instability, p.bias_random_walk),
+        "gyroscope": curve(p.gyro_noise_density, p.gyro_bias_instability, p.gyro_bias_random_walk),
+    }
 
 
 def with_sensor(opts: StaticOptions, **sensor: object) -> StaticOptions:
