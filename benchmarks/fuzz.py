@@ -23,7 +23,7 @@ file (median and worst). The cases depend on ``--seed`` only, so two versions of
 be compared on the same damaged files (run it with another ``imulog`` on ``PYTHONPATH``).
 
 Serial: every IMU protocol with a checksum (``witmotion``, ``vectornav``, ``imucsv``) streams a
-sample drive through :class:`imulog.recorder.emulator.Emulator` on a pseudo-terminal with line
+sample drive through :class:`imulog.recorder.simulation.emulator.Emulator` on a pseudo-terminal with line
 faults (bit flips 0.1/1/5 %, dropped bytes 0.1/1 %, garbage bursts); the parser reads the pty
 through pyserial. A sample is *kept* when it equals the clean stream's sample at its place; a
 *wrong* sample is one the parser accepted whose values differ from every clean sample near it.
@@ -752,7 +752,7 @@ def _through_pty(frames: list[tuple[int, bytes]], parser: Any) -> list[Any]:
     """Stream ``frames`` through an emulator's pty as fast as the reader reads; parse what comes."""
     import serial
 
-    from imulog.recorder.emulator import Emulator
+    from imulog.recorder.simulation.emulator import Emulator
 
     emulator = Emulator(frames, rate=float("inf"), hold_open=True)
     address = emulator.start_serving()
@@ -779,7 +779,7 @@ def serial_matrix(
 ) -> list[dict[str, Any]]:
     """The fault matrix (see the module docstring); ``pty=False`` feeds the bytes directly."""
     from imulog.recorder.drivers import PARSERS
-    from imulog.recorder.emulator import Faults, apply_faults, imu_frames
+    from imulog.recorder.simulation.emulator import Faults, apply_faults, imu_frames
     from imulog.schemas import read_session
 
     session = read_session(SAMPLES / "drive_40kmh.mcap")

@@ -57,7 +57,6 @@ TIMEOUT_S = 600
 STAGES = [
     "tests/test_pipeline_stages.py",
     "tests/test_pipeline_simulated.py",
-    "tests/test_pipeline_truth.py",
 ]
 CALIBRATION = [*STAGES, "tests/test_import_multiposition.py", "tests/test_realdata_imu_tk.py"]
 DRIVES = [

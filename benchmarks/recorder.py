@@ -38,7 +38,7 @@ def frames_session(n: int, seed: int):
 
 def start(session, speedup: float, out: Path):
     """An imucsv emulator at ``speedup`` and ``imulog record`` reading it."""
-    from imulog.recorder.emulator import Emulator, imu_frames
+    from imulog.recorder.simulation.emulator import Emulator, imu_frames
 
     emu = Emulator(imu_frames(session, "imucsv"), transport="pty", rate=speedup)
     emu.start_serving()

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import reports_errors
-from imulog.recorder.recovery import recover as recover_file
+from imulog.recorder.offline.recovery import recover as recover_file
 
 
 @click.command("recover")

@@ -41,7 +41,7 @@ def reparse(
 ) -> None:
     """Parse the IMU bytes FILE keeps in /imu/raw_bytes again as PROTOCOL and write OUTPUT: new
     IMU and magnetometer frames, every other topic and the metadata copied."""
-    from imulog.recorder.reparse import reparse as reparse_file
+    from imulog.recorder.offline.reparse import reparse as reparse_file
 
     options = parser_config(protocol, columns)
     result = reparse_file(

@@ -15,7 +15,7 @@ from typing import Any
 
 import click
 
-from imulog.recorder.emulator import (
+from imulog.recorder.simulation.emulator import (
     SERVE_PROTOCOLS,
     Faults,
     build_emulator,

@@ -18,7 +18,7 @@ GAP_WINDOW_S = 1.0
 #: The window in samples is kept between these.
 GAP_WINDOW_MIN, GAP_WINDOW_MAX = 16, 4096
 #: The residuals are averaged over runs of this many samples before their floor is taken: an
-#: early outlier (a stamp spread over a block by :mod:`imulog.recorder.reparse`) then does not
+#: early outlier (a stamp spread over a block by :mod:`imulog.recorder.offline.reparse`) then does not
 #: set the floor alone.
 GAP_SMOOTH = 8
 #: A step this much longer than a period (s) is a gap even within a window of either end of the

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from imulog.recorder import drivers
-from imulog.recorder.emulator import Emulator, Faults, apply_faults, imu_frames
 from imulog.recorder.recording import RecordConfig, Recorder
+from imulog.recorder.simulation.emulator import Emulator, Faults, apply_faults, imu_frames
 from imulog.schemas.session import ImuFrames, MagFrames, Session, SessionMetadata
 
 START_NS = 1_700_000_000_000_000_000

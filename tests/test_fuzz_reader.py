@@ -281,7 +281,7 @@ def _chunked(data: bytes, cuts: list[int]) -> list[bytes]:
 
 
 def _valid_stream(protocol: str) -> bytes:
-    from imulog.recorder.emulator import imu_frames
+    from imulog.recorder.simulation.emulator import imu_frames
 
     return b"".join(d for _, d in imu_frames(read_session(DRIVE), protocol)[:200])
 

@@ -195,7 +195,7 @@ def test_serve_link_refuses_to_replace_what_is_not_its_own(tmp_path, kind):
 
 def test_serve_link_replaces_its_own_stale_symlink(tmp_path):
     """Item 7: a symlink to a pseudo-terminal (an earlier emulator's) is taken over."""
-    from imulog.recorder.emulator import Emulator
+    from imulog.recorder.simulation.emulator import Emulator
 
     link = tmp_path / "imu"
     link.symlink_to("/dev/pts/999")

@@ -9,7 +9,7 @@ import pytest
 
 from benchmarks.fuzz import _through_pty
 from imulog.recorder import drivers
-from imulog.recorder.emulator import imu_frames
+from imulog.recorder.simulation.emulator import imu_frames
 from tests.recorder_support import synthetic_session
 
 N = 240

@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from imulog.cli.main import cli
-from imulog.recorder.csv_import import (
+from imulog.recorder.offline.csv_import import (
     axis_map_rotation,
     checked_rotation,
     import_csv,

@@ -16,9 +16,9 @@ from recorder_support import (
 )
 
 from imulog.recorder.drivers.base import ImuSample
-from imulog.recorder.emulator import Emulator, imu_frames
+from imulog.recorder.offline.reparse import reparse_session
 from imulog.recorder.recording import RecordConfig
-from imulog.recorder.reparse import reparse_session
+from imulog.recorder.simulation.emulator import Emulator, imu_frames
 from imulog.recorder.stamping import Stamper
 from imulog.schemas.reader import read_session
 from imulog.schemas.summary import describe, imu_gaps

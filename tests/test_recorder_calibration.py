@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 from recorder_support import ThreadedRecording, wait_until
 
-from imulog.recorder.emulator import build_emulator
 from imulog.recorder.recording import CalibrationOptions, RecordConfig
 from imulog.recorder.simulation import simulate
+from imulog.recorder.simulation.emulator import build_emulator
 from imulog.schemas.reader import read_session
 
 

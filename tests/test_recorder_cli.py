@@ -29,8 +29,8 @@ from recorder_support import (
 )
 
 from imulog.cli.main import cli
-from imulog.recorder.emulator import byte_stream, imu_frames
 from imulog.recorder.recording import RecordConfig, Recorder
+from imulog.recorder.simulation.emulator import byte_stream, imu_frames
 from imulog.recorder.status import Console
 from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError, SessionFileError

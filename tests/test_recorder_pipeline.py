@@ -8,9 +8,9 @@ import subprocess
 import pyarrow.parquet as pq
 from recorder_support import ThreadedRecording, imulog_command, wait_stable, wait_until
 
-from imulog.recorder.emulator import build_emulator
 from imulog.recorder.recording import RecordConfig
 from imulog.recorder.simulation import simulate, write_simulation
+from imulog.recorder.simulation.emulator import build_emulator
 
 
 def test_recorded_drive_processes_like_the_simulated_one(tmp_path):

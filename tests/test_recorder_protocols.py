@@ -15,8 +15,8 @@ from recorder_support import (
     wait_until,
 )
 
-from imulog.recorder.emulator import Faults, apply_faults, byte_stream, imu_frames
 from imulog.recorder.recording import RecordConfig, make_parser
+from imulog.recorder.simulation.emulator import Faults, apply_faults, byte_stream, imu_frames
 from imulog.schemas import topics
 from imulog.schemas.reader import read_session
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 from recorder_support import ThreadedRecording, emulator_for, synthetic_session, wait_until
 
-from imulog.recorder.emulator import ElmResponder, Emulator, nmea_frames, speed_at
 from imulog.recorder.recording import RecordConfig
+from imulog.recorder.simulation.emulator import ElmResponder, Emulator, nmea_frames, speed_at
 from imulog.schemas import topics
 from imulog.schemas.reader import read_session
 

@@ -140,7 +140,7 @@ def _read(link: Path, limit: int | None = None) -> bytes:
 
 
 def _expected_stream() -> bytes:
-    from imulog.recorder.emulator import byte_stream, imu_frames
+    from imulog.recorder.simulation.emulator import byte_stream, imu_frames
 
     session = simulate("drive", static_s=1.0, distance_m=100.0, seed=3)[0].session
     return byte_stream(imu_frames(session, "imucsv"))
@@ -167,10 +167,10 @@ def test_serve_at_max_speed_ends_cleanly(tmp_path):
 
 
 def test_serve_ends_cleanly_after_a_reader_hung_up(tmp_path):
-    """The command's serving loop (:func:`imulog.recorder.emulator.serve`), in a thread so the
+    """The command's serving loop (:func:`imulog.recorder.simulation.emulator.serve`), in a thread so the
     test can wait for the emulator to notice the hang-up instead of sleeping: its first reader
     hangs up in the middle of the stream, a second reads the rest, and the loop returns."""
-    from imulog.recorder.emulator import build_emulator, serve
+    from imulog.recorder.simulation.emulator import build_emulator, serve
 
     session = simulate("drive", static_s=1.0, distance_m=100.0, seed=3)[0].session
     link = tmp_path / "hung"

@@ -18,14 +18,14 @@ from imulog.recorder.annotations import (
 )
 from imulog.recorder.calibration_guide import POSITIONS, CalibrationGuide, GuideEvent, GuideMessage
 from imulog.recorder.drivers.base import ImuSample
-from imulog.recorder.emulator import (
+from imulog.recorder.ports import open_port, port_url
+from imulog.recorder.simulation.emulator import (
     Faults,
     apply_faults,
     byte_stream,
     imu_frames,
     parse_speedup,
 )
-from imulog.recorder.ports import open_port, port_url
 from imulog.recorder.stamping import Stamper
 from imulog.recorder.status import Snapshot, format_status
 from imulog.schemas.errors import DeviceError, InputError

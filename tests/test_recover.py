@@ -10,7 +10,7 @@ import pytest
 from conftest import conformance
 from recorder_support import imulog_command, synthetic_session
 
-from imulog.recorder.recovery import recover, recovered_path
+from imulog.recorder.offline.recovery import recover, recovered_path
 from imulog.schemas.errors import SessionFileError
 from imulog.schemas.reader import read_session
 from imulog.schemas.writer import SessionWriter

@@ -17,9 +17,9 @@ from recorder_support import (
 
 from imulog.cli.reparse import reparse as reparse_command
 from imulog.recorder import drivers
-from imulog.recorder.emulator import Emulator, byte_stream, imu_frames
+from imulog.recorder.offline.reparse import reparse, reparse_session
 from imulog.recorder.recording import RecordConfig
-from imulog.recorder.reparse import reparse, reparse_session
+from imulog.recorder.simulation.emulator import Emulator, byte_stream, imu_frames
 from imulog.schemas import topics
 from imulog.schemas.errors import InputError, SessionFileError
 from imulog.schemas.reader import read_session
