@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,7 +37,7 @@ MAX_MATRIX_CONDITION = 10.0
 GRAVITY_RANGE = (9.7, 9.9)
 
 
-def _vec(value: object, default: float = math.nan) -> np.ndarray:
+def _vec(value: Iterable[float | None] | None, default: float = math.nan) -> np.ndarray:
     if value is None:
         return np.full(3, default)
     return np.array([default if v is None else v for v in value], dtype=np.float64).reshape(3)

@@ -137,7 +137,7 @@ class DaskExecutor(cf.Executor):
         self._inner.shutdown(wait=wait and not cancel_futures)
 
 
-class _WorkerSetup(WorkerPlugin):  # type: ignore[misc,valid-type]
+class _WorkerSetup(WorkerPlugin):
     """On each worker (those that join later too): the pipeline imported before the first job,
     and no unpacking thread in the reader (one thread per job already keeps the cores busy);
     for ``local:N``, the worker ends when the command that started it is gone."""

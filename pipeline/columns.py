@@ -637,9 +637,9 @@ DRIVE_TABLES = (CALIBRATION, CORRECTED, INTEGRATED, COMPARISON)
 #: presence with matching provenance means the drive is complete).
 DRIVE_OUTPUTS = (CALIBRATION, STATIC_INTERVALS, CORRECTED, INTEGRATED, SEGMENTS, COMPARISON)
 #: Every table written per calibration session (``calibration`` last, as above).
-CALIBRATION_OUTPUTS = (REPETITION_TABLE, STATIC_INTERVALS, CALIBRATION)
+CALIBRATION_OUTPUTS: tuple[TableSpec, ...] = (REPETITION_TABLE, STATIC_INTERVALS, CALIBRATION)
 #: Every table documented in ``docs/outputs.md``.
-ALL_TABLES = (
+ALL_TABLES: tuple[TableSpec, ...] = (
     SUMMARY,
     CALIBRATION,
     CORRECTED,

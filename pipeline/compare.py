@@ -10,6 +10,7 @@ is carried along: an odometer with 0.1 km steps cannot tell a 750 m drive from a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -70,15 +71,15 @@ def compare(
         est = _at(t, velocity, (r.stamp_ns - t0) / 1e9)
         add(topic, cols.SPEED_QUANTITY, r.source, r.stamp_ns, r.speed, r.resolution, est)
     for topic in sorted(odometer):
-        r = odometer[topic]
-        tq = (r.stamp_ns - t0) / 1e9
+        d = odometer[topic]
+        tq = (d.stamp_ns - t0) / 1e9
         s = _at(t, distance, tq)
         inside = np.flatnonzero(np.isfinite(s))
         first = inside[0] if len(inside) else 0
-        ref = r.distance - (r.distance[first] if len(r) else 0.0)
+        ref = d.distance - (d.distance[first] if len(d) else 0.0)
         est = s - (s[first] if len(inside) else np.nan)
-        add(topic, cols.DISTANCE_QUANTITY, r.source, r.stamp_ns, ref, r.resolution, est)
-    data = {
+        add(topic, cols.DISTANCE_QUANTITY, d.source, d.stamp_ns, ref, d.resolution, est)
+    data: dict[str, Any] = {
         name: np.concatenate(chunks) if chunks else np.zeros(0) for name, chunks in parts.items()
     }
     for name in (cols.TOPIC, cols.QUANTITY, cols.SOURCE):

@@ -351,7 +351,8 @@ def _per_sample(
     anchors[edges] = True  # the smoothed speed at each epoch boundary, the detail in between
     velocity = raw - zero_velocity_drift(t, raw - np.interp(t, te, speed), anchors)
     zero = np.zeros(n, dtype=bool)
-    stops, refused = [], []
+    stops: list[tuple[int, int]] = []
+    refused: list[tuple[int, int]] = []
     for sid, (a, b) in enumerate(zip(*runs(rec.stop_id >= 0), strict=True)):
         span = (int(edges[a]), int(edges[b]) + 1)
         (refused if sid in rec.refused else stops).append(span)

@@ -342,7 +342,7 @@ def calibration_allan(
     calibration itself does not fail for it)."""
     where = where or str(session.path or "calibration session")
     try:
-        run = noise_from_holds(session, holds, where)  # type: ignore[arg-type]
+        run = noise_from_holds(session, holds, where)
     except (PipelineError, ValueError) as err:
         doc = {
             **NoiseModel(source=where).to_dict(),

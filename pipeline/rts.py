@@ -82,7 +82,8 @@ def smooth(
             end_var[ends[k]] = Ps[state, state]
 
     record(K, Ps)
-    block_Phi = block_Q = None
+    block_Phi: np.ndarray
+    block_Q: np.ndarray
     lo = K
     for k in range(K - 1, -1, -1):
         if k < lo:

@@ -7,6 +7,7 @@ vectors are float64 (n, 3) in the sensor frame, SI units. Strings are numpy arra
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,7 +31,11 @@ def _vec3(values: object, name: str) -> np.ndarray:
     return arr
 
 
-def _strings(values: object, n: int) -> np.ndarray:
+def _no_strings() -> np.ndarray:
+    return np.zeros(0, dtype=object)
+
+
+def _strings(values: str | Iterable[str], n: int) -> np.ndarray:
     if isinstance(values, str):
         return np.full(n, values, dtype=object)
     arr = np.asarray(list(values), dtype=object)
@@ -126,7 +131,7 @@ class SpeedReadings:
 
     @classmethod
     def empty(cls) -> SpeedReadings:
-        return cls(_EMPTY_NS, np.zeros(0), np.zeros(0), [])
+        return cls(_EMPTY_NS, np.zeros(0), np.zeros(0), _no_strings())
 
 
 @dataclass
@@ -147,7 +152,7 @@ class DistanceReadings:
 
     @classmethod
     def empty(cls) -> DistanceReadings:
-        return cls(_EMPTY_NS, np.zeros(0), np.zeros(0), [])
+        return cls(_EMPTY_NS, np.zeros(0), np.zeros(0), _no_strings())
 
 
 @dataclass
@@ -176,7 +181,7 @@ class Events:
 
     @classmethod
     def empty(cls) -> Events:
-        return cls(_EMPTY_NS, [], [], [])
+        return cls(_EMPTY_NS, _no_strings(), _no_strings(), _no_strings())
 
 
 @dataclass
@@ -200,7 +205,7 @@ class RawByteBlocks:
 
     @classmethod
     def empty(cls) -> RawByteBlocks:
-        return cls(_EMPTY_NS, [], [])
+        return cls(_EMPTY_NS, _no_strings(), [])
 
 
 _FLOAT_KEYS = ("rate_hz", "latitude_deg", "height_m")

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from imulog.schemas import topics
-from imulog.schemas.session import Session
+from imulog.schemas.session import DistanceReadings, Session, SpeedReadings
 
 #: The window (s) on each side of a step over which the stamps' lower envelope is taken: long
 #: enough to hold a least-delayed sample whatever the host's jitter, short enough that a slowly
@@ -152,7 +152,7 @@ def imu_gaps(stamp_ns: np.ndarray, rate_hz: float | None = None) -> list[dict[st
         shift = np.zeros(n)
         for step, missing in found:
             shift[step + 1] += missing
-        index = np.arange(n) + np.cumsum(shift)
+        index = np.arange(n, dtype=np.float64) + np.cumsum(shift)
     return [
         {
             "at_s": float((t[step] - t[0]) / 1e9),
@@ -188,7 +188,9 @@ def _stamps(session: Session) -> list[np.ndarray]:
         session.events.stamp_ns,
         session.raw_bytes.stamp_ns,
     ]
-    out += [r.stamp_ns for r in (*session.speed.values(), *session.distance.values())]
+    references: list[SpeedReadings | DistanceReadings] = [*session.speed.values()]
+    references += session.distance.values()
+    out += [r.stamp_ns for r in references]
     return [s for s in out if len(s)]
 
 
@@ -234,7 +236,8 @@ def describe(session: Session) -> dict[str, Any]:
     rows = {topics.IMU: _topic_row(imu.stamp_ns)}
     if len(session.mag):
         rows[topics.MAG] = _topic_row(session.mag.stamp_ns)
-    for topic, readings in {**session.speed, **session.distance}.items():
+    references: dict[str, SpeedReadings | DistanceReadings] = {**session.speed, **session.distance}
+    for topic, readings in references.items():
         rows[topic] = _topic_row(readings.stamp_ns)
     if len(session.events):
         rows[topics.EVENTS] = _topic_row(session.events.stamp_ns)

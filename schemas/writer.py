@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO
@@ -11,21 +11,22 @@ from typing import BinaryIO
 import numpy as np
 from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import CompressionType, Writer
+from numpy.typing import ArrayLike
 
 from imulog.schemas import cdr, topics
 from imulog.schemas.definitions import schema_text
 from imulog.schemas.errors import SessionFileError
-from imulog.schemas.session import Session, SessionMetadata
+from imulog.schemas.session import DistanceReadings, Session, SessionMetadata, SpeedReadings
 
 _FRAME_ID = topics.IMU_FRAME_ID.encode()
 _LIBRARY = "imulog"
 
 
-def _as_ns(stamp_ns: object) -> np.ndarray:
+def _as_ns(stamp_ns: ArrayLike) -> np.ndarray:
     return np.atleast_1d(np.asarray(stamp_ns, dtype=np.int64))
 
 
-def _log_ns(stamp_ns: np.ndarray, log_ns: object | None) -> np.ndarray:
+def _log_ns(stamp_ns: np.ndarray, log_ns: ArrayLike | None) -> np.ndarray:
     return stamp_ns if log_ns is None else np.broadcast_to(_as_ns(log_ns), stamp_ns.shape)
 
 
@@ -106,10 +107,10 @@ class SessionWriter:
     # -- messages ---------------------------------------------------------------------------
     def write_imu(
         self,
-        stamp_ns: object,
-        specific_force: object,
-        angular_rate: object,
-        log_ns: object | None = None,
+        stamp_ns: ArrayLike,
+        specific_force: ArrayLike,
+        angular_rate: ArrayLike,
+        log_ns: ArrayLike | None = None,
     ) -> None:
         """One IMU frame or n frames: ``stamp_ns`` int (n,), ``specific_force`` (n, 3) m/s^2,
         ``angular_rate`` (n, 3) rad/s, ``log_ns`` host receive time (defaults to ``stamp_ns``)."""
@@ -120,7 +121,7 @@ class SessionWriter:
         self._add_rows(topics.IMU, rows, stamps, _log_ns(stamps, log_ns))
 
     def write_mag(
-        self, stamp_ns: object, magnetic_field: object, log_ns: object | None = None
+        self, stamp_ns: ArrayLike, magnetic_field: ArrayLike, log_ns: ArrayLike | None = None
     ) -> None:
         """One magnetometer frame or n frames, ``magnetic_field`` (n, 3) in tesla."""
         stamps = _as_ns(stamp_ns)
@@ -132,11 +133,11 @@ class SessionWriter:
     def _write_readings(
         self,
         topic: str,
-        stamp_ns: object,
-        value: object,
-        resolution: object,
-        source: object,
-        log_ns: object | None,
+        stamp_ns: ArrayLike,
+        value: ArrayLike,
+        resolution: ArrayLike,
+        source: str | Sequence[str],
+        log_ns: ArrayLike | None,
     ) -> None:
         stamps = _as_ns(stamp_ns)
         n = len(stamps)
@@ -154,11 +155,11 @@ class SessionWriter:
     def write_speed(
         self,
         topic: str,
-        stamp_ns: object,
-        speed: object,
-        resolution: object,
-        source: object,
-        log_ns: object | None = None,
+        stamp_ns: ArrayLike,
+        speed: ArrayLike,
+        resolution: ArrayLike,
+        source: str | Sequence[str],
+        log_ns: ArrayLike | None = None,
     ) -> None:
         """Speed reading(s) on ``topic`` (one of ``topics.SPEED_TOPICS``): m/s, resolution m/s."""
         if topics.TOPIC_TYPES.get(topic) != topics.SPEED_TYPE:
@@ -168,11 +169,11 @@ class SessionWriter:
     def write_distance(
         self,
         topic: str,
-        stamp_ns: object,
-        distance: object,
-        resolution: object,
-        source: object,
-        log_ns: object | None = None,
+        stamp_ns: ArrayLike,
+        distance: ArrayLike,
+        resolution: ArrayLike,
+        source: str | Sequence[str],
+        log_ns: ArrayLike | None = None,
     ) -> None:
         """Odometer reading(s) on ``topic``: m, resolution m."""
         if topics.TOPIC_TYPES.get(topic) != topics.DISTANCE_TYPE:
@@ -258,6 +259,7 @@ def _payloads(session: Session) -> Iterator[tuple[str, np.ndarray, np.ndarray, l
     if len(mag):
         rows = cdr.encode_mag(mag.stamp_ns, mag.magnetic_field, _FRAME_ID)
         yield topics.MAG, mag.stamp_ns, mag.log_ns, _rows_bytes(rows)
+    readings: list[tuple[str, SpeedReadings | DistanceReadings, np.ndarray]]
     readings = [(t, r, r.speed) for t, r in session.speed.items()]
     readings += [(t, r, r.distance) for t, r in session.distance.items()]
     for topic, r, values in readings:
@@ -271,20 +273,20 @@ def _payloads(session: Session) -> Iterator[tuple[str, np.ndarray, np.ndarray, l
             [cdr.encode_reading(s, "", v, q, str(src)) for s, v, q, src in columns],
         )
     ev = session.events
-    columns = zip(ev.stamp_ns.tolist(), ev.kind, ev.label, ev.text, strict=True)
+    events = zip(ev.stamp_ns.tolist(), ev.kind, ev.label, ev.text, strict=True)
     yield (
         topics.EVENTS,
         ev.stamp_ns,
         ev.log_ns,
-        [cdr.encode_event(s, "", k, lab, t) for s, k, lab, t in columns],
+        [cdr.encode_event(s, "", k, lab, t) for s, k, lab, t in events],
     )
     raw = session.raw_bytes
-    columns = zip(raw.stamp_ns.tolist(), raw.port, raw.data, strict=True)
+    blocks = zip(raw.stamp_ns.tolist(), raw.port, raw.data, strict=True)
     yield (
         topics.RAW_BYTES,
         raw.stamp_ns,
         raw.log_ns,
-        [cdr.encode_raw_bytes(s, "", p, d) for s, p, d in columns],
+        [cdr.encode_raw_bytes(s, "", p, d) for s, p, d in blocks],
     )
 
 
