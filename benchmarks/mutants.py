@@ -126,7 +126,7 @@ MUTANTS = [
        "        zero = np.r_[False, np.asarray(static, dtype=bool)[:-1]]\n",
        DRIVES, "ZUPT flags one sample late"),
     _m("odometer-resolution-dropped", "pipeline/compare.py",
-       "r.stamp_ns, ref, r.resolution, est)", "r.stamp_ns, ref, 0.0 * r.resolution, est)",
+       "d.stamp_ns, ref, d.resolution, est)", "d.stamp_ns, ref, 0.0 * d.resolution, est)",
        DRIVES, "odometer resolution dropped in compare"),
     # --- more over the stages --------------------------------------------------------------
     _m("bias-eq3-misprint", "pipeline/estimate.py",
