@@ -59,3 +59,26 @@ class InputError(ImulogError):
 
     def __reduce__(self) -> tuple:
         return type(self), (self.where, self.reason)
+
+
+class FolderError(ImulogError):
+    """The folder an output goes in cannot be made: names the folder and what the OS says
+    (``os_reason``), or the file in its way (``blocker``: the folder itself or a parent)."""
+
+    def __init__(
+        self, folder: str | Path, os_reason: str, blocker: str | Path | None = None
+    ) -> None:
+        self.folder = str(folder)
+        self.os_reason = os_reason
+        self.blocker = None if blocker is None else str(blocker)
+        if self.blocker is None:
+            self.where, self.reason = self.folder, f"cannot create the folder ({os_reason})"
+        else:
+            inside = (
+                "" if self.blocker == self.folder else f" (the output {folder} would be inside it)"
+            )
+            self.where, self.reason = self.blocker, f"is a file, not a folder{inside}"
+        super().__init__(one_line(f"{self.where}: {self.reason}"))
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.folder, self.os_reason, self.blocker)
