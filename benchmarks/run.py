@@ -106,15 +106,8 @@ def make_drive(folder: Path, hours: float, seed: int) -> Path:
     from imulog.recorder.simulation.scenarios import simulate_drive
 
     path = folder / f"drive_{hours:g}h_seed{seed}.mcap"
-    if not path.exists():
-        folder.mkdir(parents=True, exist_ok=True)
-        sim = simulate_drive(drive_options(hours, seed), name=path.stem)
-        tmp = folder / f".{path.name}"
-        write_simulation(sim, tmp)
-        tmp.rename(path)
-        truth = tmp.with_name(tmp.name + ".truth.parquet")
-        if truth.exists():
-            truth.rename(path.with_name(path.name + ".truth.parquet"))
+    if not path.exists():  # written atomically: a run killed half way leaves no cached drive
+        write_simulation(simulate_drive(drive_options(hours, seed), name=path.stem), path)
     return path
 
 

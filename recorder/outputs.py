@@ -9,13 +9,11 @@ output the user gave, never the temporary file.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from imulog.schemas.errors import ImulogError, SessionFileError
+from imulog.schemas import files
+from imulog.schemas.errors import FolderError, ImulogError, SessionFileError
 
 #: The suffix of a session file.
 SESSION_SUFFIX = ".mcap"
@@ -44,51 +42,28 @@ def _reason(err: OSError) -> str:
     return err.strerror.lower() if err.strerror else str(err)
 
 
-def ensure_folder(path: Path) -> None:
-    """Create the folder ``path`` goes in.
-
-    Raises:
-        SessionFileError: it cannot be created (names ``path``).
-    """
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise SessionFileError(
-            path, f"cannot write: cannot create the folder {path.parent} ({_reason(err)})"
-        ) from err
+def folder_error(path: Path, err: FolderError) -> SessionFileError:
+    """The words of the recorder side for the output ``path`` whose folder cannot be made."""
+    return SessionFileError(
+        path, f"cannot write: cannot create the folder {err.folder} ({err.os_reason.lower()})"
+    )
 
 
 def write_atomically(path: str | Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` with a temporary path beside ``path``, then rename it to ``path``.
-
-    The temporary file is removed on any failure; the file is readable by others like any file
-    the user creates (``umask``).
+    """Call ``write(tmp)`` with a temporary path beside ``path``, then move it onto ``path``
+    (:func:`imulog.schemas.files.write_atomically`: synced to disk, the temporary file removed on
+    any failure).
 
     Raises:
         SessionFileError: the folder, the temporary file or the rename failed, or ``write``
             raised an :class:`ImulogError` or ``OSError``; the message names ``path``.
     """
     path = Path(path)
-    ensure_folder(path)
     try:
-        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    except OSError as err:
-        raise SessionFileError(path, f"cannot write: {_reason(err)}") from err
-    tmp = Path(name)
-    try:
-        os.close(fd)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a session file is not
-        write(tmp)
-        os.replace(tmp, path)
-    except SessionFileError as err:
-        raise SessionFileError(path, err.reason) from err
+        return files.write_atomically(path, write)
+    except FolderError as err:
+        raise folder_error(path, err) from err
     except ImulogError:
         raise
     except OSError as err:
         raise SessionFileError(path, f"cannot write: {_reason(err)}") from err
-    finally:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-    return path

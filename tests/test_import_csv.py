@@ -341,5 +341,5 @@ def test_bad_outputs_are_one_line_naming_the_output(tmp_path: Path, output, mess
     result = CliRunner().invoke(cli, ["import", "csv", str(mapping), "-o", target])
     assert result.exit_code == 2, result.output
     assert result.output.count("\n") == 1 and message in result.output, result.output
-    assert ".part" not in result.output  # the temporary file is not the user's business
+    assert ".tmp" not in result.output  # the temporary file is not the user's business
     assert sorted(p.name for p in tmp_path.iterdir()) == ["imu.csv", "m.toml", "speed.csv"]

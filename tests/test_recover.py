@@ -76,5 +76,5 @@ def test_recover_output_must_be_a_new_mcap(tmp_path):
     with pytest.raises(SessionFileError) as err:
         recover(path, blocked / "copy.mcap")
     assert str(err.value).startswith(f"{blocked / 'copy.mcap'}: cannot write: ")
-    assert "\n" not in str(err.value) and ".part" not in str(err.value)
+    assert "\n" not in str(err.value) and ".tmp" not in str(err.value)
     assert recovered_path(tmp_path / "x.dat") == tmp_path / "x.recovered.mcap"

@@ -144,4 +144,4 @@ def test_bad_outputs_are_one_line_naming_the_output(tmp_path, output, message):
     result = CliRunner().invoke(cli, ["simulate", *TINY, "-o", target])
     assert result.exit_code == 2, result.output
     assert result.output.count("\n") == 1 and message in result.output, result.output
-    assert ".part" not in result.output and ".tmp" not in result.output
+    assert ".tmp" not in result.output

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from imulog.recorder.outputs import ensure_folder
+from imulog.recorder.outputs import folder_error
 from imulog.recorder.simulation.scenarios import TRUTH_METADATA_KEY, SimulatedSession
-from imulog.schemas.errors import SessionFileError
+from imulog.schemas import files
+from imulog.schemas.errors import FolderError, SessionFileError
 
 TRUTH_SUFFIX = ".truth.parquet"
 
@@ -25,7 +24,8 @@ def truth_path(session_path: str | Path) -> Path:
 
 def write_simulation(sim: SimulatedSession, path: str | Path) -> tuple[Path, Path]:
     """Write ``sim.session`` to ``path`` (MCAP) and its truth to ``<path>.truth.parquet``
-    (zstd). Each file is written to a temporary name and renamed, so no half-written file is
+    (zstd). Each file is written to a temporary name and renamed when both are complete
+    (:class:`imulog.schemas.files.AtomicFile`: the session first), so no half-written file is
     left under the final name. Returns both paths.
 
     Raises:
@@ -35,28 +35,21 @@ def write_simulation(sim: SimulatedSession, path: str | Path) -> tuple[Path, Pat
 
     path = Path(path)
     truth = truth_path(path)
-    ensure_folder(path)
-    tmp_mcap = path.with_name(f".{path.name}.tmp")
-    tmp_truth = truth.with_name(f".{truth.name}.tmp")
     try:
-        write_session(tmp_mcap, sim.session)
-        pq.write_table(
-            sim.truth,
-            tmp_truth,
-            compression="zstd",
-            use_dictionary=["moving"],
-            column_encoding=_encodings(sim.truth),
-        )
-        os.replace(tmp_mcap, path)
-        os.replace(tmp_truth, truth)
-    except SessionFileError as err:  # names the temporary file
-        raise SessionFileError(path, err.reason) from err
+        files.make_folder(path.parent)
+        with files.AtomicFile(truth) as tmp_truth, files.AtomicFile(path) as tmp_mcap:
+            write_session(tmp_mcap, sim.session)
+            pq.write_table(
+                sim.truth,
+                tmp_truth,
+                compression="zstd",
+                use_dictionary=["moving"],
+                column_encoding=_encodings(sim.truth),
+            )
+    except FolderError as err:
+        raise folder_error(path, err) from err
     except OSError as err:
         raise SessionFileError(path, f"cannot write: {err.strerror or err}") from err
-    finally:
-        for tmp in (tmp_mcap, tmp_truth):
-            with contextlib.suppress(OSError):
-                tmp.unlink(missing_ok=True)
     return path, truth
 
 
