@@ -13,8 +13,8 @@ from imulog.cli.common import fail, reports_errors
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.estimate import calibrate_session
 from imulog.pipeline.multiposition import MultipositionResult, calibrate_session_multiposition
-from imulog.pipeline.parquet_io import sha256_file
 from imulog.pipeline.runner import load_calibration
+from imulog.schemas.files import sha256
 from imulog.schemas.reader import read_session
 
 SIX_POSITION, MULTIPOSITION = "six-position", "multiposition"
@@ -161,10 +161,10 @@ def calibrate(
             str(session), int(recorded.imu.stamp_ns[0]) if len(recorded.imu) else None
         )
         lines = multiposition_lines(result, str(session))
-        cal.source_sha256 = sha256_file(session)
+        cal.source_sha256 = sha256(session)
     else:
         cal = calibrate_session(read_session(session), source=str(session), gravity=gravity)
-        cal.source_sha256 = sha256_file(session)
+        cal.source_sha256 = sha256(session)
         lines = calibration_lines(cal, verbose)
     if output is not None:
         cal.save(output)

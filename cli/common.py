@@ -69,7 +69,7 @@ def exit_with_parent(parent_pid: int, period_s: float = 0.25) -> None:
     import threading
     import time
 
-    from imulog.pipeline.storage import process_alive
+    from imulog.schemas.files import process_alive
 
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):

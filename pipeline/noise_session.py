@@ -34,6 +34,7 @@ from imulog.pipeline.static import (
     sample_rate,
     static_mask,
 )
+from imulog.schemas import files
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Session
 from imulog.schemas.version import imulog_version
@@ -325,7 +326,7 @@ def noise_files(
     )
     prov = {
         pio.KEY_INPUT_FILE: str(path),
-        pio.KEY_INPUT_SHA256: pio.sha256_file(path),
+        pio.KEY_INPUT_SHA256: files.sha256(path),
         pio.KEY_PARAMETERS: parameters,
         pio.KEY_VERSION: imulog_version(),
     }

@@ -1,18 +1,16 @@
 """Atomic Parquet writes with provenance in the key-value metadata, and reading it back.
 
-A file is written to a temporary name in the same folder (``.<name>.<pid>.tmp``, which no
-``*.parquet`` glob matches), flushed to disk, then renamed over the target with ``os.replace``: a
-reader, or a run killed at any instant, sees either the old complete file or the new complete file.
+A file is written as every file of imulog is (:mod:`imulog.schemas.files`): to a temporary name in
+the same folder (``.<name>.<pid>.<token>.tmp``, which no ``*.parquet`` glob matches), flushed to
+disk, then renamed over the target: a reader, or a run killed at any instant, sees either the old
+complete file or the new complete file.
 A URL (``s3://``, ``gs://``, ``file://``) instead of a local path goes to
 :mod:`imulog.pipeline.storage`, which does the same through fsspec.
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import json
-import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import BinaryIO
@@ -22,6 +20,8 @@ import pyarrow.parquet as pq
 
 from imulog.pipeline import storage
 from imulog.pipeline.errors import OutputError
+from imulog.schemas import files
+from imulog.schemas.errors import FolderError
 
 #: Key-value metadata keys of every output file.
 KEY_VERSION = "imulog.version"
@@ -30,35 +30,11 @@ KEY_INPUT_FILE = "imulog.input_file"
 KEY_PARAMETERS = "imulog.parameters"
 KEY_SUMMARY = "imulog.summary"
 KEY_NOTES = "imulog.notes"
-TMP_SUFFIX = ".tmp"
-
-
-def sha256_file(path: str | Path | storage.StorePath, chunk: int = 1 << 20) -> str:
-    """Hex SHA-256 of a file (or an object at a URL), read in chunks."""
-    if storage.is_url(path):
-        return storage.sha256(str(path))
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 def parameters_json(parameters: Mapping[str, object]) -> str:
     """Canonical JSON of the parameters (sorted keys), so equal parameters give equal text."""
     return json.dumps(parameters, sort_keys=True, separators=(",", ":"))
-
-
-def _tmp_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
-
-
-def _why(err: OSError, tmp: Path | None = None, path: Path | None = None) -> str:
-    """What is wrong, as the OS says it, never naming the temporary file (``path`` instead)."""
-    text = err.strerror or str(err)
-    if tmp is not None and path is not None:
-        text = text.replace(str(tmp), str(path))
-    return text
 
 
 def ensure_folder(folder: str | Path | storage.StorePath) -> None:
@@ -71,22 +47,16 @@ def ensure_folder(folder: str | Path | storage.StorePath) -> None:
     if storage.is_url(folder):
         storage.check_writable(folder)
         return
-    folder = Path(folder)
-    for p in (folder, *folder.parents):
-        if p.exists():
-            if not p.is_dir():
-                inside = "" if p == folder else f" (the output {folder} would be inside it)"
-                raise OutputError(p, f"is a file, not a folder{inside}")
-            break
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(folder, f"cannot create the folder ({_why(err)})") from err
+        files.make_folder(folder)
+    except FolderError as err:
+        raise OutputError(err.where, err.reason) from err
 
 
 def atomic_write(path: str | Path | storage.StorePath, write: Callable[[BinaryIO], None]) -> None:
     """Call ``write(f)`` on a temporary file in ``path``'s folder, sync it, then rename it to
-    ``path``: readers see the old file or the whole new one, never a part.
+    ``path`` (:func:`imulog.schemas.files.write_bytes_atomically`): readers see the old file or
+    the whole new one, never a part.
 
     Raises:
         OutputError: ``path`` cannot be written (the message names ``path``, not the temporary).
@@ -96,17 +66,10 @@ def atomic_write(path: str | Path | storage.StorePath, write: Callable[[BinaryIO
         return
     path = Path(path)
     ensure_folder(path.parent)
-    tmp = _tmp_path(path)
     try:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        files.write_bytes_atomically(path, write)
     except OSError as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise OutputError(path, f"cannot write ({_why(err, tmp, path)})") from err
+        raise OutputError(path, f"cannot write ({err.strerror or err})") from err
 
 
 def atomic_write_bytes(path: str | Path | storage.StorePath, data: bytes) -> None:
@@ -172,17 +135,10 @@ def read_metadata(path: str | Path | storage.StorePath) -> dict[str, str] | None
 
 
 def remove_stale_temporaries(folder: str | Path | storage.StorePath) -> None:
-    """Delete temporary files that a killed run left in ``folder`` (those whose writer process,
-    named in the file name, is gone; in a store at a URL: every one, see :mod:`storage`)."""
+    """Delete temporary files that a killed run left in ``folder`` (locally: see
+    :func:`imulog.schemas.files.remove_stale_temporaries`; in a store at a URL: every one, see
+    :mod:`storage`)."""
     if storage.is_url(folder):
         storage.remove_temporaries(folder)
-        return
-    folder = Path(folder)
-    if not folder.is_dir():
-        return
-    for tmp in folder.glob(f".*{TMP_SUFFIX}"):
-        pid = tmp.name[: -len(TMP_SUFFIX)].rsplit(".", 1)[-1]
-        if pid.isdigit() and storage.process_alive(int(pid)):
-            continue
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+    else:
+        files.remove_stale_temporaries(folder)

@@ -59,6 +59,7 @@ from imulog.pipeline.report import (
     RunReport,
     jsonable,
 )
+from imulog.schemas import files
 from imulog.schemas.errors import ImulogError
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Session
@@ -145,7 +146,7 @@ def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
     """
     stat = file_stat(path)
     with storage.local_copy(path) as local:
-        sha = pio.sha256_file(local)
+        sha = files.sha256(local)
         folder = storage.as_path(out_dir) / drive_id
         for spec in (cols.COMPARISON, cols.CALIBRATION):
             meta = pio.read_metadata(folder / spec.file_name)
@@ -444,11 +445,11 @@ def load_calibration(path: str | Path, params: Params = Params()) -> Calibration
         raise CalibrationError(path, "no such calibration file")
     if path.suffix == ".mcap":
         cal = calibrate_session_any(read_session(path), params.static, source=str(path))
-        cal.source_sha256 = pio.sha256_file(path)
+        cal.source_sha256 = files.sha256(path)
         return cal
     cal = Calibration.load_file(path)
     cal.source = cal.source or str(path)
-    cal.source_sha256 = pio.sha256_file(path)
+    cal.source_sha256 = files.sha256(path)
     return cal
 
 

@@ -12,18 +12,18 @@ Sessions are never copied folder-wise: the batch lists the keys below the input 
 downloads its one session to a local temporary file (the reader memory-maps local files), reads it
 and removes it (:func:`local_copy`).
 
-Outputs are written atomically: to a temporary key beside the target (``.<name>.<token>.tmp``,
-which no ``*.parquet`` glob matches), then moved onto it (S3, GCS: a server-side copy, then the
-temporary is deleted; ``file://``: a rename), so that a reader sees the old object or the whole new
-one, never a part. One run at a time writes into an output URL: a temporary key found when a run
-starts, or by the job that rewrites its folder (the retry of a job whose worker died), is a
-leftover of a writer that is gone, and is removed.
+Outputs are written atomically: to a temporary key beside the target, named as a local temporary
+file is (``.<name>.<pid>.<token>.tmp``, see :mod:`imulog.schemas.files`; no ``*.parquet`` glob
+matches it), then moved onto it (S3, GCS: a server-side copy, then the temporary is deleted;
+``file://``: a rename), so that a reader sees the old object or the whole new one, never a part.
+One run at a time writes into an output URL: a temporary key found when a run starts, or by the
+job that rewrites its folder (the retry of a job whose worker died), is a leftover of a writer
+that is gone, and is removed.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import re
 import tempfile
@@ -33,13 +33,13 @@ from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any, BinaryIO
 
 from imulog.pipeline.errors import OutputError, PipelineError
+from imulog.schemas import files
 from imulog.schemas.errors import SessionFileError
 
 if TYPE_CHECKING:
     import pyarrow as pa
     from fsspec import AbstractFileSystem
 
-TMP_SUFFIX = ".tmp"
 #: Packages that bring a protocol to fsspec, and how to install them.
 _PACKAGES = {
     "s3": ("s3fs", "pip install 'imulog[fleet]'"),
@@ -180,10 +180,6 @@ def _is_local_fs(fs: AbstractFileSystem) -> bool:
     return "file" in protocols or "local" in protocols
 
 
-def _is_temporary(name: str) -> bool:
-    return name.startswith(".") and name.endswith(TMP_SUFFIX)
-
-
 # ---- sessions ------------------------------------------------------------------------------------
 def _stat_text(info: dict[str, Any]) -> str:
     """``"size:version"`` from a store's listing: its ETag or generation when it has one (the
@@ -253,20 +249,6 @@ def file_stat(url: str) -> str:
         raise OSError(f"{url}: {_why(err)}") from err
 
 
-def sha256(url: str, chunk: int = 1 << 22) -> str:
-    """Hex SHA-256 of an object, streamed.
-
-    Raises:
-        OSError: it cannot be read.
-    """
-    fs, path = filesystem(url)
-    h = hashlib.sha256()
-    with fs.open(path, "rb", block_size=chunk) as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _download(url: str) -> str:
     """The object at ``url`` in a new local temporary file (``$TMPDIR``); its path.
 
@@ -295,29 +277,9 @@ def _remove_orphans() -> None:
     """Remove the temporary sessions of processes that are gone (a worker killed mid-job)."""
     for tmp in Path(tempfile.gettempdir()).glob("imulog-*-*"):
         pid = tmp.name.split("-")[1]
-        if pid.isdigit() and int(pid) != os.getpid() and not process_alive(int(pid)):
+        if pid.isdigit() and int(pid) != os.getpid() and not files.process_alive(int(pid)):
             with contextlib.suppress(OSError):
                 tmp.unlink()
-
-
-def process_alive(pid: int) -> bool:
-    """Whether process ``pid`` runs on this machine (a zombie, killed and not yet reaped, does
-    not)."""
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            state = f.read().rsplit(b")", 1)[-1].split()[0]
-        return state not in (b"Z", b"X")
-    except FileNotFoundError:
-        return False
-    except OSError:
-        pass
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 @contextlib.contextmanager
@@ -356,7 +318,7 @@ def check_writable(url: str | StorePath) -> None:
         if _is_local_fs(fs):
             fs.makedirs(path, exist_ok=True)
             return
-        probe = f"{path.rstrip('/')}/.imulog-probe-{uuid.uuid4().hex}{TMP_SUFFIX}"
+        probe = f"{path.rstrip('/')}/.imulog-probe-{uuid.uuid4().hex}{files.TEMP_SUFFIX}"
         fs.pipe_file(probe, b"")
         fs.rm_file(probe)
     except _error_types() as err:
@@ -371,7 +333,7 @@ def atomic_write(url: str | StorePath, write: Callable[[BinaryIO], None]) -> Non
     """
     fs, path = filesystem(url)
     head, _, name = path.rpartition("/")
-    tmp = f"{head}/.{name}.{uuid.uuid4().hex[:12]}{TMP_SUFFIX}"
+    tmp = f"{head}/{files.temp_name(name)}"
     try:
         if _is_local_fs(fs):
             fs.makedirs(head, exist_ok=True)
@@ -434,7 +396,7 @@ def remove_temporaries(url: str | StorePath, recursive: bool = False) -> None:
     fs, path = filesystem(url)
     with contextlib.suppress(*_error_types()):
         names = fs.find(path) if recursive else fs.ls(path, detail=False)
-        stale = [n for n in names if _is_temporary(n.rstrip("/").rpartition("/")[2])]
+        stale = [n for n in names if files.is_temporary(n.rstrip("/").rpartition("/")[2])]
         if stale:
             fs.rm(stale)
 

@@ -16,6 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from imulog.pipeline import columns as cols
+from imulog.schemas import files
 from tests.conftest import SAMPLES
 
 #: One bit of a message-index offset in the 40 km/h sample (the reproducer of issue 14): reading
@@ -120,9 +121,9 @@ def test_sigkill_of_a_parallel_run_leaves_no_worker_and_no_temporary(tmp_path: P
     # cleans it, in OUT and in each drive's folder, whether or not that drive is redone
     dead = 2**22 + 12345  # above the default pid_max
     out.mkdir(exist_ok=True)
-    (out / f".summary.parquet.{dead}.tmp").write_bytes(b"partial")
+    (out / files.temp_name("summary.parquet", pid=dead)).write_bytes(b"partial")
     (out / "d0").mkdir(exist_ok=True)
-    (out / "d0" / f".comparison.parquet.{dead}.tmp").write_bytes(b"partial")
+    (out / "d0" / files.temp_name("comparison.parquet", pid=dead)).write_bytes(b"partial")
     again = _process(root, out, "-j", "1")
     assert again.returncode == 0, again.stderr
     assert sorted(p.name for p in out.rglob("*.tmp")) == []

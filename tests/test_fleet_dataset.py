@@ -14,6 +14,7 @@ import pytest
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline import fleet
+from imulog.schemas import files
 from tests.conftest import SAMPLES, skip_unless_ci
 
 REAL = "real/comma2k19_rav4_seg40"
@@ -166,7 +167,7 @@ def test_a_killed_run_leaves_no_temporary_in_the_dataset(tmp_path: Path) -> None
     child.wait()  # its PID names a process that is gone
     dead = child.pid
     part = out / "fleet" / "vehicle=simulated" / "sensor=simulated%20MotionNode"
-    stale = part / f".part-drive_40kmh.parquet.{dead}.tmp"
+    stale = part / files.temp_name("part-drive_40kmh.parquet", pid=dead)
     stale.write_bytes(b"PAR1 half a part")
     assert _process(day, out, "--force").exit_code == 0
     assert not stale.exists()

@@ -28,7 +28,7 @@ def test_error_names_the_output_not_the_temporary(tmp_path: Path, monkeypatch, w
     def refuse(src: str | os.PathLike, dst: str | os.PathLike) -> None:
         raise OSError(f"cannot rename {src} to {dst}")
 
-    monkeypatch.setattr(pio.os, "replace", refuse)
+    monkeypatch.setattr(os, "replace", refuse)
     with pytest.raises(OutputError) as caught:
         write(target)
     message = str(caught.value)

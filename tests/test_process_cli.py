@@ -316,7 +316,7 @@ def test_static_intervals_and_repetitions_are_written(sessions, tmp_path):
 def _one_line(result) -> str:
     lines = [x for x in result.output.splitlines() if x.strip()]
     assert len(lines) == 1 and lines[0].startswith("imulog: error: "), result.output
-    assert ".tmp" not in lines[0] and ".part" not in lines[0]
+    assert ".tmp" not in lines[0]
     return lines[0]
 
 

@@ -35,7 +35,7 @@ from imulog.pipeline import parquet_io as pio
 from imulog.pipeline.drive import process_drive
 from imulog.pipeline.params import Params
 from imulog.pipeline.runner import load_calibration
-from imulog.schemas import topics
+from imulog.schemas import files, topics
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Events, ImuFrames, Session
 from imulog.viewers import entities as ent
@@ -367,7 +367,7 @@ def load_drive_folder(folder: str | Path) -> DriveData:
         return data
     session = read_session(found)
     sha = meta.get(pio.KEY_INPUT_SHA256)
-    if sha and pio.sha256_file(found) != sha:
+    if sha and files.sha256(found) != sha:
         data.notes.append(
             f"{found} has changed since it was processed: raw acceleration and "
             f"events are from the current file"
@@ -396,9 +396,7 @@ def drive_from_session(
         )
     params = params or Params()
     cal = load_calibration(calibration, params) if calibration is not None else None
-    out = process_drive(
-        session, cal, params, drive_id=path.stem, source_sha256=pio.sha256_file(path)
-    )
+    out = process_drive(session, cal, params, drive_id=path.stem, source_sha256=files.sha256(path))
     out.summary[cols.SOURCE_FILE] = str(path)
     return DriveData(path.stem, dict(out.tables), out.summary, session.imu, session.events)
 
