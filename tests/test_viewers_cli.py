@@ -176,6 +176,6 @@ def test_save_where_it_cannot_be_written_names_the_rrd(session_file: Path) -> No
 
 def test_rerun_save_error_names_the_rrd_not_its_temporary() -> None:
     err = RuntimeError(
-        "Failed to create file: Permission denied (os error 13), path: /sys/.a.rrd.30802.tmp"
+        "Failed to create file: Permission denied (os error 13), path: /sys/.a.rrd.30802.9f3c1a2b.tmp"
     )
     assert _save_reason(err) == "Permission denied"

@@ -3,8 +3,8 @@ viewer; and the check that a viewer window can be opened here at all.
 
 :class:`Target` says where; :class:`Output` opens a :class:`rerun.RecordingStream` to it with the
 blueprint as the default (and, for a viewer, the active) layout, and closes it properly: an
-``.rrd`` is written under a temporary name and renamed when complete, so a failed run never
-leaves a half-written recording.
+``.rrd`` is written under a temporary name and renamed when complete
+(:class:`imulog.schemas.files.AtomicFile`), so a failed run never leaves a half-written recording.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from urllib.parse import quote, urlsplit
 import rerun as rr
 import rerun.blueprint as rrb
 
+from imulog.schemas.files import AtomicFile
 from imulog.viewers.errors import NoDisplayError, ViewerError
 
 SPAWN, SAVE, CONNECT, SERVE_WEB = "spawn", "save", "connect", "serve-web"
@@ -145,7 +146,7 @@ def check(target: Target) -> None:
 
 def _save_reason(err: BaseException) -> str:
     """What rerun's save says is wrong, without the temporary file name it names
-    (``Failed to create file: Permission denied (os error 13), path: /x/.a.rrd.123.tmp``)."""
+    (``Failed to create file: Permission denied (os error 13), path: /x/.a.rrd.123.9f3c.tmp``)."""
     if isinstance(err, OSError) and err.strerror:
         return err.strerror
     text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
@@ -268,23 +269,21 @@ class Output:
         self.target = target
         self.blueprint = blueprint
         self.message = ""
-        self._tmp: Path | None = None
+        self._file: AtomicFile | None = None
         self._server: subprocess.Popen | None = None
         if target.kind == SAVE:
             assert target.path is not None
             # made here first, so that a folder we may not write to is said in our words (and
             # with the .rrd's name) before rerun holds any data
-            tmp = target.path.with_name(f".{target.path.name}.{os.getpid()}.tmp")
             try:
-                tmp.open("wb").close()
+                self._file = AtomicFile(target.path)
             except OSError as err:
                 raise ViewerError(target.path, f"cannot write ({_save_reason(err)})") from err
-            self._tmp = tmp
         self.rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
         if target.kind == SAVE:
-            assert target.path is not None and self._tmp is not None
+            assert target.path is not None and self._file is not None
             try:
-                self.rec.save(self._tmp, default_blueprint=blueprint)
+                self.rec.save(self._file.temp, default_blueprint=blueprint)
             except (RuntimeError, OSError) as err:
                 self.abort()
                 raise ViewerError(target.path, f"cannot write ({_save_reason(err)})") from err
@@ -372,24 +371,20 @@ class Output:
                 self._stop_server()
             return
         self.rec.disconnect()
-        if self._tmp is not None:
-            assert self.target.path is not None
+        if self._file is not None:
+            file, self._file = self._file, None
             try:
-                os.replace(self._tmp, self.target.path)
+                file.commit()
             except OSError as err:
-                raise ViewerError(
-                    self.target.path, f"cannot write ({err.strerror or err})"
-                ) from err
-            self._tmp = None
+                raise ViewerError(file.target, f"cannot write ({err.strerror or err})") from err
 
     def abort(self) -> None:
         """Drop a recording that failed half way: no ``.rrd`` is left behind."""
         self.rec.disconnect()
         self._stop_server()
-        if self._tmp is not None:
-            with contextlib.suppress(OSError):
-                self._tmp.unlink()
-            self._tmp = None
+        if self._file is not None:
+            self._file.discard()
+            self._file = None
 
     def __enter__(self) -> Output:
         return self
