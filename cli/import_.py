@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import reports_errors
-from imulog.recorder.offline.csv_import import import_csv
+from imulog.recorder.offline.csv_session import import_csv
 from imulog.recorder.outputs import check_output, write_atomically
 from imulog.schemas.writer import write_session
 

@@ -40,7 +40,7 @@ from rerun.experimental import ViewerClient
 
 from imulog.pipeline.params import Params
 from imulog.pipeline.runner import process_folder
-from imulog.recorder.offline.csv_import import import_csv
+from imulog.recorder.offline.csv_session import import_csv
 from imulog.schemas import topics
 from imulog.schemas.reader import read_session
 from imulog.schemas.writer import write_session

@@ -10,14 +10,9 @@ import pytest
 from click.testing import CliRunner
 
 from imulog.cli.main import cli
-from imulog.recorder.offline.csv_import import (
-    axis_map_rotation,
-    checked_rotation,
-    import_csv,
-    load_mapping,
-    match_stamps,
-    to_stamp_ns,
-)
+from imulog.recorder.offline.csv_mapping import axis_map_rotation, checked_rotation, load_mapping
+from imulog.recorder.offline.csv_reading import match_stamps, to_stamp_ns
+from imulog.recorder.offline.csv_session import import_csv
 from imulog.schemas import read_session, topics
 from imulog.schemas.earth import STANDARD_GRAVITY
 from imulog.schemas.errors import InputError

@@ -20,7 +20,7 @@ from conftest import REPO, SAMPLES, SHARED
 from imulog.pipeline import columns as cols
 from imulog.pipeline.drive import process_drive
 from imulog.pipeline.params import INS, InsParams, Params
-from imulog.recorder.offline.csv_import import import_csv
+from imulog.recorder.offline.csv_session import import_csv
 from imulog.schemas import read_session, topics
 
 VEHSENSE = SHARED / "realdata" / "vehsense_phone_obd_2018-08-04"

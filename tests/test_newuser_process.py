@@ -17,7 +17,7 @@ from click.testing import CliRunner
 from imulog.cli.process import process, summary_lines
 from imulog.pipeline import names as cols
 from imulog.pipeline.report import DONE, DRIVE, FileResult, RunReport
-from imulog.recorder.offline.csv_import import import_csv
+from imulog.recorder.offline.csv_session import import_csv
 from imulog.recorder.simulation import (
     CalibrationOptions,
     DriveOptions,

@@ -221,7 +221,7 @@ def test_imu_tk_initial_rest() -> None:
     10 % (the README rounds to two figures, and the curve's slopes are -0.4 to -0.6, not
     exactly -1/2). Fifty seconds show nothing beyond white noise: no random walk, and the notes
     say the record is too short."""
-    from imulog.recorder.offline.csv_import import import_csv
+    from imulog.recorder.offline.csv_session import import_csv
 
     session = import_csv(REPO / "mappings" / "imu_tk_xsens_multiposition.toml", IMU_TK)
     run = ns.characterise_session(session, "imu_tk")
@@ -243,7 +243,7 @@ def test_vehsense_longest_stop() -> None:
     """The VehSense trip: the detector's longest static interval lies in the README's longest
     stop (315.8-378.1 s, engine running); a minute or less of a phone in an idling car shows no
     random walk, and the notes say so."""
-    from imulog.recorder.offline.csv_import import import_csv
+    from imulog.recorder.offline.csv_session import import_csv
 
     session = import_csv(REPO / "mappings" / "vehsense_phone_obd_2018-08-04.toml", VEHSENSE)
     run = ns.characterise_session(session, "vehsense")

@@ -10,7 +10,7 @@ from conftest import REPO, SHARED
 from imulog.pipeline import columns as cols
 from imulog.pipeline.drive import process_drive
 from imulog.pipeline.params import Params
-from imulog.recorder.offline.csv_import import import_csv
+from imulog.recorder.offline.csv_session import import_csv
 from imulog.schemas import topics
 
 DATA = SHARED / "realdata" / "comma2k19_rav4_seg40"

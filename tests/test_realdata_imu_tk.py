@@ -12,7 +12,7 @@ from imulog.cli.main import cli
 from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.multiposition import calibrate_session_multiposition
-from imulog.recorder.offline.csv_import import import_csv
+from imulog.recorder.offline.csv_session import import_csv
 from imulog.schemas.writer import write_session
 
 DATA = SHARED / "realdata" / "imu_tk_xsens_multiposition"

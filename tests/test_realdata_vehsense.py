@@ -26,7 +26,7 @@ from imulog.pipeline.estimate import site_gravity
 from imulog.pipeline.integrate import integrate
 from imulog.pipeline.params import StaticParams
 from imulog.pipeline.static import detect_static
-from imulog.recorder.offline.csv_import import import_csv
+from imulog.recorder.offline.csv_session import import_csv
 from imulog.schemas import topics
 from imulog.schemas.writer import write_session
 
