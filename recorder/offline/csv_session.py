@@ -110,6 +110,14 @@ def import_mapping(mapping: Mapping) -> Session:
         distance[ref.topic] = DistanceReadings(
             r.stamp_ns, r.values[:, 0], ref.resolution, ref.source
         )
+    return Session(_metadata(mapping, imu, notes), imu, mag, speed, distance)
+
+
+def _metadata(mapping: Mapping, imu: ImuFrames, notes: list[str]) -> SessionMetadata:
+    """The session's metadata: the mapping's [session] table, the IMU's median rate (Hz) and
+    start (UTC, when the mapping gives utc_offset_s), and the notes: the mapping's own, its
+    attribution, where it was imported from, then ``notes`` and what the mapping did to the
+    stamps and axes."""
     s = mapping.metadata
     if not mapping.accel.time.utc_known:
         notes.append("the mapping gives no utc_offset_s: stamps are the log's own clock, not UTC")
@@ -128,7 +136,7 @@ def import_mapping(mapping: Mapping) -> Session:
     text = [str(s["notes"]).strip()] if s.get("notes") else []
     text += attribution + [f"imported with imulog import csv from {mapping.path.name}"] + notes
     dt = np.diff(imu.stamp_ns)
-    metadata = SessionMetadata(
+    return SessionMetadata(
         kind=s.get("kind", "drive"),
         vehicle=str(s.get("vehicle", "")),
         sensor=str(s.get("sensor", "")),
@@ -148,7 +156,6 @@ def import_mapping(mapping: Mapping) -> Session:
             if v
         },
     )
-    return Session(metadata, imu, mag, speed, distance)
 
 
 def import_csv(mapping_path: str | Path, data_dir: str | Path | None = None) -> Session:
