@@ -33,6 +33,8 @@ import tty
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+from imulog.recorder.references.readings import Reading
+from imulog.schemas import topics
 from imulog.schemas.errors import InputError
 
 #: Single keys for the phases (``/events`` kind ``phase``).
@@ -48,28 +50,6 @@ HELP = (
     "keys: NUMBER=speedometer km/h  o KM=odometer  m TEXT=note  "
     "s=static a=accelerate c=cruise b=brake  ?=help"
 )
-
-
-@dataclass(frozen=True)
-class SpeedometerReading:
-    stamp_ns: int
-    speed: float  # m/s
-    resolution: float = SPEEDOMETER_RESOLUTION
-    source: str = SOURCE
-
-    def describe(self) -> str:
-        return f"speedometer {self.speed * 3.6:.6g} km/h"
-
-
-@dataclass(frozen=True)
-class OdometerReading:
-    stamp_ns: int
-    distance: float  # m
-    resolution: float = ODOMETER_RESOLUTION
-    source: str = SOURCE
-
-    def describe(self) -> str:
-        return f"odometer {self.distance / 1000.0:.1f} km"
 
 
 @dataclass(frozen=True)
@@ -91,7 +71,9 @@ class HelpRequest:
         return HELP
 
 
-Annotation = SpeedometerReading | OdometerReading | EventMark | HelpRequest
+#: What a typed line means: a speedometer or odometer :class:`Reading` (``source`` ``keyboard``,
+#: stamped and received when its first key was pressed), an event, or a request for help.
+Annotation = Reading | EventMark | HelpRequest
 
 
 def _number(text: str, what: str) -> float:
@@ -125,11 +107,16 @@ def parse_annotation(line: str, stamp_ns: int) -> Annotation | None:
         return EventMark(stamp_ns, "note", "", rest.strip())
     if key == "o":
         km = _number(rest.strip(), "odometer reading (km)")
-        return OdometerReading(stamp_ns, km * 1000.0)
+        return Reading(
+            topics.ODOMETER, stamp_ns, km * 1000.0, ODOMETER_RESOLUTION, SOURCE, stamp_ns
+        )
     if key[0].isdigit() or key[0] == ".":
         if rest:
             raise InputError("keyboard", f"a speedometer reading is one number, got {text!r}")
-        return SpeedometerReading(stamp_ns, _number(key, "speedometer reading (km/h)") / 3.6)
+        speed = _number(key, "speedometer reading (km/h)") / 3.6
+        return Reading(
+            topics.SPEEDOMETER, stamp_ns, speed, SPEEDOMETER_RESOLUTION, SOURCE, stamp_ns
+        )
     raise InputError("keyboard", f"unknown annotation {text!r} ({HELP})")
 
 

@@ -31,8 +31,9 @@ class ObdFailed:
 class ObdPoller(PortReader):
     """Polls an ELM327 on ``spec`` until ``stop`` is set (see the module docstring).
 
-    ``sink`` receives :class:`Chunk` (raw replies), ``SpeedSample``/``DistanceSample`` readings,
-    :class:`PortLost`/:class:`PortRestored` and :class:`ObdFailed`.
+    ``sink`` receives :class:`Chunk` (raw replies), the client's
+    :class:`~imulog.recorder.references.Reading` objects, :class:`PortLost`/:class:`PortRestored`
+    and :class:`ObdFailed`.
     """
 
     def __init__(

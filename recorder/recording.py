@@ -37,6 +37,7 @@ import numpy as np
 from imulog.recorder import annotations as ann
 from imulog.recorder.calibration_guide import CalibrationGuide, GuideEvent, GuideMessage
 from imulog.recorder.ports import Chunk, HostClock, PortItem, PortLost, PortReader, PortRestored
+from imulog.recorder.references import Reading
 from imulog.recorder.stamping import Stamper
 from imulog.recorder.status import Console, Snapshot, format_status, format_summary
 from imulog.schemas import topics
@@ -457,14 +458,7 @@ class Recorder:
                 self._imu(item)
             elif source == "gps" and self.gps_parser is not None:
                 for reading in self.gps_parser.feed(item.data, item.host_ns):
-                    self._speed(
-                        topics.GPS_SPEED,
-                        self.on_sample_clock(_reference_stamp(reading)),
-                        reading.speed_mps,
-                        reading.resolution_mps,
-                        reading.source or "gps",
-                        reading.host_ns,
-                    )
+                    self._reading(reading)
         elif isinstance(item, PortLost):
             self._lost(item)
         elif isinstance(item, PortRestored):
@@ -579,52 +573,36 @@ class Recorder:
         if self.guide.done:
             self.request_stop("calibration complete")
 
-    def _speed(
-        self, topic: str, stamp_ns: int, speed: float, resolution: float, source: str, log_ns: int
-    ) -> None:
+    def _reading(self, reading: Reading, log_ns: int | None = None) -> None:
+        """Write ``reading`` on its topic, stamped on the IMU stamps' clock, logged at
+        ``log_ns`` (default: its receive time)."""
         assert self.writer is not None
-        self.writer.write_speed(topic, stamp_ns, speed, resolution, source, log_ns=log_ns)
-        self.last_speed = (speed, source)
+        stamp = self.on_sample_clock(reading.stamp_ns)
+        log = reading.host_ns if log_ns is None else log_ns
+        r = reading
+        if not r.is_speed:
+            self.writer.write_distance(r.topic, stamp, r.value, r.resolution, r.source, log_ns=log)
+            return
+        self.writer.write_speed(r.topic, stamp, r.value, r.resolution, r.source, log_ns=log)
+        self.last_speed = (r.value, r.source)
         if self.config.speed_observer is not None:
-            self.config.speed_observer(topic, stamp_ns, speed)
+            self.config.speed_observer(r.topic, stamp, r.value)
 
     def _obd(self, item: Any) -> None:
         from imulog.recorder.obd import ObdFailed
-        from imulog.recorder.references import DistanceSample, SpeedSample
 
-        assert self.writer is not None
         if isinstance(item, ObdFailed):
             self.console.message(f"! {item.port}: {item.reason}; recording without OBD")
-        elif isinstance(item, SpeedSample):
-            self._speed(
-                topics.OBD_SPEED,
-                self.on_sample_clock(_reference_stamp(item)),
-                item.speed_mps,
-                item.resolution_mps,
-                item.source or "obd",
-                item.host_ns,
-            )
-        elif isinstance(item, DistanceSample):
-            self.writer.write_distance(
-                topics.ODOMETER,
-                self.on_sample_clock(item.host_ns),
-                item.distance_m,
-                item.resolution_m,
-                item.source or "obd",
-                log_ns=item.host_ns,
-            )
+        elif isinstance(item, Reading):
+            self._reading(item)
 
     def _annotation(self, item: ann.Annotation) -> None:
         assert self.writer is not None
         now = self.clock.now()
-        stamp = self.on_sample_clock(item.stamp_ns)  # typed on the host clock
-        if isinstance(item, ann.SpeedometerReading):
-            self._speed(topics.SPEEDOMETER, stamp, item.speed, item.resolution, item.source, now)
-        elif isinstance(item, ann.OdometerReading):
-            self.writer.write_distance(
-                topics.ODOMETER, stamp, item.distance, item.resolution, item.source, log_ns=now
-            )
+        if isinstance(item, Reading):  # typed on the host clock, logged when written
+            self._reading(item, log_ns=now)
         elif isinstance(item, ann.EventMark):
+            stamp = self.on_sample_clock(item.stamp_ns)
             self.writer.write_event(stamp, item.kind, item.label, item.text, log_ns=now)
         self.console.message(f"  {_hms(item.stamp_ns)} {item.describe()}")
 
@@ -720,19 +698,6 @@ class Recorder:
                 self.failure = SessionFileError(
                     self.config.output, f"cannot finish: {err.strerror or err}"
                 )
-
-
-#: A reference's own clock (GPS fix time) is used as its stamp only this close to the host clock
-#: (ns): an emulator replaying an old session, or a receiver without a fix, must not move it.
-REFERENCE_CLOCK_TOLERANCE_NS = 1_000_000_000
-
-
-def _reference_stamp(reading: Any) -> int:
-    """Sample time of a reference reading: its device time if plausible, else its receive time."""
-    device = getattr(reading, "device_time_ns", None)
-    if device is not None and abs(device - reading.host_ns) <= REFERENCE_CLOCK_TOLERANCE_NS:
-        return int(device)
-    return int(reading.host_ns)
 
 
 def _hms(stamp_ns: int) -> str:

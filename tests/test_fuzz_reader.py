@@ -346,8 +346,7 @@ def test_reference_parsers_survive_random_bytes(data, cuts):
     nmea, elm = NmeaSpeedParser(), Elm327Client()
     for piece in _chunked(data, cuts):
         for reading in [*nmea.feed(piece, 1_000), *elm.feed(piece, 1_000)]:
-            value = getattr(reading, "speed_mps", getattr(reading, "distance_m", 0.0))
-            assert np.isfinite(value)
+            assert np.isfinite(reading.value)
 
 
 @settings(max_examples=150, deadline=None)

@@ -9,16 +9,11 @@ import numpy as np
 import pytest
 
 from imulog.recorder import drivers
-from imulog.recorder.annotations import (
-    EventMark,
-    LineEditor,
-    OdometerReading,
-    SpeedometerReading,
-    parse_annotation,
-)
+from imulog.recorder.annotations import EventMark, LineEditor, parse_annotation
 from imulog.recorder.calibration_guide import POSITIONS, CalibrationGuide, GuideEvent, GuideMessage
 from imulog.recorder.drivers.base import ImuSample
 from imulog.recorder.ports import open_port, port_url
+from imulog.recorder.references import Reading
 from imulog.recorder.simulation.emulator import (
     Faults,
     apply_faults,
@@ -28,6 +23,7 @@ from imulog.recorder.simulation.emulator import (
 )
 from imulog.recorder.stamping import Stamper
 from imulog.recorder.status import Snapshot, format_status
+from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError, InputError
 from imulog.schemas.session import ImuFrames, Session, SessionMetadata
 
@@ -40,10 +36,10 @@ G = 9.81
 @pytest.mark.parametrize(
     "line, expected",
     [
-        ("57", SpeedometerReading(5, 57 / 3.6)),
-        ("  80.5 ", SpeedometerReading(5, 80.5 / 3.6)),
-        ("o 12345.6", OdometerReading(5, 12_345_600.0)),
-        ("O 12345,6", OdometerReading(5, 12_345_600.0)),
+        ("57", Reading(topics.SPEEDOMETER, 5, 57 / 3.6, 1 / 3.6, "keyboard", 5)),
+        ("  80.5 ", Reading(topics.SPEEDOMETER, 5, 80.5 / 3.6, 1 / 3.6, "keyboard", 5)),
+        ("o 12345.6", Reading(topics.ODOMETER, 5, 12_345_600.0, 100.0, "keyboard", 5)),
+        ("O 12345,6", Reading(topics.ODOMETER, 5, 12_345_600.0, 100.0, "keyboard", 5)),
         ("m left the motorway", EventMark(5, "note", "", "left the motorway")),
         ("s", EventMark(5, "phase", "static")),
         ("A", EventMark(5, "phase", "accelerate")),
@@ -59,9 +55,11 @@ def test_parse_annotation(line, expected):
 
 
 def test_parse_annotation_units():
-    assert parse_annotation("36", 0).speed == pytest.approx(10.0)  # 36 km/h = 10 m/s
+    assert parse_annotation("36", 0).value == pytest.approx(10.0)  # 36 km/h = 10 m/s
     assert parse_annotation("36", 0).resolution == pytest.approx(1 / 3.6)
-    assert parse_annotation("o 1.5", 0).distance == pytest.approx(1500.0)
+    assert parse_annotation("o 1.5", 0).value == pytest.approx(1500.0)
+    assert parse_annotation("36", 0).describe() == "speedometer 36 km/h"
+    assert parse_annotation("o 1.5", 0).describe() == "odometer 1.5 km"
     assert parse_annotation("   ", 0) is None
 
 

@@ -15,7 +15,7 @@ from imulog.recorder.references.elm327 import (
     reply_lines,
     supports,
 )
-from imulog.recorder.references.readings import DistanceSample, SpeedSample
+from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError
 
 
@@ -92,12 +92,14 @@ def test_client_against_emulator() -> None:
     cmds, readings, _ = run(client, emu, 40)
     assert cmds[: len(INIT_COMMANDS)] == list(INIT_COMMANDS)
     assert cmds[len(INIT_COMMANDS) : len(INIT_COMMANDS) + 2] == ["0100", "01A0"]
-    speeds = [r for r in readings if isinstance(r, SpeedSample)]
-    dist = [r for r in readings if isinstance(r, DistanceSample)]
-    assert speeds and all(s.speed_mps == pytest.approx(50 / 3.6) for s in speeds)
-    assert all(s.resolution_mps == pytest.approx(1 / 3.6) for s in speeds)
-    assert dist and dist[0].distance_m == pytest.approx(12_345_600.0)
-    assert dist[0].resolution_m == 100.0
+    speeds = [r for r in readings if r.topic == topics.OBD_SPEED]
+    dist = [r for r in readings if r.topic == topics.ODOMETER]
+    assert len(speeds) + len(dist) == len(readings)
+    assert speeds and all(s.value == pytest.approx(50 / 3.6) for s in speeds)
+    assert all(s.resolution == pytest.approx(1 / 3.6) for s in speeds)
+    assert all(r.source == "obd" and r.stamp_ns == r.host_ns for r in readings)
+    assert dist and dist[0].value == pytest.approx(12_345_600.0)
+    assert dist[0].resolution == 100.0
     assert len(speeds) == 4 * len(dist) or len(speeds) - 4 * len(dist) < 5
     assert client.stats.errors == 0 and client.stats.timeouts == 0
 
@@ -120,7 +122,7 @@ def test_no_odometer_and_engine_off() -> None:
     cmds, readings, _ = run(client, emu, 30, t)
     assert client.odometer_supported is False
     assert "01A6" not in cmds and "01A61" not in cmds
-    assert readings and all(isinstance(r, SpeedSample) for r in readings)
+    assert readings and all(r.topic == topics.OBD_SPEED for r in readings)
     emu.engine_on = False
     _, readings, _ = run(client, emu, 5, t + 10**9)
     assert readings == [] and client.stats.no_data > 0
@@ -133,7 +135,7 @@ def test_reply_count_falls_back_when_refused() -> None:
     assert client.next_command(0) == b"010D1\r"
     client.feed(b"?\r\r>", 1)
     assert client.next_command(2) == b"010D\r"
-    assert client.feed(b"41 0D 64\r\r>", 3)[0].speed_mps == pytest.approx(100 / 3.6)
+    assert client.feed(b"41 0D 64\r\r>", 3)[0].value == pytest.approx(100 / 3.6)
 
 
 def test_stopped_and_errors_are_counted_and_polling_continues() -> None:

@@ -16,7 +16,7 @@ bitmap lists it. It never sends before the prompt and never sends an empty line.
             ser.write(cmd)
         data = ser.read(256)                       # finite timeout
         for reading in client.feed(data, now_ns()):
-            ...                                    # SpeedSample -> /vehicle/obd_speed, ...
+            ...                                    # Reading on /vehicle/obd_speed, ...
         if client.deadline_ns is not None and now_ns() > client.deadline_ns:
             client.on_timeout(now_ns())
 
@@ -32,9 +32,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError
 
-from .readings import DistanceSample, ReferenceStats, SpeedSample
+from .readings import Reading, ReferenceStats
 
 PROMPT = b">"
 INIT_COMMANDS = ("ATZ", "ATE0", "ATL0", "ATS0", "ATH0", "ATSP0")
@@ -230,13 +231,13 @@ class Elm327Client:
 
     # -- what came back
 
-    def feed(self, data: bytes, host_ns: int) -> list[SpeedSample | DistanceSample]:
+    def feed(self, data: bytes, host_ns: int) -> list[Reading]:
         """Consume adapter bytes received at ``host_ns``; return readings of completed replies.
 
         Raises:
             DeviceError: the vehicle's 0100 bitmap says it does not report speed (PID 0x0D).
         """
-        out: list[SpeedSample | DistanceSample] = []
+        out: list[Reading] = []
         self.buf += data
         while True:
             i = self.buf.find(PROMPT)
@@ -273,7 +274,7 @@ class Elm327Client:
         self.deadline_ns = None
         self.not_before_ns = host_ns + wait_ns
 
-    def _handle(self, raw: bytes, host_ns: int) -> list[SpeedSample | DistanceSample]:
+    def _handle(self, raw: bytes, host_ns: int) -> list[Reading]:
         cmd = self.pending or ""
         lines = reply_lines(raw, cmd)
         status = classify(lines)
@@ -313,13 +314,10 @@ class Elm327Client:
         row = PIDS[pid]
         value = row.decoder(data)
         self.stats.readings += 1
-        if pid == 0x0D:
-            return [SpeedSample(host_ns, value, row.resolution, "obd")]
-        return [DistanceSample(host_ns, value, row.resolution, "obd")]
+        topic = topics.OBD_SPEED if pid == 0x0D else topics.ODOMETER
+        return [Reading(topic, host_ns, value, row.resolution, "obd", host_ns)]
 
-    def _no_value(
-        self, cmd: str, pid: int, status: str | None, host_ns: int
-    ) -> list[SpeedSample | DistanceSample]:
+    def _no_value(self, cmd: str, pid: int, status: str | None, host_ns: int) -> list[Reading]:
         if status == "NO DATA":
             self.stats.no_data += 1
         elif status is None:

@@ -5,12 +5,14 @@ index, so the extra fields of newer NMEA versions are tolerated. The checksum (X
 between ``$`` and ``*``) is required. Speed: knots x 0.514444 (1 kn = 1852/3600 m/s) or km/h / 3.6;
 the resolution is one unit of the last digit sent.
 
-- RMC gives speed and the UTC time of the fix (``device_time_ns``). Status ``V`` and mode ``N``
-  are rejected (``stats.no_data``).
+- RMC gives speed and the UTC time of the fix, which is the reading's stamp where it lies within
+  :data:`FIX_TIME_TOLERANCE_NS` of the receive time (else the receive time is). Status ``V`` and
+  mode ``N`` are rejected (``stats.no_data``).
 - VTG has no time: it belongs to the current RMC epoch, i.e. the epoch of the last RMC. A VTG that
   follows an RMC (status A or V) in the same epoch repeats that epoch's speed and is not emitted
   again (``attached_vtg``); a VTG with no RMC in the last ``epoch_ns`` (a receiver set to send VTG
-  only) is emitted on its own, without ``device_time_ns``. So /gps/speed gets one reading per fix.
+  only) is emitted on its own, stamped with its receive time. So /gps/speed gets one reading per
+  fix.
 
 Faults: bad checksum -> ``checksum_errors``; a known sentence whose fields do not parse ->
 ``rejected``; other sentence types (GGA, GSV, ...) are ignored; bytes outside sentences ->
@@ -25,11 +27,15 @@ from datetime import UTC, datetime
 
 from imulog.recorder.drivers.base import ParserStats, SentenceScanner
 from imulog.recorder.drivers.checksums import nmea_xor, split_checked
+from imulog.schemas import topics
 
-from .readings import ReferenceStats, SpeedSample
+from .readings import Reading, ReferenceStats
 
 KNOT_MPS = 1852.0 / 3600.0  # 0.514444 m/s per knot
 KMH_MPS = 1.0 / 3.6
+#: A fix time is a reading's stamp only this close to its receive time (ns): an emulator replaying
+#: an old session, or a receiver without a fix, must not move it.
+FIX_TIME_TOLERANCE_NS = 1_000_000_000
 
 
 class NoFixError(ValueError):
@@ -134,9 +140,10 @@ class NmeaSpeedParser:
         self.vtg_attached_to_epoch = True
         self.attached_vtg = 0
 
-    def feed(self, data: bytes, host_ns: int) -> list[SpeedSample]:
-        """Consume ``data`` received at ``host_ns``; return the speed readings it completed."""
-        out: list[SpeedSample] = []
+    def feed(self, data: bytes, host_ns: int) -> list[Reading]:
+        """Consume ``data`` received at ``host_ns``; return the speed readings it completed
+        (``/gps/speed``)."""
+        out: list[Reading] = []
         for sentence in self.scanner.feed(data):
             body, status = split_checked(sentence)
             if status != "ok":
@@ -175,9 +182,18 @@ class NmeaSpeedParser:
                         self.attached_vtg += 1
                     continue
             self.stats.readings += 1
+            fix = speed.time_ns
+            stamp = (
+                fix if fix is not None and abs(fix - host_ns) <= FIX_TIME_TOLERANCE_NS else host_ns
+            )
             out.append(
-                SpeedSample(
-                    host_ns, speed.speed_mps, speed.resolution_mps, self.source, speed.time_ns
+                Reading(
+                    topics.GPS_SPEED,
+                    stamp,
+                    speed.speed_mps,
+                    speed.resolution_mps,
+                    self.source,
+                    host_ns,
                 )
             )
         self.stats.skipped_bytes = self._scan_stats.skipped_bytes
