@@ -61,7 +61,7 @@ def test_device_clock_without_device_time_warns_once_naming_the_host_clock(tmp_p
     said = [line for line in stream.lines() if "--clock device" in line]
     assert len(said) == 1, stream.getvalue()
     assert said[0].startswith("! --clock device: witmotion") and "host clock" in said[0]
-    assert recorder.clock_used == "host"
+    assert recorder.sink.clock_used == "host"
     got = read_session(tmp_path / "w.mcap")
     assert got.duration_s < 0.5 * session.duration_s  # host time: 8 s of session in about 2 s
 
@@ -85,13 +85,13 @@ def test_events_typed_with_the_device_clock_are_on_the_samples_clock(tmp_path):
     stream = _Lines()
 
     def type_keys(recorder: Recorder) -> None:
-        wait_until(lambda: recorder.frames > 60 * 16, 30, "two seconds of recording")
+        wait_until(lambda: recorder.sink.frames > 60 * 16, 30, "two seconds of recording")
         for key, said in ((b"s", "phase static"), (b"c", "phase cruise")):
-            before = recorder.frames
+            before = recorder.sink.frames
             os.write(master, key)
             wait_until(lambda t=said: t in stream.getvalue(), 10, f"the recorder to take {said}")
-            wait_until(lambda n=before: recorder.frames >= n + 120, 10, "frames after the key")
-            marks.append((before, recorder.frames))
+            wait_until(lambda n=before: recorder.sink.frames >= n + 120, 10, "frames after the key")
+            marks.append((before, recorder.sink.frames))
 
     try:
         _record(config, Console(stream=stream), type_keys)

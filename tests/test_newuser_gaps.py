@@ -105,7 +105,9 @@ def _record_witmotion(tmp_path, name: str, removed: list[int]):
     try:
         with ThreadedRecording(config) as rec:
             wait_until(emu.done.is_set, 60, "the emulator to send every frame")
-            wait_stable(lambda: rec.recorder.frames, 10, "the recorder to write the last frames")
+            wait_stable(
+                lambda: rec.recorder.sink.frames, 10, "the recorder to write the last frames"
+            )
             rec.stop()
     finally:
         emu.stop()

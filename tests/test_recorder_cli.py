@@ -264,7 +264,7 @@ def test_wrong_protocol_warns_once_then_fails_keeping_the_bytes(tmp_path, imu_st
     rec.recorder.console = Console(stream=console)
     with rec:
         wait_until(lambda: "wrong --protocol" in console.getvalue(), 10, "the warning")
-        wait_until(lambda: rec.recorder.imu_bytes > 20_000, 10, "more bytes")
+        wait_until(lambda: rec.recorder.sink.imu_bytes > 20_000, 10, "more bytes")
         rec.stop()
     warnings = [line for line in console.getvalue().splitlines() if "wrong --protocol" in line]
     assert len(warnings) == 1

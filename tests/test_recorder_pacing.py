@@ -62,7 +62,7 @@ def test_a_late_reader_gets_the_device_schedule_not_a_backlog(tmp_path):
         with ThreadedRecording(
             RecordConfig(output=out, device=emu.address, protocol="imucsv")
         ) as rec:
-            wait_until(lambda: rec.recorder.frames >= 250, 20, "a second of frames")
+            wait_until(lambda: rec.recorder.sink.frames >= 250, 20, "a second of frames")
             rec.stop()
         assert rec.error is None, rec.error
     finally:

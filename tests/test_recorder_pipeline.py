@@ -31,11 +31,11 @@ def test_recorded_drive_processes_like_the_simulated_one(tmp_path):
     try:
         with ThreadedRecording(config) as rec:
             wait_until(emu.done.is_set, 20, "the drive to be sent")
-            wait_stable(lambda: rec.recorder.frames, 5, "the recorder to drain")
+            wait_stable(lambda: rec.recorder.sink.frames, 5, "the recorder to drain")
             rec.stop()
     finally:
         emu.stop()
-    assert rec.recorder.frames == len(sim.session.imu)
+    assert rec.recorder.sink.frames == len(sim.session.imu)
     runs = {}
     for name in ("sim", "rec"):
         runs[name] = subprocess.run(

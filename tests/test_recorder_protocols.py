@@ -33,7 +33,9 @@ def test_protocol_end_to_end(tmp_path, protocol):
             RecordConfig(output=out, device=emu.address, protocol=protocol)
         ) as rec:
             wait_until(emu.done.is_set, 10, "the emulator to send everything")
-            wait_until(lambda: rec.recorder.frames >= len(session.imu), 5, "all frames recorded")
+            wait_until(
+                lambda: rec.recorder.sink.frames >= len(session.imu), 5, "all frames recorded"
+            )
             rec.stop()
     finally:
         emu.stop()
@@ -74,7 +76,7 @@ def test_corrupted_line(tmp_path, protocol):
         ) as rec:
             wait_until(emu.done.is_set, 10, "the emulator to send everything")
             wait_stable(
-                lambda: (rec.recorder.frames, rec.recorder.queue.q.qsize()),
+                lambda: (rec.recorder.sink.frames, rec.recorder.queue.q.qsize()),
                 3,
                 "the recorder to drain the port",
             )
@@ -121,7 +123,7 @@ def test_topics_of_a_drive_recording(tmp_path):
         with ThreadedRecording(
             RecordConfig(output=out, device=emu.address, protocol="imucsv", rate_hz=60.0)
         ) as rec:
-            wait_until(lambda: rec.recorder.frames >= 60, 10, "frames")
+            wait_until(lambda: rec.recorder.sink.frames >= 60, 10, "frames")
             rec.stop()
     finally:
         emu.stop()

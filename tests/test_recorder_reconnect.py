@@ -31,8 +31,8 @@ def test_disconnect_and_reconnect(tmp_path, protocol):
         ) as rec:
             wait_until(lambda: emu.disconnects == 1, 10, "the emulator to unplug")
             wait_until(emu.done.is_set, 15, "the emulator to finish after the reconnect")
-            wait_until(lambda: len(rec.recorder.gaps) == 1, 5, "the gap to be recorded")
-            wait_stable(lambda: rec.recorder.frames, 5, "the last frames")
+            wait_until(lambda: len(rec.recorder.sink.gaps) == 1, 5, "the gap to be recorded")
+            wait_stable(lambda: rec.recorder.sink.frames, 5, "the last frames")
             rec.stop()
     finally:
         emu.stop()

@@ -42,7 +42,7 @@ def test_obd_and_gps_sources(tmp_path):
         )
         with ThreadedRecording(config) as rec:
             wait_until(lambda: gps.done.is_set() and imu.done.is_set(), 10, "IMU and GPS sent")
-            wait_until(lambda: rec.recorder.last_speed is not None, 5, "a speed reading")
+            wait_until(lambda: rec.recorder.sink.last_speed is not None, 5, "a speed reading")
             rec.stop()
     finally:
         for emu in (imu, gps, obd):

@@ -116,7 +116,9 @@ def test_reparse_recording_is_exact(tmp_path):
         )
         with ThreadedRecording(config) as rec:
             wait_until(emu.done.is_set, 10, "the emulator to send everything")
-            wait_until(lambda: rec.recorder.frames >= len(session.imu), 5, "all frames recorded")
+            wait_until(
+                lambda: rec.recorder.sink.frames >= len(session.imu), 5, "all frames recorded"
+            )
             rec.stop()
     finally:
         emu.stop()
@@ -206,7 +208,7 @@ def test_reparse_of_batched_reads_gives_the_recorded_stamps(tmp_path):
         config = RecordConfig(output=path, device=emu.address, protocol="witmotion", fsync=False)
         with ThreadedRecording(config) as rec:
             wait_until(emu.done.is_set, 30, "the emulator to send every frame")
-            wait_until(lambda: rec.recorder.frames >= len(session.imu) - 4, 10, "all frames")
+            wait_until(lambda: rec.recorder.sink.frames >= len(session.imu) - 4, 10, "all frames")
             rec.stop()
     finally:
         emu.stop()
