@@ -22,15 +22,10 @@ from imulog.schemas.session import Events
 from imulog.viewers import entities as ent
 from imulog.viewers import folder as folder_view
 from imulog.viewers.blueprint import LEGEND_HEADROOM, drive_blueprint, folder_blueprint
-from imulog.viewers.drive import (
-    DriveData,
-    clock,
-    events_markdown,
-    load_drive_folder,
-    summary_markdown,
-)
+from imulog.viewers.drive import DriveData, load_drive_folder, summary_markdown
 from imulog.viewers.live import LiveView
 from imulog.viewers.spawn import Target
+from imulog.viewers.text import clock, events_markdown
 from imulog.viewers.view import view
 from tests.conftest import SAMPLES
 

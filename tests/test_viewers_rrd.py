@@ -27,7 +27,7 @@ from imulog.schemas.reader import read_session
 from imulog.schemas.session import SpeedReadings
 from imulog.schemas.writer import write_session
 from imulog.viewers import entities as ent
-from imulog.viewers.drive import KMH_PER_MPS
+from imulog.viewers.series import KMH_PER_MPS
 from imulog.viewers.spawn import Target
 from imulog.viewers.view import view
 

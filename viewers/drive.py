@@ -17,11 +17,8 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from collections import Counter
-from collections.abc import Sequence
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -41,120 +38,23 @@ from imulog.schemas.session import Events, ImuFrames, Session
 from imulog.viewers import entities as ent
 from imulog.viewers.blueprint import DENSE_READINGS, DriveLayout
 from imulog.viewers.errors import ViewerError
+from imulog.viewers.segments import segment_figures, segment_references
+from imulog.viewers.series import (
+    KMH_PER_MPS,
+    column,
+    mark_names,
+    send_events,
+    send_scalars,
+    span,
+)
+from imulog.viewers.text import QUALITY_SHOWN, events_markdown, fmt, iso, markdown_table, number
 
-#: km/h per m/s.
-KMH_PER_MPS = 3.6
 APPLICATION_ID = "imulog_drive"
 #: The band drawn around an estimate: this many standard deviations either side.
 BAND_SIGMAS = 2.0
 #: Tables of a processed drive read when they are there (folders processed before they existed
 #: lack them): the segments.
 OPTIONAL_TABLES = (cols.SEGMENTS,)
-
-
-@dataclass(frozen=True)
-class SegmentReference:
-    """A reference's columns in the ``segments`` table: its distance over the segment (m), the
-    column of that distance's standard deviation (m; ``None``: the odometer, whose standard
-    deviation comes from its resolution), the error ``estimate - reference`` (m) and the error
-    in % (``None``: computed here)."""
-
-    topic: str
-    name: str
-    distance: str
-    std: str | None
-    error: str
-    error_percent: str | None
-
-
-_SHORT_NAMES = {topics.SPEEDOMETER: "speedometer", topics.OBD_SPEED: "OBD", topics.GPS_SPEED: "GPS"}
-#: The references of the segments table, in the order of its columns.
-SEGMENT_REFERENCES: tuple[SegmentReference, ...] = (
-    *(
-        SegmentReference(
-            topic,
-            _SHORT_NAMES.get(topic, prefix),
-            f"{prefix}_distance",
-            f"{prefix}_distance_std",
-            f"{prefix}_error",
-            f"{prefix}_error_percent",
-        )
-        for topic, prefix in cols.SEGMENT_REFERENCES
-    ),
-    SegmentReference(
-        topics.ODOMETER, "odometer", cols.ODOMETER_DELTA, None, cols.ODOMETER_ERROR, None
-    ),
-)
-#: The reference a segment's error is judged against: the first of these it has.
-BEST_REFERENCE_ORDER = (topics.OBD_SPEED, topics.SPEEDOMETER, topics.GPS_SPEED, topics.ODOMETER)
-
-
-def _number(value: Any) -> float:
-    """``value`` as a float; NaN when it is missing or not a number."""
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        return float(value)
-    return math.nan
-
-
-@dataclass(frozen=True)
-class SegmentFigures:
-    """One reference over one segment: its distance (m) and standard deviation (m), the error
-    ``estimate - reference`` (m) and in % of the reference; NaN where unknown."""
-
-    distance: float
-    std: float
-    error: float
-    error_percent: float
-
-
-def segment_figures(row: dict[str, Any], ref: SegmentReference) -> SegmentFigures:
-    """The figures of ``ref`` in one row of the ``segments`` table. The odometer's standard
-    deviation is ``resolution / sqrt(6)``: the delta of two readings, each off by up to one
-    step (rounded or truncated), whose errors are independent and uniform."""
-    distance = _number(row.get(ref.distance))
-    if ref.std is not None:
-        std = _number(row.get(ref.std))
-    else:
-        std = _number(row.get(cols.ODOMETER_RESOLUTION)) / math.sqrt(6.0)
-    error = _number(row.get(ref.error))
-    if ref.error_percent is not None:
-        percent = _number(row.get(ref.error_percent))
-    else:
-        percent = 100.0 * error / distance if distance > 0 else math.nan
-    if not math.isfinite(distance):
-        return SegmentFigures(math.nan, math.nan, math.nan, math.nan)
-    return SegmentFigures(distance, std, error, percent)
-
-
-def segment_references(rows: Sequence[dict[str, Any]]) -> list[SegmentReference]:
-    """The references with a distance in at least one of ``rows`` (segments table rows), the
-    best first (``BEST_REFERENCE_ORDER``)."""
-    by_topic = {ref.topic: ref for ref in SEGMENT_REFERENCES}
-    return [
-        by_topic[t]
-        for t in BEST_REFERENCE_ORDER
-        if any(math.isfinite(segment_figures(r, by_topic[t]).distance) for r in rows)
-    ]
-
-
-def best_reference(row: dict[str, Any]) -> tuple[SegmentReference, SegmentFigures] | None:
-    """The best reference a segment (a row of the ``segments`` table) has, the first of
-    ``BEST_REFERENCE_ORDER`` with an error there, and its figures; ``None``: no reference covers
-    the segment."""
-    by_topic = {ref.topic: ref for ref in SEGMENT_REFERENCES}
-    for topic in BEST_REFERENCE_ORDER:
-        figures = segment_figures(row, by_topic[topic])
-        if math.isfinite(figures.error):
-            return by_topic[topic], figures
-    return None
-
-
-def combined_sigma(row: dict[str, Any], figures: SegmentFigures) -> float:
-    """The standard deviation (m) of a segment's error against a reference: ``sqrt(distance_std^2
-    + reference_std^2)``, the reference's taken as 0 when unknown; NaN when the method gives no
-    ``distance_std`` (``paper``, ``zupt``)."""
-    other = figures.std if math.isfinite(figures.std) else 0.0
-    return math.hypot(_number(row.get(cols.DISTANCE_STD)), other)
 
 
 @dataclass
@@ -188,7 +88,7 @@ class DriveData:
 
     def marks(self) -> list[str]:
         """The kinds of event marks, in order of first appearance."""
-        return list(dict.fromkeys(_mark_names(self.events)))
+        return list(dict.fromkeys(mark_names(self.events)))
 
     def layout(self) -> DriveLayout:
         comparison = self.table(cols.COMPARISON)
@@ -221,8 +121,8 @@ class DriveData:
             distance_band=_finite_any(integrated, cols.DISTANCE_STD),
             road_pitch=_finite_any(integrated, cols.ROAD_PITCH),
             segments=self.segments is not None,
-            velocity_range=_span(velocity),
-            distance_range=_span(distance_values),
+            velocity_range=span(velocity),
+            distance_range=span(distance_values),
             odometer_range=bool(strokes),
         )
 
@@ -231,15 +131,15 @@ class DriveData:
         references as placed by :func:`log_drive`), and how many odometer readings get a
         +- resolution stroke."""
         integrated, comparison = self.table(cols.INTEGRATED), self.table(cols.COMPARISON)
-        v = _column(integrated, cols.VELOCITY).astype(np.float64)
-        d = _column(integrated, cols.DISTANCE).astype(np.float64)
+        v = column(integrated, cols.VELOCITY).astype(np.float64)
+        d = column(integrated, cols.DISTANCE).astype(np.float64)
         velocity, distance = [v * KMH_PER_MPS], [d]
         for std, values, out, scale in (
             (cols.VELOCITY_STD, v, velocity, KMH_PER_MPS),
             (cols.DISTANCE_STD, d, distance, 1.0),
         ):
             if std in integrated.schema.names:
-                sigma = BAND_SIGMAS * _column(integrated, std).astype(np.float64)
+                sigma = BAND_SIGMAS * column(integrated, std).astype(np.float64)
                 out += [(values + sigma) * scale, (values - sigma) * scale]
         strokes = 0
         for name, stamp, value, resolution, speed in _references(comparison):
@@ -254,17 +154,6 @@ class DriveData:
         return velocity, distance, strokes
 
 
-def _span(parts: Sequence[np.ndarray]) -> tuple[float, float] | None:
-    """(lowest, highest) finite value of ``parts``; ``None`` when none is finite."""
-    values = (
-        np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts])
-        if parts
-        else np.empty(0)
-    )
-    values = values[np.isfinite(values)]
-    return (float(values.min()), float(values.max())) if len(values) else None
-
-
 def _references(
     comparison: pa.Table,
 ) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray, bool]]:
@@ -272,9 +161,9 @@ def _references(
     is_speed)``, the readings with a finite value (SI units)."""
     topic = np.array(comparison[cols.TOPIC].to_pylist(), dtype=object)
     quantity = np.array(comparison[cols.QUANTITY].to_pylist(), dtype=object)
-    stamp = _column(comparison, cols.STAMP_NS)
-    reference = _column(comparison, cols.REFERENCE).astype(np.float64)
-    resolution = _column(comparison, cols.RESOLUTION).astype(np.float64)
+    stamp = column(comparison, cols.STAMP_NS)
+    reference = column(comparison, cols.REFERENCE).astype(np.float64)
+    resolution = column(comparison, cols.RESOLUTION).astype(np.float64)
     out = []
     for name in dict.fromkeys(topic.tolist()):
         sel = (topic == name) & np.isfinite(reference)
@@ -294,7 +183,7 @@ def _finite_any(table: pa.Table, name: str) -> bool:
     """Whether ``table`` has the column ``name`` with at least one finite value."""
     if name not in table.schema.names:
         return False
-    return bool(np.isfinite(_column(table, name).astype(np.float64)).any())
+    return bool(np.isfinite(column(table, name).astype(np.float64)).any())
 
 
 # ---- loading ---------------------------------------------------------------------------------
@@ -401,87 +290,6 @@ def drive_from_session(
     return DriveData(path.stem, dict(out.tables), out.summary, session.imu, session.events)
 
 
-# ---- logging ---------------------------------------------------------------------------------
-def time_columns(
-    stamp_ns: np.ndarray, start_ns: int, sensor_time: bool = True
-) -> list[rr.TimeColumn]:
-    """The ``time`` (duration since ``start_ns``) and ``sensor_time`` (UTC stamp) index columns
-    of samples stamped ``stamp_ns`` (int64 ns since the Unix epoch)."""
-    stamp = np.asarray(stamp_ns, dtype=np.int64)
-    columns = [
-        rr.TimeColumn(ent.TIME, duration=(stamp - np.int64(start_ns)).astype("timedelta64[ns]"))
-    ]
-    if sensor_time:
-        columns.append(rr.TimeColumn(ent.SENSOR_TIME, timestamp=stamp.astype("datetime64[ns]")))
-    return columns
-
-
-def send_scalars(
-    rec: rr.RecordingStream,
-    entity: str,
-    stamp_ns: np.ndarray,
-    values: np.ndarray,
-    start_ns: int,
-    sensor_time: bool = True,
-) -> None:
-    """One whole column (n,) or (n, k) of scalars on ``entity``; nothing when it is empty."""
-    if len(stamp_ns) == 0:
-        return
-    rec.send_columns(
-        entity,
-        indexes=time_columns(stamp_ns, start_ns, sensor_time),
-        columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
-    )
-
-
-def _column(table: pa.Table, name: str) -> np.ndarray:
-    return table[name].to_numpy(zero_copy_only=False)
-
-
-def _mark_names(events: Events) -> list[str]:
-    return [
-        str(label) if label else str(kind)
-        for kind, label in zip(events.kind, events.label, strict=True)
-    ]
-
-
-#: Text log level per kind of event (anything else: INFO).
-_LEVELS = {"gap": rr.TextLogLevel.WARN}
-
-
-def send_events(
-    rec: rr.RecordingStream,
-    events: Events,
-    start_ns: int,
-    curves: dict[str, tuple[np.ndarray, np.ndarray]],
-) -> None:
-    """The events as a text log on ``/events``, and as marks on each curve of ``curves``
-    (plot entity -> (stamp_ns, values)): one series per kind of event, at the curve's value."""
-    if len(events) == 0:
-        return
-    stamp = events.stamp_ns
-    text = [
-        f"{kind} {label}".strip() + (f": {body}" if body else "")
-        for kind, label, body in zip(events.kind, events.label, events.text, strict=True)
-    ]
-    levels = [_LEVELS.get(str(k), rr.TextLogLevel.INFO) for k in events.kind]
-    rec.send_columns(
-        ent.EVENTS,
-        indexes=time_columns(stamp, start_ns),
-        columns=rr.TextLog.columns(text=text, level=levels),
-    )
-    names = np.array(_mark_names(events), dtype=object)
-    for plot, (curve_ns, curve) in curves.items():
-        if len(curve_ns) == 0:
-            continue
-        at = np.interp(
-            (stamp - start_ns).astype(np.float64), (curve_ns - start_ns).astype(np.float64), curve
-        )
-        for mark in dict.fromkeys(names.tolist()):
-            sel = names == mark
-            send_scalars(rec, ent.event_marks(plot, mark), stamp[sel], at[sel], start_ns)
-
-
 def send_band(
     rec: rr.RecordingStream,
     entity: str,
@@ -497,16 +305,16 @@ def send_band(
     ``std`` column or no finite value in it (``paper``, ``zupt``)."""
     if std not in table.schema.names:
         return
-    sigma = _column(table, std).astype(np.float64)
+    sigma = column(table, std).astype(np.float64)
     ok = np.isfinite(sigma)
     if not ok.any():
         return
-    centre = _column(table, value).astype(np.float64)[ok]
+    centre = column(table, value).astype(np.float64)[ok]
     half = BAND_SIGMAS * sigma[ok]
     send_scalars(
         rec,
         entity,
-        _column(table, cols.STAMP_NS)[ok],
+        column(table, cols.STAMP_NS)[ok],
         np.column_stack((centre + half, centre - half)) * scale,
         start_ns,
     )
@@ -539,12 +347,12 @@ def _odometer_offset(comparison_ns: np.ndarray, integrated: pa.Table) -> float:
     from that first reading) to put them on the estimated curve."""
     if len(comparison_ns) == 0:
         return 0.0
-    t = _column(integrated, cols.STAMP_NS)
+    t = column(integrated, cols.STAMP_NS)
     return float(
         np.interp(
             float(comparison_ns.min() - t[0]),
             (t - t[0]).astype(np.float64),
-            _column(integrated, cols.DISTANCE),
+            column(integrated, cols.DISTANCE),
         )
     )
 
@@ -566,12 +374,12 @@ def log_drive(rec: rr.RecordingStream, data: DriveData) -> None:
     )
     if data.raw is not None:
         send_scalars(rec, ent.RAW_ACCELERATION, data.raw.stamp_ns, data.raw.specific_force, start)
-    c_ns = _column(corrected, cols.STAMP_NS)
-    forward = _column(corrected, cols.ACC[0])
+    c_ns = column(corrected, cols.STAMP_NS)
+    forward = column(corrected, cols.ACC[0])
     send_scalars(rec, ent.FORWARD_CORRECTED, c_ns, forward, start)
-    i_ns = _column(integrated, cols.STAMP_NS)
-    velocity_kmh = _column(integrated, cols.VELOCITY) * KMH_PER_MPS
-    distance = _column(integrated, cols.DISTANCE)
+    i_ns = column(integrated, cols.STAMP_NS)
+    velocity_kmh = column(integrated, cols.VELOCITY) * KMH_PER_MPS
+    distance = column(integrated, cols.DISTANCE)
     send_scalars(rec, ent.VELOCITY_ESTIMATE, i_ns, velocity_kmh, start)
     send_scalars(rec, ent.DISTANCE_ESTIMATE, i_ns, distance, start)
     send_band(
@@ -579,7 +387,7 @@ def log_drive(rec: rr.RecordingStream, data: DriveData) -> None:
     )
     send_band(rec, ent.DISTANCE_BAND, integrated, cols.DISTANCE, cols.DISTANCE_STD, start)
     if cols.ROAD_PITCH in integrated.schema.names:
-        pitch = _column(integrated, cols.ROAD_PITCH).astype(np.float64)
+        pitch = column(integrated, cols.ROAD_PITCH).astype(np.float64)
         ok = np.isfinite(pitch)
         send_scalars(rec, ent.ROAD_PITCH_ESTIMATE, i_ns[ok], pitch[ok], start)
     if data.segments is not None:
@@ -606,42 +414,14 @@ def log_drive(rec: rr.RecordingStream, data: DriveData) -> None:
     )
 
 
-# ---- the text panels -------------------------------------------------------------------------
-def fmt(value: Any, digits: int = 1, unit: str = "", signed: bool = False) -> str:
-    """A number for a table cell: ``-`` when missing or not finite."""
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
-    if isinstance(value, bool | str):
-        return str(value)
-    text = f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
-    return f"{text} {unit}".strip()
-
-
-def iso(value: Any) -> str:
-    """``started_at`` (ns since the Unix epoch, or a datetime) as ISO 8601 UTC to the second."""
-    if isinstance(value, datetime):
-        when = value if value.tzinfo else value.replace(tzinfo=UTC)
-    elif isinstance(value, int | float) and math.isfinite(value):
-        when = datetime.fromtimestamp(value / 1e9, tz=UTC)
-    else:
-        return "-"
-    return when.astimezone(UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
-
-
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """A markdown table (cells escaped)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
+# ---- the text panels ---------------------------------------------------------------------------
 def _kmh(value: Any) -> Any:
     return value * KMH_PER_MPS if isinstance(value, int | float) else value
 
 
 def _with_sigma(value: Any, sigma: Any, digits: int = 1, unit: str = "") -> str:
     """``value ± sigma unit`` (``value unit`` when ``sigma`` is unknown)."""
-    if not math.isfinite(_number(sigma)) or not math.isfinite(_number(value)):
+    if not math.isfinite(number(sigma)) or not math.isfinite(number(value)):
         return fmt(value, digits, unit)
     return f"{fmt(value, digits)} ± {fmt(sigma, digits, unit)}"
 
@@ -650,12 +430,12 @@ def _ins_rows(s: dict[str, Any]) -> list[list[str]]:
     """The summary rows of the ``ins`` method's own figures (none for the other methods)."""
     rows = []
     acc = [s.get(c) for c in cols.INS_ACC_BIAS_XYZ]
-    if any(math.isfinite(_number(v)) for v in acc):
+    if any(math.isfinite(number(v)) for v in acc):
         rows.append(
             ["accelerometer bias, ins (x, y, z)", ", ".join(fmt(v, 4) for v in acc) + " m/s²"]
         )
     gyro = [s.get(c) for c in cols.INS_GYRO_BIAS_XYZ]
-    if any(math.isfinite(_number(v)) for v in gyro):
+    if any(math.isfinite(number(v)) for v in gyro):
         rows.append(["gyro bias, ins (x, y, z)", ", ".join(fmt(v, 5) for v in gyro) + " rad/s"])
     if s.get(cols.NOISE_MODEL):
         rows.append(["noise model", str(s[cols.NOISE_MODEL])])
@@ -698,15 +478,15 @@ def summary_markdown(data: DriveData) -> str:
                     f"({fmt(s.get(cols.DISTANCE_ERROR_PERCENT), 1, '%', True)})",
                 ],
             ]
-            if math.isfinite(_number(s.get(cols.ODOMETER_DELTA)))
+            if math.isfinite(number(s.get(cols.ODOMETER_DELTA)))
             else [["odometer", "none (no two readings)"]]
         ),
         ["max speed, estimate", fmt(_kmh(s.get(cols.MAX_SPEED)), 1, "km/h")],
     ]
     if s.get(cols.SEGMENT_COUNT) is not None:
         rows.append(["segments (between stops)", str(s[cols.SEGMENT_COUNT])])
-    for topic, column in cols.RMSE_COLUMNS:
-        value = s.get(column)
+    for topic, name in cols.RMSE_COLUMNS:
+        value = s.get(name)
         if value is not None and math.isfinite(value):
             rows.append([f"velocity RMSE vs {ent.reference_name(topic)}", fmt(value, 2, "m/s")])
     rows += _ins_rows(s)
@@ -715,10 +495,6 @@ def summary_markdown(data: DriveData) -> str:
     if notes:
         text += "\n**Notes**\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"
     return text
-
-
-#: How each quality flag is shown (``summary.parquet``'s ``quality``).
-QUALITY_SHOWN = {"ok": "ok", "doubtful": "⚠ DOUBTFUL", "unusable": "⛔ UNUSABLE"}
 
 
 def quality_markdown(summary: dict[str, Any]) -> str:
@@ -730,33 +506,6 @@ def quality_markdown(summary: dict[str, Any]) -> str:
     why = summary.get(cols.QUALITY_REASON) or ""
     shown = QUALITY_SHOWN.get(str(flag), str(flag))
     return f"**quality: {shown}**" + (f": {why}" if why else "") + "\n\n"
-
-
-def events_markdown(events: Events, start_ns: int) -> str:
-    """The events as a markdown table: time from the drive's start (``m:ss.s``), kind, label,
-    text (an ``end=<ns>`` there as the time from the start too)."""
-    if len(events) == 0:
-        return "## Events\n\nNo events in the session.\n"
-    rows = []
-    for stamp, kind, label, text in zip(
-        events.stamp_ns.tolist(), events.kind, events.label, events.text, strict=True
-    ):
-        body = _END_NS.sub(lambda m: f"end={clock(int(m.group(1)) - start_ns)}", str(text))
-        rows.append([clock(int(stamp) - start_ns), str(kind), str(label), body])
-    return "## Events\n\n" + markdown_table(["time", "kind", "label", "text"], rows) + "\n"
-
-
-_END_NS = re.compile(r"\bend=(\d{16,20})\b")
-
-
-def clock(ns: int) -> str:
-    """A duration (ns) as ``m:ss.s`` (``h:mm:ss.s`` from an hour; ``-`` before the start)."""
-    sign = "-" if ns < 0 else ""
-    tenths = round(abs(ns) / 1e8)
-    s, t = divmod(tenths, 10)
-    m, s = divmod(s, 60)
-    h, m = divmod(m, 60)
-    return f"{sign}{h}:{m:02d}:{s:02d}.{t}" if h else f"{sign}{m}:{s:02d}.{t}"
 
 
 def calibration_markdown(data: DriveData) -> str:
@@ -831,7 +580,7 @@ def segments_markdown(segments: pa.Table) -> str:
     lines += [markdown_table(header, body), ""]
     sigma = (
         "estimate ± 1σ"
-        if any(math.isfinite(_number(r.get(cols.DISTANCE_STD))) for r in rows)
+        if any(math.isfinite(number(r.get(cols.DISTANCE_STD))) for r in rows)
         else "the method gives no σ"
     )
     lines += [

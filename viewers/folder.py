@@ -20,20 +20,11 @@ import rerun as rr
 from imulog.pipeline import columns as cols
 from imulog.pipeline import parquet_io as pio
 from imulog.viewers import entities as ent
-from imulog.viewers.drive import (
-    KMH_PER_MPS,
-    QUALITY_SHOWN,
-    SegmentFigures,
-    SegmentReference,
-    best_reference,
-    combined_sigma,
-    fmt,
-    iso,
-    markdown_table,
-    read_table,
-    send_scalars,
-)
+from imulog.viewers.drive import read_table
 from imulog.viewers.errors import ViewerError
+from imulog.viewers.segments import SegmentFigures, SegmentReference, best_reference, combined_sigma
+from imulog.viewers.series import KMH_PER_MPS, column, send_scalars, span
+from imulog.viewers.text import QUALITY_SHOWN, fmt, iso, markdown_table, number
 
 APPLICATION_ID = "imulog_folder"
 
@@ -56,7 +47,7 @@ class FolderData:
 class SegmentError:
     """One segment of one drive against the best reference it has: the segment's row of the
     ``segments`` table, the reference and its figures, the combined standard deviation ``sigma``
-    (m; :func:`~imulog.viewers.drive.combined_sigma`) and ``z = error / sigma`` (dimensionless;
+    (m; :func:`~imulog.viewers.segments.combined_sigma`) and ``z = error / sigma`` (dimensionless;
     NaN when the method gives no standard deviation)."""
 
     drive_id: str
@@ -168,18 +159,14 @@ def log_folder(rec: rr.RecordingStream, data: FolderData) -> None:
             False,
         )
     for drive_id, integrated in data.drives.items():
-        stamp = integrated[cols.STAMP_NS].to_numpy()
+        stamp = column(integrated, cols.STAMP_NS)
         if len(stamp) == 0:
             continue
         start = int(stamp[0])
-        velocity = integrated[cols.VELOCITY].to_numpy(zero_copy_only=False) * KMH_PER_MPS
-        distance = integrated[cols.DISTANCE].to_numpy(zero_copy_only=False)
+        velocity = column(integrated, cols.VELOCITY) * KMH_PER_MPS
+        distance = column(integrated, cols.DISTANCE)
         send_scalars(rec, ent.drive(ent.VELOCITY, drive_id), stamp, velocity, start, False)
         send_scalars(rec, ent.drive(ent.DISTANCE, drive_id), stamp, distance, start, False)
-
-
-def _finite(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def summary_markdown(data: FolderData) -> str:
@@ -187,7 +174,9 @@ def summary_markdown(data: FolderData) -> str:
     against the odometer, maximum speed and the velocity RMSE (m/s) against its first speed
     reference (as ``imulog process`` prints it); a line for each drive whose quality is not
     ``ok``, with the reason."""
-    rmse = any(_finite(r.get(name)) for r in data.summary for _, name in cols.RMSE_COLUMNS)
+    rmse = any(
+        math.isfinite(number(r.get(name))) for r in data.summary for _, name in cols.RMSE_COLUMNS
+    )
     quality = any(r.get(cols.QUALITY) for r in data.summary)  # older outputs have none
     header = [
         "drive",
@@ -220,7 +209,7 @@ def summary_markdown(data: FolderData) -> str:
                 fmt(r.get(cols.ODOMETER_DELTA), 0),
                 fmt(r.get(cols.DISTANCE_ERROR), 1, signed=True),
                 fmt(r.get(cols.DISTANCE_ERROR_PERCENT), 1, signed=True),
-                fmt(max_speed * KMH_PER_MPS if _finite(max_speed) else None, 1),
+                fmt(max_speed * KMH_PER_MPS if math.isfinite(number(max_speed)) else None, 1),
                 *([_first_rmse(r)] if rmse else []),
             ]
         )
@@ -246,7 +235,7 @@ def _first_rmse(row: dict[str, Any]) -> str:
     """The velocity RMSE (m/s) against the first speed reference the drive has (speedometer,
     OBD, GPS: as ``imulog process`` prints it), with that reference's name."""
     for topic, name in cols.RMSE_COLUMNS:
-        if _finite(row.get(name)):
+        if math.isfinite(number(row.get(name))):
             return f"{fmt(row[name], 2)} ({ent.reference_name(topic)})"
     return "-"
 
@@ -265,17 +254,10 @@ def value_spans(data: FolderData) -> tuple[tuple[float, float] | None, tuple[flo
     """(lowest, highest) of every drive's velocity (km/h) and distance (m) as plotted; ``None``
     when no value is finite (the plots then fit the data)."""
 
-    def span(name: str, scale: float) -> tuple[float, float] | None:
-        parts = [
-            t[name].to_numpy(zero_copy_only=False).astype(np.float64) * scale
-            for t in data.drives.values()
-            if t.num_rows
-        ]
-        values = np.concatenate(parts) if parts else np.empty(0)
-        values = values[np.isfinite(values)]
-        return (float(values.min()), float(values.max())) if len(values) else None
+    def plotted(name: str, scale: float) -> list[np.ndarray]:
+        return [column(t, name).astype(np.float64) * scale for t in data.drives.values()]
 
-    return span(cols.VELOCITY, KMH_PER_MPS), span(cols.DISTANCE, 1.0)
+    return span(plotted(cols.VELOCITY, KMH_PER_MPS)), span(plotted(cols.DISTANCE, 1.0))
 
 
 def longest_s(data: FolderData) -> float | None:

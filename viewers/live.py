@@ -33,8 +33,9 @@ from imulog.schemas import topics
 from imulog.schemas.session import Events
 from imulog.viewers import entities as ent
 from imulog.viewers.blueprint import LIVE_WINDOW_S, live_blueprint
-from imulog.viewers.drive import KMH_PER_MPS, events_markdown, send_scalars, time_columns
+from imulog.viewers.series import KMH_PER_MPS, event_lines, send_scalars, time_columns
 from imulog.viewers.spawn import Output, Target
+from imulog.viewers.text import events_markdown
 
 APPLICATION_ID = "imulog_live"
 #: Seconds between two sends to the viewer.
@@ -209,21 +210,16 @@ class LiveView:
         """The events as a text log on ``ent.EVENTS``, and every event so far as a table on
         ``ent.EVENTS_TABLE`` (logged at the newest one's time: the view shows the table as of
         the time cursor)."""
-        stamp = np.array([e[0] for e in events], dtype=np.int64)
-        text = [f"{k} {lab}".strip() + (f": {t}" if t else "") for _, k, lab, t in events]
-        start = self._start_ns if self._start_ns is not None else int(stamp[0])
+        batch = _events(events)
+        start = self._start_ns if self._start_ns is not None else int(batch.stamp_ns[0])
+        text = event_lines(batch)
         self.rec.send_columns(
             ent.EVENTS,
-            indexes=time_columns(stamp, start),
+            indexes=time_columns(batch.stamp_ns, start),
             columns=rr.TextLog.columns(text=text, level=[rr.TextLogLevel.INFO] * len(text)),
         )
         self._all_events += events
-        table = Events(
-            np.array([e[0] for e in self._all_events], dtype=np.int64),
-            [e[1] for e in self._all_events],
-            [e[2] for e in self._all_events],
-            [e[3] for e in self._all_events],
-        )
+        table = _events(self._all_events)
         newest = int(table.stamp_ns.max())
         self.rec.set_time(ent.TIME, duration=np.timedelta64(newest - start, "ns"))
         self.rec.log(
@@ -304,3 +300,13 @@ class LiveView:
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         self.close()
+
+
+def _events(events: Sequence[tuple[int, str, str, str]]) -> Events:
+    """Queued events ``(stamp_ns, kind, label, text)`` as an :class:`Events` table."""
+    return Events(
+        np.array([e[0] for e in events], dtype=np.int64),
+        [e[1] for e in events],
+        [e[2] for e in events],
+        [e[3] for e in events],
+    )
