@@ -1,5 +1,6 @@
 """``imulog view``: open a processed drive, a results folder or a drive session in the rerun
-viewer."""
+viewer. A drive session is processed here, by the pipeline, and its tables handed to the viewer;
+what ``imulog process`` wrote the viewer reads itself."""
 
 from __future__ import annotations
 
@@ -8,8 +9,16 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import reports_errors
-from imulog.viewers.spawn import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, LOOPBACK, Target
-from imulog.viewers.view import view as view_path
+from imulog.pipeline import columns as cols
+from imulog.pipeline.drive import process_drive
+from imulog.pipeline.params import Params
+from imulog.pipeline.runner import load_calibration
+from imulog.schemas.files import sha256
+from imulog.schemas.reader import read_session
+from imulog.viewers.drive import DriveData
+from imulog.viewers.errors import ViewerError
+from imulog.viewers.spawn import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, LOOPBACK, Target, check
+from imulog.viewers.view import drive_recording, recording_for, show
 
 #: A TCP port number.
 PORT = click.IntRange(1, 65535)
@@ -112,6 +121,34 @@ def view(
             )
     else:
         target = Target(grpc_port=port)
-    message = view_path(path, target, calibration=calibration, announce=click.echo)
+    check(target)  # before any work
+    if path.is_file() and path.suffix == ".mcap":
+        recording = drive_recording(process_session(path, calibration))
+    else:
+        recording = recording_for(path)
+    message = show(recording, target, announce=click.echo)
     if not serve_web:
         click.echo(message)
+
+
+def process_session(path: Path, calibration: Path | None = None) -> DriveData:
+    """A drive session processed in memory with the pipeline's default parameters, with
+    ``calibration`` (a calibration session or file) or, without one, the drive's in-run bias:
+    the tables of its view.
+
+    Raises:
+        ImulogError: the session or the calibration cannot be read, or the drive not processed.
+    """
+    session = read_session(path)
+    if session.metadata.kind == "calibration":
+        raise ViewerError(
+            path,
+            "is a calibration session, not a drive session: `imulog view` "
+            "shows a drive session (.mcap), a processed drive or a results "
+            f"folder; run `imulog calibrate {path}` for a calibration session",
+        )
+    params = Params()
+    cal = load_calibration(calibration, params) if calibration is not None else None
+    out = process_drive(session, cal, params, drive_id=path.stem, source_sha256=sha256(path))
+    out.summary[cols.SOURCE_FILE] = str(path)
+    return DriveData(path.stem, dict(out.tables), out.summary, session.imu, session.events)

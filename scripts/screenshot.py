@@ -47,6 +47,7 @@ from imulog.schemas.writer import write_session
 from imulog.viewers import drive
 from imulog.viewers.blueprint import drive_blueprint
 from imulog.viewers.live import LiveView
+from imulog.viewers.results import load_drive_folder
 from imulog.viewers.spawn import Output, Target
 from imulog.viewers.view import view
 
@@ -103,7 +104,7 @@ def save_ins_drive(data_dir: Path, tmp: Path, rrd: Path) -> bool:
     if report.failed:
         print(f"error: {report.failed[0].path}: {report.failed[0].reason}", file=sys.stderr)
         return False
-    data = drive.load_drive_folder(tmp / "ins_out" / "vehsense")
+    data = load_drive_folder(tmp / "ins_out" / "vehsense")
     layout = dataclasses.replace(data.layout(), window_s=INS_WINDOW_S)
     with Output(
         Target.save(rrd), drive.APPLICATION_ID, data.drive_id, drive_blueprint(layout)

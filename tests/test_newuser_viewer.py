@@ -22,8 +22,9 @@ from imulog.schemas.session import Events
 from imulog.viewers import entities as ent
 from imulog.viewers import folder as folder_view
 from imulog.viewers.blueprint import LEGEND_HEADROOM, drive_blueprint, folder_blueprint
-from imulog.viewers.drive import DriveData, load_drive_folder, summary_markdown
+from imulog.viewers.drive import DriveData, summary_markdown
 from imulog.viewers.live import LiveView
+from imulog.viewers.results import load_drive_folder, load_folder
 from imulog.viewers.spawn import Target
 from imulog.viewers.text import clock, events_markdown
 from imulog.viewers.view import view
@@ -157,7 +158,7 @@ def test_the_summary_marks_an_unusable_drive_and_shows_every_note(results):
 def test_the_folder_view_marks_flagged_drives(results):
     """The folder's summary has a quality column and a line for each flagged drive; its legends
     name the flag beside the drive."""
-    data = folder_view.load_folder(results)
+    data = load_folder(results)
     text = folder_view.summary_markdown(data)
     assert "| quality |" in text.splitlines()[2].replace("| drive | quality |", "| quality |")
     assert "**real/comma2k19_rav4_seg40: ⛔ UNUSABLE**: " in text

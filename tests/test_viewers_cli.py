@@ -3,6 +3,7 @@ no traceback; and the display check itself."""
 
 from __future__ import annotations
 
+import ast
 import socket
 import sys
 from pathlib import Path
@@ -13,8 +14,10 @@ from click.testing import CliRunner
 from imulog.cli.common import EXIT_USER_ERROR
 from imulog.cli.main import cli
 from imulog.schemas.writer import write_session
-from imulog.viewers.spawn import _save_reason, display_available
-from tests.conftest import make_session
+from imulog.viewers.errors import ViewerError
+from imulog.viewers.spawn import Target, _save_reason, display_available
+from imulog.viewers.view import view
+from tests.conftest import REPO, make_session
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="DISPLAY is Linux's")
 
@@ -179,3 +182,28 @@ def test_rerun_save_error_names_the_rrd_not_its_temporary() -> None:
         "Failed to create file: Permission denied (os error 13), path: /sys/.a.rrd.30802.9f3c1a2b.tmp"
     )
     assert _save_reason(err) == "Permission denied"
+
+
+def test_the_views_take_tables_not_sessions(session_file: Path, tmp_path: Path) -> None:
+    """The library's ``view`` shows what the pipeline wrote; a session is processed by its
+    caller (``imulog view FILE.mcap`` does it in the command) and no file is left behind."""
+    with pytest.raises(ViewerError, match="is a session, not results"):
+        view(session_file, Target.save(tmp_path / "x.rrd"))
+    assert not list(tmp_path.glob("*.rrd")) and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_the_viewers_import_no_processing_code() -> None:
+    """The viewers read the pipeline's tables: from ``imulog.pipeline`` they import the table
+    definitions and the Parquet metadata keys, the trapezoid step (the live view) and the noise
+    terms' names (the Allan plot), never a stage or the runner."""
+    allowed = {"columns", "names", "parquet_io", "integrate", "noise"}
+    for path in sorted((REPO / "viewers").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            if isinstance(node, ast.ImportFrom) and node.module == "imulog.pipeline":
+                names = [f"imulog.pipeline.{a.name}" for a in node.names]
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            for name in names:
+                if name.startswith("imulog.pipeline."):
+                    assert name.split(".")[2] in allowed, f"{path.name} imports {name}"

@@ -1,5 +1,6 @@
-"""One drive's recording: what the pipeline wrote for it (or computes in memory from a raw
-session), logged as whole columns on the ``time`` and ``sensor_time`` timelines.
+"""One drive's recording: the pipeline's tables for it (read from what ``imulog process`` wrote,
+:mod:`imulog.viewers.results`, or computed by ``imulog view FILE.mcap``), logged as whole columns
+on the ``time`` and ``sensor_time`` timelines.
 
 Velocity is shown in km/h (the edge of the program, where people read it); everything else keeps
 the pipeline's SI units (the road pitch in degrees, as the pipeline writes it). The odometer
@@ -15,7 +16,6 @@ text document: each drive between two stops against each reference over the same
 
 from __future__ import annotations
 
-import json
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -24,20 +24,13 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 import rerun as rr
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline import parquet_io as pio
-from imulog.pipeline.drive import process_drive
-from imulog.pipeline.params import Params
-from imulog.pipeline.runner import load_calibration
-from imulog.schemas import files, topics
-from imulog.schemas.reader import read_session
-from imulog.schemas.session import Events, ImuFrames, Session
+from imulog.schemas import topics
+from imulog.schemas.session import Events, ImuFrames
 from imulog.viewers import entities as ent
 from imulog.viewers.blueprint import DENSE_READINGS, DriveLayout
-from imulog.viewers.errors import ViewerError
 from imulog.viewers.segments import segment_figures, segment_references
 from imulog.viewers.series import (
     KMH_PER_MPS,
@@ -52,9 +45,6 @@ from imulog.viewers.text import QUALITY_SHOWN, events_markdown, fmt, iso, markdo
 APPLICATION_ID = "imulog_drive"
 #: The band drawn around an estimate: this many standard deviations either side.
 BAND_SIGMAS = 2.0
-#: Tables of a processed drive read when they are there (folders processed before they existed
-#: lack them): the segments.
-OPTIONAL_TABLES = (cols.SEGMENTS,)
 
 
 @dataclass
@@ -184,110 +174,6 @@ def _finite_any(table: pa.Table, name: str) -> bool:
     if name not in table.schema.names:
         return False
     return bool(np.isfinite(column(table, name).astype(np.float64)).any())
-
-
-# ---- loading ---------------------------------------------------------------------------------
-def read_table(path: Path) -> pa.Table:
-    """One Parquet output. Raises ViewerError: missing or unreadable."""
-    if not path.is_file():
-        raise ViewerError(path, "missing: run `imulog process` on the drive first")
-    try:
-        return pq.read_table(path)
-    except (OSError, pa.ArrowException) as err:
-        raise ViewerError(path, f"cannot read as Parquet ({err})") from err
-
-
-def is_drive_folder(path: Path) -> bool:
-    """Whether ``path`` is a processed drive (``OUT/<drive_id>`` with ``integrated.parquet``)."""
-    return (path / cols.INTEGRATED.file_name).is_file()
-
-
-def _summary_from_folder(folder: Path) -> dict[str, Any]:
-    """The drive's row of the nearest ``summary.parquet`` above it, or ``{}``."""
-    here = folder.resolve()
-    for parent in list(here.parents)[:6]:
-        path = parent / cols.SUMMARY.file_name
-        if not path.is_file():
-            continue
-        for row in read_table(path).to_pylist():
-            if (parent / str(row.get(cols.DRIVE_ID, ""))).resolve() == here:
-                return row
-    return {}
-
-
-def _source_candidates(source: str, folder: Path, drive_id: str) -> list[Path]:
-    path = Path(source)
-    found = [path]
-    if not path.is_absolute():
-        out = folder.resolve()
-        for _ in Path(drive_id).parts or ("",):
-            out = out.parent
-        found += [out / path, out.parent / path]
-    return found
-
-
-def load_drive_folder(folder: str | Path) -> DriveData:
-    """A processed drive, ``OUT/<drive_id>``: its four Parquet tables and ``segments.parquet``
-    when it is there (``OPTIONAL_TABLES``), its summary row (from the outputs' metadata, else
-    ``OUT/summary.parquet``), and the raw frames and events of its session when the session file
-    named in the outputs' provenance can still be read.
-
-    Raises:
-        ViewerError: an output is missing or unreadable (a table of ``OPTIONAL_TABLES`` may be
-            missing, but not unreadable).
-    """
-    folder = Path(folder)
-    tables = {spec.name: read_table(folder / spec.file_name) for spec in cols.DRIVE_TABLES}
-    for spec in OPTIONAL_TABLES:
-        if spec.name not in tables and (folder / spec.file_name).is_file():
-            tables[spec.name] = read_table(folder / spec.file_name)
-    meta = pio.read_metadata(folder / cols.COMPARISON.file_name) or {}
-    summary = json.loads(meta[pio.KEY_SUMMARY]) if pio.KEY_SUMMARY in meta else {}
-    summary = summary or _summary_from_folder(folder)
-    drive_id = str(summary.get(cols.DRIVE_ID) or folder.name)
-    data = DriveData(drive_id, tables, summary)
-    source = meta.get(pio.KEY_INPUT_FILE) or str(summary.get(cols.SOURCE_FILE) or "")
-    found = next((p for p in _source_candidates(source, folder, drive_id) if p.is_file()), None)
-    if not source or found is None:
-        data.notes.append(
-            f"session {source or '(not named in the outputs)'} not found: raw "
-            f"acceleration and events not shown"
-        )
-        return data
-    session = read_session(found)
-    sha = meta.get(pio.KEY_INPUT_SHA256)
-    if sha and files.sha256(found) != sha:
-        data.notes.append(
-            f"{found} has changed since it was processed: raw acceleration and "
-            f"events are from the current file"
-        )
-    data.raw, data.events = session.imu, session.events
-    return data
-
-
-def drive_from_session(
-    path: str | Path, calibration: str | Path | None = None, params: Params | None = None
-) -> DriveData:
-    """A drive session processed in memory with the pipeline's default parameters (or ``params``),
-    with ``calibration`` (a calibration session or file) or, without one, the drive's in-run bias.
-
-    Raises:
-        ImulogError: the session or the calibration cannot be read, or the drive not processed.
-    """
-    path = Path(path)
-    session: Session = read_session(path)
-    if session.metadata.kind == "calibration":
-        raise ViewerError(
-            path,
-            "is a calibration session, not a drive session: `imulog view` "
-            "shows a drive session (.mcap), a processed drive or a results "
-            f"folder; run `imulog calibrate {path}` for a calibration session",
-        )
-    params = params or Params()
-    cal = load_calibration(calibration, params) if calibration is not None else None
-    out = process_drive(session, cal, params, drive_id=path.stem, source_sha256=files.sha256(path))
-    out.summary[cols.SOURCE_FILE] = str(path)
-    return DriveData(path.stem, dict(out.tables), out.summary, session.imu, session.events)
 
 
 def send_band(

@@ -6,7 +6,6 @@ table, with a line in the summary saying how many segments lie within 1 and 2 si
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -18,10 +17,7 @@ import pyarrow as pa
 import rerun as rr
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline import parquet_io as pio
 from imulog.viewers import entities as ent
-from imulog.viewers.drive import read_table
-from imulog.viewers.errors import ViewerError
 from imulog.viewers.segments import SegmentFigures, SegmentReference, best_reference, combined_sigma
 from imulog.viewers.series import KMH_PER_MPS, column, send_scalars, span
 from imulog.viewers.text import QUALITY_SHOWN, fmt, iso, markdown_table, number
@@ -77,52 +73,6 @@ def segment_errors(data: FolderData) -> list[SegmentError]:
 def segment_drives(data: FolderData) -> list[str]:
     """The drives with at least one segment error over a finite sigma (those the plot shows)."""
     return list(dict.fromkeys(e.drive_id for e in segment_errors(data) if math.isfinite(e.z)))
-
-
-def is_results_folder(path: Path) -> bool:
-    """Whether ``path`` holds processed drives (``summary.parquet`` or ``*/integrated.parquet``)."""
-    return (path / cols.SUMMARY.file_name).is_file() or next(
-        path.rglob(cols.INTEGRATED.file_name), None
-    ) is not None
-
-
-def load_folder(root: str | Path) -> FolderData:
-    """Every processed drive below ``root``: those listed in ``summary.parquet`` or, without one,
-    every ``<drive_id>/integrated.parquet`` (its summary row from the outputs' metadata).
-
-    Raises:
-        ViewerError: no processed drive here, or an output that cannot be read.
-    """
-    root = Path(root)
-    summary_path = root / cols.SUMMARY.file_name
-    notes: list[str] = []
-    if summary_path.is_file():
-        rows = read_table(summary_path).to_pylist()
-    else:
-        rows = []
-        for path in sorted(root.rglob(cols.INTEGRATED.file_name)):
-            drive_id = path.parent.relative_to(root).as_posix()
-            meta = pio.read_metadata(path.parent / cols.COMPARISON.file_name) or {}
-            row = json.loads(meta[pio.KEY_SUMMARY]) if pio.KEY_SUMMARY in meta else {}
-            rows.append({**row, cols.DRIVE_ID: drive_id})
-    drives: dict[str, pa.Table] = {}
-    segments: dict[str, pa.Table] = {}
-    for row in rows:
-        drive_id = str(row.get(cols.DRIVE_ID))
-        path = root / drive_id / cols.INTEGRATED.file_name
-        if path.is_file():
-            drives[drive_id] = read_table(path)
-            if (root / drive_id / cols.SEGMENTS.file_name).is_file():
-                segments[drive_id] = read_table(root / drive_id / cols.SEGMENTS.file_name)
-        else:
-            notes.append(f"{drive_id}: {path} missing, not shown")
-    if not drives:
-        raise ViewerError(
-            root,
-            "no processed drives here (no summary.parquet or "
-            "<drive>/integrated.parquet): run `imulog process DIR -o OUT`, then view OUT",
-        )
-    return FolderData(root, drives, rows, notes, segments)
 
 
 def log_folder(rec: rr.RecordingStream, data: FolderData) -> None:

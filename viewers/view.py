@@ -1,5 +1,9 @@
-"""``imulog view PATH``: what PATH is (a processed drive, a results folder, a drive session), its
-recording, and where it goes."""
+"""The recordings of ``imulog view``: a drive's (from its tables, :class:`DriveData`) or a results
+folder's (:class:`FolderData`), each with its blueprint, and where they go.
+
+The views take the pipeline's tables: a processed drive or a results folder is read back from
+its Parquet files (:mod:`imulog.viewers.results`); a drive session is processed by the caller
+(``imulog view FILE.mcap`` runs the pipeline on it) and handed over as a :class:`DriveData`."""
 
 from __future__ import annotations
 
@@ -10,9 +14,11 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from imulog.viewers import drive, folder
+from imulog.viewers import drive, folder, results
 from imulog.viewers.blueprint import drive_blueprint, folder_blueprint
+from imulog.viewers.drive import DriveData
 from imulog.viewers.errors import ViewerError
+from imulog.viewers.folder import FolderData
 from imulog.viewers.spawn import SERVE_WEB, Output, Target, check
 
 
@@ -27,48 +33,8 @@ class Recording:
     log: Callable[[rr.RecordingStream], None]
 
 
-def recording_for(path: str | Path, calibration: str | Path | None = None) -> Recording:
-    """The recording of ``path``: a processed drive folder (``OUT/<drive_id>``), a results folder
-    (``OUT``), or a drive session (``.mcap``, processed in memory; with ``calibration`` if
-    given, else with the drive's in-run bias).
-
-    Raises:
-        ViewerError: ``path`` is none of these; ImulogError: it cannot be read or processed.
-    """
-    path = Path(path)
-    if path.is_file() and path.suffix == ".mcap":
-        data = drive.drive_from_session(path, calibration)
-    elif path.is_dir() and drive.is_drive_folder(path):
-        data = drive.load_drive_folder(path)
-    elif path.is_dir() and folder.is_results_folder(path):
-        results = folder.load_folder(path)
-        return Recording(
-            folder.APPLICATION_ID,
-            f"{path.resolve().name} ({len(results.drives)} drives)",
-            folder_blueprint(
-                list(results.drives),
-                folder.longest_s(results),
-                folder.segment_drives(results),
-                bool(results.segments),
-                folder.quality_flags(results),
-                folder.value_spans(results),
-            ),
-            lambda rec: folder.log_folder(rec, results),
-        )
-    elif path.is_dir() and next(path.rglob("*.mcap"), None) is not None:
-        raise ViewerError(
-            path,
-            "holds sessions, not results: run `imulog process "
-            f"{path} -o OUT` and view OUT (or view one drive session .mcap)",
-        )
-    elif not path.exists():
-        raise ViewerError(path, "no such file or folder")
-    else:
-        raise ViewerError(
-            path,
-            "not a processed drive (<drive>/integrated.parquet), a results "
-            "folder (summary.parquet) or a drive session (.mcap)",
-        )
+def drive_recording(data: DriveData) -> Recording:
+    """The recording of one drive's tables."""
     return Recording(
         drive.APPLICATION_ID,
         data.drive_id,
@@ -77,25 +43,72 @@ def recording_for(path: str | Path, calibration: str | Path | None = None) -> Re
     )
 
 
-def view(
-    path: str | Path,
+def folder_recording(data: FolderData) -> Recording:
+    """The recording of a results folder's drives."""
+    return Recording(
+        folder.APPLICATION_ID,
+        f"{data.root.resolve().name} ({len(data.drives)} drives)",
+        folder_blueprint(
+            list(data.drives),
+            folder.longest_s(data),
+            folder.segment_drives(data),
+            bool(data.segments),
+            folder.quality_flags(data),
+            folder.value_spans(data),
+        ),
+        lambda rec: folder.log_folder(rec, data),
+    )
+
+
+def recording_for(path: str | Path) -> Recording:
+    """The recording of what ``imulog process`` wrote at ``path``: a processed drive folder
+    (``OUT/<drive_id>``) or a results folder (``OUT``).
+
+    Raises:
+        ViewerError: ``path`` is neither (a session must be processed first); ImulogError: it
+            cannot be read.
+    """
+    path = Path(path)
+    if path.is_dir() and results.is_drive_folder(path):
+        return drive_recording(results.load_drive_folder(path))
+    if path.is_dir() and results.is_results_folder(path):
+        return folder_recording(results.load_folder(path))
+    if path.is_file() and path.suffix == ".mcap":
+        raise ViewerError(
+            path,
+            "is a session, not results: the views take the pipeline's tables "
+            "(`imulog view` processes a drive session first)",
+        )
+    if path.is_dir() and next(path.rglob("*.mcap"), None) is not None:
+        raise ViewerError(
+            path,
+            "holds sessions, not results: run `imulog process "
+            f"{path} -o OUT` and view OUT (or view one drive session .mcap)",
+        )
+    if not path.exists():
+        raise ViewerError(path, "no such file or folder")
+    raise ViewerError(
+        path,
+        "not a processed drive (<drive>/integrated.parquet), a results "
+        "folder (summary.parquet) or a drive session (.mcap)",
+    )
+
+
+def show(
+    recording: Recording,
     target: Target,
     *,
-    calibration: str | Path | None = None,
     announce: Callable[[str], None] | None = None,
     serve: Callable[[], None] | None = None,
 ) -> str:
-    """Send the recording of ``path`` to ``target``; return what was done, for the user.
+    """Send ``recording`` to ``target``; return what was done, for the user.
 
     For ``serve-web``, ``announce`` gets the address to open before serving starts, and the call
     returns when ``serve()`` does (by default on Ctrl-C). An ``.rrd`` is complete or not there.
 
     Raises:
-        NoDisplayError: a viewer is to be spawned and cannot be (checked before any work).
-        ImulogError: ``path`` cannot be read or processed, or the target cannot be reached.
+        ImulogError: the target cannot be reached.
     """
-    check(target)
-    recording = recording_for(path, calibration)
     out = Output(target, recording.application_id, recording.name, recording.blueprint)
     try:
         recording.log(out.rec)
@@ -106,3 +119,21 @@ def view(
         announce(out.message)
     out.close(serve=serve)
     return out.message
+
+
+def view(
+    path: str | Path,
+    target: Target,
+    *,
+    announce: Callable[[str], None] | None = None,
+    serve: Callable[[], None] | None = None,
+) -> str:
+    """Send the recording of the processed drive or results folder at ``path`` to ``target``
+    (:func:`show`); return what was done, for the user.
+
+    Raises:
+        NoDisplayError: a viewer is to be spawned and cannot be (checked before any work).
+        ImulogError: ``path`` cannot be read, or the target cannot be reached.
+    """
+    check(target)
+    return show(recording_for(path), target, announce=announce, serve=serve)
