@@ -26,13 +26,19 @@ from imulog.pipeline import columns as cols
 from imulog.pipeline.params import PAPER, ZUPT
 
 
+def trapezoid_steps(values: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """The trapezoid rule's increments (n-1,) over ``values`` (n,): each interval ``dt`` (n-1,)
+    times the mean of the values at its ends (in the unit of ``values`` times that of ``dt``).
+    One step for the batch (:func:`cumulative`) and the live view, which carries it on."""
+    return dt * (values[1:] + values[:-1]) / 2.0
+
+
 def cumulative(values: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Cumulative trapezoid integral of ``values`` (n,) over ``t`` (n,) s, starting at 0 (the
     paper's eq. 6; the same sums as ``scipy.integrate.cumulative_trapezoid(..., initial=0)``)."""
     if len(values) == 0:
         return np.zeros(0)
-    steps = np.diff(t) * (values[1:] + values[:-1]) / 2.0
-    return np.concatenate([[0.0], np.cumsum(steps)])
+    return np.concatenate([[0.0], np.cumsum(trapezoid_steps(values, np.diff(t)))])
 
 
 def zero_velocity_drift(

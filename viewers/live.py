@@ -7,9 +7,14 @@ recording loop never waits for rerun. The plots show the recording from its firs
 it is a minute long, then its newest minute; until a bias is known the velocity plot's title
 (and a note in the events) says what it waits for. Once a static bias is known - given with
 :meth:`LiveView.set_bias`, or found by the view itself in the first ``auto_bias_s`` seconds in
-which the sensor is at rest - it also integrates the forward axis (cumulative trapezoid, the
-paper's eq. 6) into a running velocity estimate. That estimate is for watching only: nothing is
-corrected for scale factor or tilt changes, and it drifts; ``imulog process`` does it properly.
+which the sensor is at rest - it also integrates the forward axis into a running velocity
+estimate with the pipeline's trapezoid step (:func:`imulog.pipeline.integrate.trapezoid_steps`,
+the paper's eq. 6), carried on from one batch to the next. That estimate is for watching only:
+nothing is corrected for scale factor or tilt changes, and it drifts; ``imulog process`` does it
+properly. The rest is the view's own test (every axis's standard deviation below ``rest_std``
+over ``auto_bias_s`` of the frames seen so far): the pipeline's detector
+(:func:`imulog.pipeline.static.static_mask`) takes its threshold from the quietest windows of the
+whole session, which a recording in progress does not have yet.
 
 Hook for the recorder (``imulog record --view``)::
 
@@ -29,6 +34,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from imulog.pipeline.integrate import trapezoid_steps
 from imulog.schemas import topics
 from imulog.schemas.session import Events
 from imulog.viewers import entities as ent
@@ -270,13 +276,12 @@ class LiveView:
         if self.bias is None or len(stamp) == 0:
             return
         a = force[:, self.forward_axis] - self._bias_forward()
-        if self._previous is not None:
-            t = np.concatenate([[self._previous[0]], stamp])
-            a_all = np.concatenate([[self._previous[1]], a])
-            v = self._velocity + np.cumsum(0.5 * (a_all[1:] + a_all[:-1]) * np.diff(t) / 1e9)
-        else:  # the bias was given: v = 0 at the first frame after it
-            dv = 0.5 * (a[1:] + a[:-1]) * np.diff(stamp) / 1e9
-            v = np.concatenate([[0.0], np.cumsum(dv)])
+        if self._previous is None:  # the bias was given: v = 0 at the first frame after it
+            self._previous = (int(stamp[0]), float(a[0]))
+        t = np.concatenate([[self._previous[0]], stamp])
+        a_all = np.concatenate([[self._previous[1]], a])
+        # on from the last frame integrated: the steps in m/s^2 ns, each then in m/s
+        v = self._velocity + np.cumsum(trapezoid_steps(a_all, np.diff(t)) / 1e9)
         self._velocity = float(v[-1])
         self._previous = (int(stamp[-1]), float(a[-1]))
         self._send_velocity(stamp, v)
