@@ -679,7 +679,6 @@ def report(outcomes: list[Outcome], out: Callable[[str], None] = print) -> dict[
 
 
 # ---- serial fault matrix ---------------------------------------------------------------------------
-SERIAL_PROTOCOLS = ("witmotion", "vectornav", "imucsv")
 FAULTS = (
     ("bit flips 0.1 %", {"bit_flips": 0.001}),
     ("bit flips 1 %", {"bit_flips": 0.01}),
@@ -778,7 +777,7 @@ def serial_matrix(
     n_frames: int = 6000, seed: int = 1, out: Callable[[str], None] = print, pty: bool = True
 ) -> list[dict[str, Any]]:
     """The fault matrix (see the module docstring); ``pty=False`` feeds the bytes directly."""
-    from imulog.recorder.drivers import PARSERS
+    from imulog.recorder.drivers import EMULATED, PROTOCOLS, make_parser
     from imulog.recorder.simulation.emulator import Faults, apply_faults, imu_frames
     from imulog.schemas import read_session
 
@@ -788,13 +787,14 @@ def serial_matrix(
         f"{'protocol':<10} {'fault':<22} {'sent':>6} {'kept':>6} {'kept %':>7} {'wrong':>6} "
         f"{'implausible':>11} {'dropped*':>8} {'worst m/s2':>10} {'rad/s':>9}"
     )
-    for protocol in SERIAL_PROTOCOLS:
+    serial = [p for p in EMULATED if PROTOCOLS[p].transport == "serial"]  # through a pty
+    for protocol in serial:
         frames = imu_frames(session, protocol)[:n_frames]
-        clean_parser = PARSERS[protocol]()
+        clean_parser = make_parser(protocol)
         clean = [_sample_values(s) for s in clean_parser.feed(b"".join(d for _, d in frames), 0)]
         for name, spec in FAULTS:
             faulty = apply_faults(frames, Faults(seed=seed, **spec))
-            parser = PARSERS[protocol]()
+            parser = make_parser(protocol)
             if pty:
                 got = _through_pty(faulty, parser)
             else:

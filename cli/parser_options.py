@@ -7,12 +7,11 @@ from typing import Any
 
 import click
 
-from imulog.recorder.drivers import parse_options
-from imulog.recorder.recording import PROTOCOLS
+from imulog.recorder.drivers import PROTOCOLS, parse_options
 from imulog.schemas.errors import InputError
 
 PROTOCOL = click.option(
-    "--protocol", type=click.Choice(PROTOCOLS), required=True, help="IMU protocol."
+    "--protocol", type=click.Choice(tuple(PROTOCOLS)), required=True, help="IMU protocol."
 )
 COLUMNS = click.option(
     "--columns",

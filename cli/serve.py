@@ -153,7 +153,7 @@ def serve_session(sim: Any, **options: Any) -> None:
         disconnect_after_s=options["disconnect_after"],
         reconnect_after_s=options["reconnect_after"],
     )
-    kind = "TCP" if options["serve"] == "motionnode" else "pty"
+    kind = "TCP" if emulator.transport == "tcp" else "pty"
 
     def announce(address: str) -> None:
         click.echo(address)

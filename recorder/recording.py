@@ -34,22 +34,13 @@ from typing import Any
 import numpy as np
 
 from imulog.recorder import annotations as ann
+from imulog.recorder.drivers import protocol
 from imulog.recorder.ports import HostClock, PortItem, PortReader
 from imulog.recorder.sink import SessionSink
 from imulog.recorder.status import Console, Snapshot, format_status, format_summary
 from imulog.schemas import topics
-from imulog.schemas.errors import DeviceError, ImulogError, InputError, SessionFileError
+from imulog.schemas.errors import DeviceError, ImulogError, SessionFileError
 from imulog.schemas.session import SessionMetadata
-
-#: Default baud rate per protocol (the devices' factory settings; ignored by TCP and ptys).
-DEFAULT_BAUD = {
-    "witmotion": 9600,
-    "vectornav": 115200,
-    "imucsv": 115200,
-    "csv": 115200,
-    "motionnode": 0,
-}
-PROTOCOLS = tuple(DEFAULT_BAUD)
 
 _STOP = object()
 
@@ -111,25 +102,6 @@ class RecordResult:
 
     def summary(self) -> str:
         return format_summary(str(self.path), self.snapshot)
-
-
-def make_parser(protocol: str, options: dict[str, Any]):
-    """The driver's parser for ``protocol`` (``imulog.recorder.drivers.PARSERS``).
-
-    Raises:
-        InputError: unknown protocol or bad parser options.
-    """
-    from imulog.recorder.drivers import PARSERS
-
-    factory = PARSERS.get(protocol)
-    if factory is None:
-        raise InputError(
-            "--protocol", f"unknown protocol {protocol!r} (one of {', '.join(PARSERS)})"
-        )
-    try:
-        return factory(**options)
-    except (TypeError, ValueError) as err:
-        raise InputError("--protocol", f"bad options for {protocol}: {err}") from err
 
 
 class _Queue:
@@ -245,7 +217,7 @@ class Recorder:
     # -- setup ------------------------------------------------------------------------------------
     def _open_sources(self) -> None:
         cfg = self.config
-        baud = cfg.baudrate or DEFAULT_BAUD.get(cfg.protocol) or 115200
+        baud = cfg.baudrate or protocol(cfg.protocol).default_baud
         imu = PortReader(
             cfg.device,
             self.queue.sink("imu"),
@@ -404,6 +376,5 @@ __all__ = [
     "RecordConfig",
     "RecordResult",
     "Recorder",
-    "make_parser",
     "record",
 ]

@@ -29,6 +29,7 @@ import numpy as np
 
 from imulog.recorder import annotations as ann
 from imulog.recorder.calibration_guide import CalibrationGuide, GuideEvent, GuideMessage
+from imulog.recorder.drivers import make_parser
 from imulog.recorder.obd import ObdFailed
 from imulog.recorder.ports import Chunk, PortLost, PortRestored
 from imulog.recorder.references import NmeaSpeedParser, Reading
@@ -68,8 +69,6 @@ class SessionSink:
         say: Callable[[str], None] = _nothing,
         request_stop: Callable[[str], None] = _nothing,
     ) -> None:
-        from imulog.recorder.recording import make_parser
-
         self.config = config
         self.clock = clock
         self.say = say
@@ -369,8 +368,6 @@ class SessionSink:
         """The port is open again; the gap ends with its first data (a TCP peer may accept the
         connection long before it sends)."""
         if item.port == self.config.device:
-            from imulog.recorder.recording import make_parser
-
             # A new connection starts a new stream (MotionNode resends its description; a
             # partial frame from before the gap is garbage): start a new parser.
             self._retired_stats.append(self.parser.stats)

@@ -14,9 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from imulog.recorder import drivers
 from imulog.recorder.recording import RecordConfig, Recorder
-from imulog.recorder.simulation.emulator import Emulator, Faults, apply_faults, imu_frames
+from imulog.recorder.simulation.emulator import Emulator, Faults, build_emulator
 from imulog.schemas.session import ImuFrames, MagFrames, Session, SessionMetadata
 
 START_NS = 1_700_000_000_000_000_000
@@ -59,18 +58,9 @@ def assert_values_equal(protocol: str, got: np.ndarray, sent: np.ndarray, what: 
 def emulator_for(
     protocol: str, session: Session, *, rate: float = 10.0, faults: Faults | None = None, **kwargs
 ) -> Emulator:
-    """A started emulator streaming ``session`` in ``protocol`` (pty, or TCP for motionnode)."""
-    frames = imu_frames(session, protocol)
-    if faults is not None:
-        frames = apply_faults(frames, faults)
-    tcp = protocol == "motionnode"
-    emu = Emulator(
-        frames,
-        transport="tcp" if tcp else "pty",
-        rate=rate,
-        preamble=drivers.encode_motionnode_description() if tcp else b"",
-        **kwargs,
-    )
+    """A started emulator streaming ``session`` in ``protocol`` (a pty, or TCP as the protocol
+    table says; see :func:`build_emulator` for ``kwargs``)."""
+    emu = build_emulator(protocol, session, rate=rate, faults=faults, **kwargs)
     emu.start_serving()
     return emu
 

@@ -23,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from benchmarks import fuzz
-from imulog.recorder.drivers import PARSERS
+from imulog.recorder.drivers import EMULATED, make_parser
 from imulog.recorder.references import Elm327Client, NmeaSpeedParser
 from imulog.schemas import SessionFileError, cdr, read_session
 from tests.conftest import SAMPLES
@@ -291,7 +291,7 @@ _STREAMS: dict[str, bytes] = {}
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    protocol=st.sampled_from(["witmotion", "vectornav", "imucsv", "motionnode"]),
+    protocol=st.sampled_from(EMULATED),
     noise=st.binary(max_size=600),
     flips=st.lists(st.integers(min_value=0), max_size=20),
     cuts=st.lists(st.integers(min_value=0), max_size=12),
@@ -310,7 +310,7 @@ def test_parsers_survive_random_and_damaged_bytes(protocol, noise, flips, cuts, 
     if mix:
         at = (flips[0] if flips else 0) % (len(data) + 1)
         data[at:at] = noise
-    parser = PARSERS[protocol]()
+    parser = make_parser(protocol)
     out = []
     for piece in _chunked(bytes(data), cuts):
         out.extend(parser.feed(piece, 1_000))

@@ -43,7 +43,7 @@ def _with_damage(protocol: str) -> tuple[list[tuple[int, bytes]], int]:
 @pytest.mark.parametrize("protocol", ["witmotion", "vectornav", "imucsv"])
 def test_checksum_valid_but_implausible_frames_are_rejected_and_counted(protocol):
     frames, added = _with_damage(protocol)
-    parser = drivers.PARSERS[protocol]()
+    parser = drivers.make_parser(protocol)
     got = _through_pty(frames, parser)
     assert parser.stats.implausible == added
     if protocol == "witmotion":  # only the acceleration frame of the added run is implausible

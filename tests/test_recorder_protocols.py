@@ -15,15 +15,16 @@ from recorder_support import (
     wait_until,
 )
 
-from imulog.recorder.recording import RecordConfig, make_parser
+from imulog.recorder.drivers import EMULATED, PROTOCOLS, make_parser
+from imulog.recorder.recording import RecordConfig
 from imulog.recorder.simulation.emulator import Faults, apply_faults, byte_stream, imu_frames
 from imulog.schemas import topics
 from imulog.schemas.reader import read_session
 
-PROTOCOLS = ("witmotion", "vectornav", "imucsv", "motionnode")
+SERIAL = tuple(p for p in EMULATED if PROTOCOLS[p].transport == "serial")
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("protocol", EMULATED)
 def test_protocol_end_to_end(tmp_path, protocol):
     session = synthetic_session(n=240)
     emu = emulator_for(protocol, session, rate=10.0)
@@ -48,7 +49,7 @@ def test_protocol_end_to_end(tmp_path, protocol):
     assert_values_equal(protocol, got.mag.magnetic_field, session.mag.magnetic_field, "mag")
     assert np.all(np.diff(got.imu.stamp_ns) > 0), "stamps must be strictly increasing"
     assert np.all(got.imu.log_ns >= got.imu.stamp_ns - 50_000_000)
-    # The raw byte stream is exactly what went down the line (MotionNode: after the description).
+    # The raw byte stream is exactly what went down the line (after the protocol's preamble).
     raw = b"".join(got.raw_bytes.data)
     assert raw.endswith(byte_stream(imu_frames(session, protocol)))
     assert set(got.raw_bytes.port) == {emu.address}
@@ -58,7 +59,7 @@ def test_protocol_end_to_end(tmp_path, protocol):
     assert (snap.dropped, snap.rejected) == (0, 0)
 
 
-@pytest.mark.parametrize("protocol", ("witmotion", "vectornav", "imucsv"))
+@pytest.mark.parametrize("protocol", SERIAL)
 def test_corrupted_line(tmp_path, protocol):
     """1 % of the bytes have a bit flipped. The recording holds exactly what the parser makes of
     the bytes on the line (nothing lost or added by the loop); no frame with one flipped bit is

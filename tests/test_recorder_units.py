@@ -229,15 +229,13 @@ def _session(n=20):
     )
 
 
-@pytest.mark.parametrize("protocol", ["witmotion", "vectornav", "imucsv", "motionnode"])
+@pytest.mark.parametrize("protocol", drivers.EMULATED)
 def test_imu_frames_parse_back(protocol):
     session = _session()
     frames = imu_frames(session, protocol)
     assert [t for t, _ in frames] == [i * 10_000_000 for i in range(20)]
-    stream = byte_stream(frames)
-    if protocol == "motionnode":
-        stream = drivers.encode_motionnode_description() + stream
-    samples = drivers.PARSERS[protocol]().feed(stream, 0)
+    stream = drivers.PROTOCOLS[protocol].preamble + byte_stream(frames)
+    samples = drivers.make_parser(protocol).feed(stream, 0)
     assert len(samples) == 20
     got = np.array([s.specific_force for s in samples])
     np.testing.assert_allclose(got, session.imu.specific_force, atol=0.003)

@@ -41,9 +41,7 @@ def raw_only_session(protocol: str, truth: Session, block: int = 97) -> Session:
     """What ``imulog record --protocol <wrong>`` leaves: the metadata, a speed reading, events and
     the raw bytes of the IMU port (``truth`` in ``protocol``, cut into ``block``-byte reads every
     10 ms) and of a GPS port; no IMU frames."""
-    stream = byte_stream(imu_frames(truth, protocol))
-    if protocol == "motionnode":
-        stream = drivers.encode_motionnode_description() + stream
+    stream = drivers.PROTOCOLS[protocol].preamble + byte_stream(imu_frames(truth, protocol))
     blocks = [stream[i : i + block] for i in range(0, len(stream), block)]
     stamps = START_NS + 10_000_000 * np.arange(1, len(blocks) + 1)
     gps = b"$GPRMC,not,parsed,here*00\r\n"
@@ -75,7 +73,7 @@ def test_read_session_without_imu_frames(tmp_path):
     assert len(got.imu) == 0 and len(got.raw_bytes) > 1
 
 
-@pytest.mark.parametrize("protocol", ["witmotion", "vectornav", "imucsv", "motionnode"])
+@pytest.mark.parametrize("protocol", drivers.EMULATED)
 def test_reparse_raw_only_session(tmp_path, protocol):
     truth = synthetic_session(n=120)
     source, out = tmp_path / "wrong.mcap", tmp_path / "right.mcap"

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from imulog.recorder.drivers import make_parser
 from imulog.recorder.outputs import check_output, write_atomically
-from imulog.recorder.recording import make_parser
 from imulog.recorder.stamping import Stamper
 from imulog.schemas import topics
 from imulog.schemas.errors import InputError, SessionFileError

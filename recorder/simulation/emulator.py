@@ -4,7 +4,8 @@
 Two layers:
 
 - pure functions: :func:`imu_frames` and :func:`nmea_frames` turn a :class:`Session` into timed
-  frames ``(t_ns since the session start, bytes)`` with the drivers' encoders;
+  frames ``(t_ns since the session start, bytes)`` with the encoders of the protocol table
+  (:data:`imulog.recorder.drivers.PROTOCOLS`);
   :func:`apply_faults` corrupts them reproducibly (garbage bursts, bit flips, dropped bytes);
   :func:`byte_stream` joins them (what a test compares a recording with);
 - :class:`Emulator`: a thread that opens a pty (printing/returning its slave path, or a stable
@@ -41,14 +42,13 @@ from typing import Protocol
 
 import numpy as np
 
+from imulog.recorder.drivers import EMULATED, PROTOCOLS
 from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError
 from imulog.schemas.session import Session
 
-#: Protocols :func:`imu_frames` encodes.
-IMU_PROTOCOLS = ("witmotion", "vectornav", "imucsv", "motionnode")
-#: Everything ``imulog simulate --serve`` can emulate.
-SERVE_PROTOCOLS = (*IMU_PROTOCOLS, "nmea", "elm327")
+#: Everything ``imulog simulate --serve`` can emulate: the IMU protocols with an encoder, GPS, OBD.
+SERVE_PROTOCOLS = (*EMULATED, "nmea", "elm327")
 
 Frames = list[tuple[int, bytes]]
 
@@ -67,52 +67,33 @@ def _mag_rows(session: Session) -> np.ndarray:
     return mag.magnetic_field[idx]
 
 
-def imu_frames(
-    session: Session,
-    protocol: str,
-    *,
-    witmotion_time: bool = False,
-    vectornav_checksum: str = "xor",
-    motionnode_id: int = 1,
-) -> Frames:
-    """One frame per IMU sample of ``session`` in ``protocol`` (see :data:`IMU_PROTOCOLS`).
+def imu_frames(session: Session, protocol: str, **options: object) -> Frames:
+    """One frame per IMU sample of ``session`` in ``protocol`` (one of
+    :data:`imulog.recorder.drivers.EMULATED`), by the protocol's encoder with its keyword
+    ``options`` (witmotion ``time=True``: a 0x50 time frame, the sample's UTC stamp, before each
+    run; vectornav ``checksum``; motionnode ``node_id``).
 
     ``t_ns`` is the sample's time since the first sample. ``imucsv`` numbers the samples from 0
-    and sends ``t_us`` since the first sample; ``witmotion_time`` adds a 0x50 time frame (the
-    sample's UTC stamp) before each run.
-    """
-    from imulog.recorder import drivers
+    and sends ``t_us`` since the first sample.
 
+    Raises:
+        ValueError: a protocol without an encoder.
+    """
     imu = session.imu
     if len(imu) == 0:
         return []
-    t0 = int(imu.stamp_ns[0])
-    sf, gyro, mag = (
+    row = PROTOCOLS.get(protocol)
+    if row is None or row.encoder is None:
+        raise ValueError(f"protocol must be one of {', '.join(EMULATED)}, got {protocol!r}")
+    stamps = imu.stamp_ns.tolist()
+    data = row.encoder(
+        stamps,
         imu.specific_force.tolist(),
         imu.angular_rate.tolist(),
         _mag_rows(session).tolist(),
+        **options,
     )
-    stamps = imu.stamp_ns.tolist()
-    out: Frames = []
-    for i, stamp in enumerate(stamps):
-        if protocol == "witmotion":
-            data = drivers.encode_witmotion(
-                sf[i], gyro[i], mag[i], time_ns=stamp if witmotion_time else None
-            )
-        elif protocol == "vectornav":
-            data = drivers.encode_vectornav_ymr(
-                (0.0, 0.0, 0.0), mag[i], sf[i], gyro[i], checksum=vectornav_checksum
-            )
-        elif protocol == "imucsv":
-            data = drivers.encode_imucsv(i, (stamp - t0) // 1000, sf[i], gyro[i], mag[i])
-        elif protocol == "motionnode":
-            data = drivers.encode_motionnode([(motionnode_id, sf[i], gyro[i], mag[i])])
-        else:
-            raise ValueError(
-                f"protocol must be one of {', '.join(IMU_PROTOCOLS)}, got {protocol!r}"
-            )
-        out.append((stamp - t0, data))
-    return out
+    return [(stamp - stamps[0], frame) for stamp, frame in zip(stamps, data, strict=True)]
 
 
 def speed_track(session: Session) -> tuple[np.ndarray, np.ndarray]:
@@ -653,28 +634,22 @@ def build_emulator(
     Raises:
         ValueError: unknown protocol.
     """
-    from imulog.recorder import drivers
-
     common = dict(
         rate=rate,
         disconnect_after_s=disconnect_after_s,
         reconnect_after_s=reconnect_after_s,
         hold_open=hold_open,
     )
-    if protocol in IMU_PROTOCOLS:
+    if protocol in EMULATED:
+        row = PROTOCOLS[protocol]
         frames = imu_frames(session, protocol)
         if faults is not None:
             frames = apply_faults(frames, faults)
-        if protocol == "motionnode":
+        if row.transport == "tcp":
             return Emulator(
-                frames,
-                transport="tcp",
-                host=host,
-                port=port,
-                preamble=drivers.encode_motionnode_description(),
-                **common,
+                frames, transport="tcp", host=host, port=port, preamble=row.preamble, **common
             )
-        return Emulator(frames, link=link, **common)
+        return Emulator(frames, link=link, preamble=row.preamble, **common)
     if protocol == "nmea":
         frames = nmea_frames(session, track, rate_hz=gps_rate_hz)
         if faults is not None:
