@@ -74,7 +74,6 @@ class SessionSink:
         self.say = say
         self.request_stop = request_stop
         self.parser = make_parser(config.protocol, config.parser_options)
-        self._retired_stats: list[Any] = []  # parsers of earlier connections
         self.stamper = Stamper(config.rate_hz, device_clock=config.device_clock)
         self.guide = (
             None
@@ -277,12 +276,9 @@ class SessionSink:
 
     # -- counters ---------------------------------------------------------------------------------
     def parser_stats(self) -> dict[str, int]:
-        """The IMU parser's counters summed over every connection."""
-        total: dict[str, int] = {}
-        for stats in [*self._retired_stats, self.parser.stats]:
-            for key, value in vars(stats).items():
-                total[key] = total.get(key, 0) + int(value)
-        return total
+        """The IMU parser's counters (over every connection: a reconnect resets the parser and
+        keeps them)."""
+        return {key: int(value) for key, value in vars(self.parser.stats).items()}
 
     def no_frames(self, from_port: bool = False) -> str:
         """``no witmotion frames in N bytes [from PORT]: wrong --protocol or --baud?``"""
@@ -369,9 +365,8 @@ class SessionSink:
         connection long before it sends)."""
         if item.port == self.config.device:
             # A new connection starts a new stream (MotionNode resends its description; a
-            # partial frame from before the gap is garbage): start a new parser.
-            self._retired_stats.append(self.parser.stats)
-            self.parser = make_parser(self.config.protocol, self.config.parser_options)
+            # partial frame from before the gap is garbage).
+            self.parser.reset()
         self.say(f"  {item.port} open again")
 
     def _data_again(self, chunk: Chunk) -> None:

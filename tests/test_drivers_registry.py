@@ -26,6 +26,7 @@ def test_each_parser_has_the_interface(name: str) -> None:
     assert p.stats == ParserStats()
     assert p.feed(b"", 0) == []
     assert isinstance(p.feed(bytes(range(256)) * 4, 1), list)
+    p.reset()
 
 
 def test_unknown_protocol_and_keyword_options() -> None:

@@ -3,7 +3,9 @@
 A driver is a pyserial-``Packetizer``-like parser. The recording loop owns the port (or the TCP
 socket); it calls ``parser.feed(data, host_ns)`` with every chunk it reads and writes the returned
 samples. A parser never opens a port, never blocks, never raises on bad bytes: it resynchronises,
-counts what it rejected in ``parser.stats`` and keeps a bounded buffer.
+counts what it rejected in ``parser.stats`` and keeps a bounded buffer. When the port comes back
+after a disconnect, a new stream starts: ``parser.reset()`` forgets the bytes and the state of the
+old one and keeps the counters.
 
 Units (SI, sensor axes): specific force in m/s^2 (+g on an axis that points up), angular rate in
 rad/s, magnetic field in tesla, times in ns. ``host_ns`` is the host receive time (ns since the Unix
@@ -131,6 +133,12 @@ class Parser(Protocol):
         """Consume ``data`` (received at ``host_ns``) and return the samples it completed."""
         ...
 
+    def reset(self) -> None:
+        """Start a new stream (the port is open again): forget the buffered bytes, any partial
+        frame and what the parser learnt from the old stream (sequence and clock, plausibility
+        references, a device's preamble), as a new parser would; keep ``stats``."""
+        ...
+
 
 class SequenceUnwrapper:
     """Unwraps a ``bits``-wide device counter and counts the values that never arrived.
@@ -220,6 +228,10 @@ class SentenceScanner:
         self.start = start
         self.buf = bytearray()
 
+    def reset(self) -> None:
+        """Forget the buffered bytes (a partial sentence); the counters stay."""
+        self.buf.clear()
+
     def feed(self, data: bytes) -> list[bytes]:
         """Return the complete sentences (``$`` included, line end excluded) in ``data``."""
         self.buf += data
@@ -261,6 +273,11 @@ class LineScanner:
         self.stats = stats
         self.max_len = max_len
         self.buf = bytearray()
+        self.overlong = False
+
+    def reset(self) -> None:
+        """Forget the buffered bytes (a partial line, an overlong one); the counters stay."""
+        self.buf.clear()
         self.overlong = False
 
     def feed(self, data: bytes) -> list[bytes]:

@@ -84,6 +84,12 @@ class ImuCsvParser:
     def __init__(self, max_len: int = 256) -> None:
         self.stats = ParserStats()
         self.scanner = SentenceScanner(self.stats, max_len=max_len)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new stream: no partial line; the counter, the clock, the sample period and
+        the plausibility references are learnt again from its lines; ``stats`` kept."""
+        self.scanner.reset()
         self.seq = SequenceUnwrapper(32)
         self.clock = ClockUnwrapper(32, 1000)
         self.checks = (
@@ -293,6 +299,12 @@ class CsvParser:
         self.width = max(self.columns.values()) + 1
         self.stats = ParserStats()
         self.scanner = LineScanner(self.stats, max_len=max_len)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new stream: no partial line; the counter, the clock and the plausibility
+        references are learnt again; ``stats`` kept."""
+        self.scanner.reset()
         self.seq = SequenceUnwrapper(32)
         self.clock = ClockUnwrapper(32, 1000)
         self.checks = (

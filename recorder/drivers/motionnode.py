@@ -2,9 +2,10 @@
 
 The loop owns the TCP connection (Sensor service, port 32078) and feeds the received bytes. Each
 message is a 4-byte big-endian length, then the payload. The first message of a connection is the
-service's text description: it is skipped (create a new parser per connection). A Sensor payload
-is repeated little-endian ``[uint32 id, n x float32]`` elements, ``n`` = 9: accelerometer x,y,z
-(g), magnetometer x,y,z (uT), gyroscope x,y,z (deg/s); they leave in m/s^2, tesla and rad/s.
+service's text description: it is skipped (:meth:`MotionNodeParser.reset` on a new connection). A
+Sensor payload is repeated little-endian ``[uint32 id, n x float32]`` elements, ``n`` = 9:
+accelerometer x,y,z (g), magnetometer x,y,z (uT), gyroscope x,y,z (deg/s); they leave in m/s^2,
+tesla and rad/s.
 
 With several nodes on one service, the samples of ``node_id`` are emitted (by default the first id
 seen); the others are counted in ``other_nodes``.
@@ -69,13 +70,20 @@ class MotionNodeParser:
     ) -> None:
         if n_floats < 9:
             raise ValueError(f"n_floats must be >= 9 (a, m, g), got {n_floats}")
-        self.node_id = node_id
+        self.node_id_option = node_id
         self.n_floats = n_floats
         self.max_message = max_message
         self.stats = ParserStats()
+        self.other_nodes = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new connection: no partial message; its first message is the description
+        again; the node is ``node_id`` or again the first seen; ``stats`` and ``other_nodes``
+        kept."""
         self.buf = bytearray()
         self.seen_description = False
-        self.other_nodes = 0
+        self.node_id = self.node_id_option
 
     def feed(self, data: bytes, host_ns: int) -> list[ImuSample]:
         """Consume ``data`` (TCP bytes received at ``host_ns``); return the samples completed."""

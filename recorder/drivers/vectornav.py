@@ -117,6 +117,11 @@ class VectornavParser:
         self.accept_unchecked = accept_unchecked
         self.stats = ParserStats()
         self.scanner = SentenceScanner(self.stats, max_len=max_len)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new stream: no partial sentence, no plausibility reference; ``stats`` kept."""
+        self.scanner.reset()
         self.checks = (
             Plausibility(ACC_LIMITS),
             Plausibility(GYRO_LIMITS),

@@ -162,6 +162,11 @@ class WitmotionParser:
             raise ValueError(f"mag_scale_t must be positive, got {mag_scale_t}")
         self.mag_scale_t = float(mag_scale_t)
         self.stats = ParserStats()
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new stream: no bytes, no run, no lock, no cycle or plausibility reference yet;
+        ``stats`` kept."""
         self.buf = bytearray()
         self.locked = False
         self.run: dict[int, WitFrame] = {}

@@ -5,7 +5,7 @@ drives re-read, and a recording made with the wrong ``--protocol`` (which keeps 
 can be rescued. :func:`reparse_session` feeds the blocks of the IMU port, in order, to a fresh
 parser with each block's stamp (its host receive time) as the host time, and stamps the samples
 as the recorder does (:class:`~imulog.recorder.stamping.Stamper`, same options); a disconnect
-gap of the port in ``/events`` starts a new parser, as the recorder does when the port is back.
+gap of the port in ``/events`` resets the parser, as the recorder does when the port is back.
 Every other topic (speeds, distances, events, raw bytes) and the metadata are kept; the metadata
 gets the new ``protocol`` and a note.
 
@@ -207,7 +207,6 @@ def reparse_session(
     name = imu_port(session, port)
     options = dict(parser_options or {})
     parser = make_parser(protocol, options)
-    retired: list[Any] = []
     gaps = _disconnects(session, name)
     mine = np.flatnonzero(raw.port == name)  # blocks are sorted by stamp
     rates = _port_rates(raw, mine, protocol, options)
@@ -224,11 +223,10 @@ def reparse_session(
     n_bytes = 0
     for k, i in enumerate(mine.tolist()):
         host_ns, data = int(raw.stamp_ns[i]), raw.data[i]
-        if gaps and host_ns > gaps[0]:  # the port came back: a new stream, a new parser
+        if gaps and host_ns > gaps[0]:  # the port came back: a new stream
             while gaps and host_ns > gaps[0]:
                 gaps.pop(0)
-            retired.append(parser.stats)
-            parser = make_parser(protocol, options)
+            parser.reset()
         n_bytes += len(data)
         batch = parser.feed(data, host_ns)
         end_ns = _block_end(raw, mine, k, rates)
@@ -243,10 +241,7 @@ def reparse_session(
         # log time: the block's last read, which the recording holds (the samples' own is not)
         last_ns = max(int(raw.log_ns[i]), host_ns)
         samples.extend(replace(s, host_ns=last_ns) for s in batch)
-    stats: dict[str, int] = {}
-    for st in [*retired, parser.stats]:
-        for key, value in vars(st).items():
-            stats[key] = stats.get(key, 0) + int(value)
+    stats = {key: int(value) for key, value in vars(parser.stats).items()}
     if not samples:
         raise InputError(
             "--protocol",
