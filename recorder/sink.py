@@ -29,7 +29,7 @@ import numpy as np
 
 from imulog.recorder import annotations as ann
 from imulog.recorder.calibration_guide import CalibrationGuide, GuideEvent, GuideMessage
-from imulog.recorder.drivers import make_parser
+from imulog.recorder.drivers import frames_from_samples, make_parser
 from imulog.recorder.obd import ObdFailed
 from imulog.recorder.ports import Chunk, PortLost, PortRestored
 from imulog.recorder.references import NmeaSpeedParser, Reading
@@ -294,30 +294,20 @@ class SessionSink:
         if not batch:
             return
         assert self.writer is not None
-        imu = [(s, st) for s, st in batch if s.specific_force is not None]
+        imu, mag = frames_from_samples([s for s, _ in batch], [st for _, st in batch])
         self.incomplete += len(batch) - len(imu)
-        if imu:
-            sf = np.array([s.specific_force for s, _ in imu], dtype=np.float64)
-            gyro = np.array(
-                [s.angular_rate if s.angular_rate is not None else (np.nan,) * 3 for s, _ in imu],
-                dtype=np.float64,
+        if len(imu):
+            self.writer.write_imu(
+                imu.stamp_ns, imu.specific_force, imu.angular_rate, log_ns=imu.log_ns
             )
-            stamp_ns = np.array([st for _, st in imu], dtype=np.int64)
-            log_ns = np.array([s.host_ns for s, _ in imu], dtype=np.int64)
-            self.writer.write_imu(stamp_ns, sf, gyro, log_ns=log_ns)
-            self._written_stamps.append(stamp_ns)
+            self._written_stamps.append(imu.stamp_ns)
             self.frames += len(imu)
             if self.config.frame_observer is not None:
-                self.config.frame_observer(stamp_ns, sf, gyro)
+                self.config.frame_observer(imu.stamp_ns, imu.specific_force, imu.angular_rate)
             if self.guide is not None:
-                self._guide(stamp_ns, sf)
-        mag = [(s, st) for s, st in batch if s.magnetic_field is not None]
-        if mag:
-            self.writer.write_mag(
-                np.array([st for _, st in mag], dtype=np.int64),
-                np.array([s.magnetic_field for s, _ in mag], dtype=np.float64),
-                log_ns=np.array([s.host_ns for s, _ in mag], dtype=np.int64),
-            )
+                self._guide(imu.stamp_ns, imu.specific_force)
+        if len(mag):
+            self.writer.write_mag(mag.stamp_ns, mag.magnetic_field, log_ns=mag.log_ns)
             self.mag_frames += len(mag)
 
     def _guide(self, stamp_ns: np.ndarray, sf: np.ndarray) -> None:

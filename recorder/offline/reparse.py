@@ -32,13 +32,13 @@ from typing import Any
 
 import numpy as np
 
-from imulog.recorder.drivers import make_parser
+from imulog.recorder.drivers import frames_from_samples, make_parser
 from imulog.recorder.outputs import check_output, write_atomically
 from imulog.recorder.stamping import Stamper
 from imulog.schemas import topics
 from imulog.schemas.errors import InputError, SessionFileError
 from imulog.schemas.reader import read_session
-from imulog.schemas.session import ImuFrames, MagFrames, Session
+from imulog.schemas.session import Session
 from imulog.schemas.summary import gap_counts
 from imulog.schemas.version import imulog_version
 from imulog.schemas.writer import write_session
@@ -248,22 +248,7 @@ def reparse_session(
             f"no {protocol} frames in {n_bytes} bytes from {name}: wrong --protocol"
             + (" or --columns?" if protocol == "csv" else "?"),
         )
-    imu = [(s, st) for s, st in zip(samples, stamps, strict=True) if s.specific_force is not None]
-    mag = [(s, st) for s, st in zip(samples, stamps, strict=True) if s.magnetic_field is not None]
-    new_imu = ImuFrames(
-        np.array([st for _, st in imu], dtype=np.int64).reshape(-1),
-        np.array([s.specific_force for s, _ in imu], dtype=np.float64).reshape(-1, 3),
-        np.array(
-            [s.angular_rate if s.angular_rate is not None else (np.nan,) * 3 for s, _ in imu],
-            dtype=np.float64,
-        ).reshape(-1, 3),
-        np.array([s.host_ns for s, _ in imu], dtype=np.int64).reshape(-1),
-    )
-    new_mag = MagFrames(
-        np.array([st for _, st in mag], dtype=np.int64).reshape(-1),
-        np.array([s.magnetic_field for s, _ in mag], dtype=np.float64).reshape(-1, 3),
-        np.array([s.host_ns for s, _ in mag], dtype=np.int64).reshape(-1),
-    )
+    new_imu, new_mag = frames_from_samples(samples, stamps)
     old = session.metadata
     note = f"reparsed from {topics.RAW_BYTES} of {name} as {protocol} by imulog {imulog_version()}"
     if old.protocol and old.protocol != protocol:
@@ -280,9 +265,9 @@ def reparse_session(
         protocol=protocol,
         blocks=len(mine),
         bytes=n_bytes,
-        frames=len(imu),
-        mag_frames=len(mag),
-        incomplete=len(samples) - len(imu),
+        frames=len(new_imu),
+        mag_frames=len(new_mag),
+        incomplete=len(samples) - len(new_imu),
         stats=stats,
         replaced=len(session.imu),
         imu_gaps=gap_counts(new_imu.stamp_ns),
