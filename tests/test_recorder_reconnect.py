@@ -13,6 +13,7 @@ from recorder_support import (
     wait_until,
 )
 
+from imulog.recorder.drivers import PROTOCOLS
 from imulog.recorder.recording import RecordConfig
 from imulog.schemas.reader import read_session
 
@@ -20,7 +21,7 @@ from imulog.schemas.reader import read_session
 @pytest.mark.parametrize("protocol", ("imucsv", "motionnode"))
 def test_disconnect_and_reconnect(tmp_path, protocol):
     session = synthetic_session(n=900)  # 15 s at 60 Hz: 1.5 s at 10x
-    link = tmp_path / "ttyIMU" if protocol != "motionnode" else None
+    link = tmp_path / "ttyIMU" if PROTOCOLS[protocol].transport == "serial" else None
     emu = emulator_for(
         protocol, session, rate=10.0, link=link, disconnect_after_s=4.0, reconnect_after_s=0.6
     )
