@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import EXIT_PARTIAL, check_output_folder, reports_errors
-from imulog.pipeline import last_run, storage
+from imulog.pipeline import freshness, storage
 from imulog.pipeline import names as cols  # the column names alone: no pyarrow
 from imulog.pipeline.params import ALIGN_CHOICES, ALIGN_LEVEL, INS, METHODS, Params
 from imulog.pipeline.report import (
@@ -313,10 +313,9 @@ def process(
                 "give a local file (the command reads it and sends it to the workers)",
             )
     params = Params(method=method, align=align, use_matrix=use_matrix)
-    key = last_run.run_key(folder, params, calibration_file)
+    key = freshness.run_key(folder, output, params, calibration_file, noise_file)
     # nothing changed since the last run: its record answers, before numpy or pyarrow is loaded
-    # (the record does not know a --noise file: with one, the run always looks)
-    report = None if force or noise_file else last_run.unchanged_run(folder, output, key)
+    report = None if force else freshness.unchanged_run(folder, output, key)
     if report is None:
         report = _run(
             folder,

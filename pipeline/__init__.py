@@ -29,5 +29,6 @@ Plain data, with no numpy or pyarrow, so the command line can use them before it
 :mod:`~imulog.pipeline.params` (the processing parameters), :mod:`~imulog.pipeline.names` (the
 column names), :mod:`~imulog.pipeline.report` (what a run did),
 :mod:`~imulog.pipeline.discover` (the sessions below a folder) and
-:mod:`~imulog.pipeline.last_run` (the record that lets an unchanged re-run do nothing).
+:mod:`~imulog.pipeline.freshness` (what is up to date; its answer for a whole run, from the
+record that lets an unchanged re-run do nothing, loads neither).
 """

@@ -1,6 +1,6 @@
 """The processing parameters: the static detector's settings, the integration method and the
 mounting alignment. Plain data with no numeric imports, so the command line and the record of the
-last run (:mod:`imulog.pipeline.last_run`) use them without loading numpy or pyarrow."""
+last run (:mod:`imulog.pipeline.freshness`) use them without loading numpy or pyarrow."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """What a run of the batch runner did: one :class:`FileResult` per session file, gathered in a
 :class:`RunReport`. Plain data (no numpy, no pyarrow): the command line prints it, and the record
-of the last run (:mod:`imulog.pipeline.last_run`) stores it as JSON."""
+of the last run (:mod:`imulog.pipeline.freshness`) stores it as JSON."""
 
 from __future__ import annotations
 

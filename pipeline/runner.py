@@ -8,8 +8,9 @@ pairs each drive with the latest calibration of its sensor recorded before it
 is a top-level function of picklable arguments). Each output is written atomically, with
 provenance in its key-value metadata (input SHA-256, size and mtime, parameters as JSON, imulog
 version); a drive whose outputs all carry the current provenance is skipped. After a run in which
-no file failed, :mod:`imulog.pipeline.last_run` records what it saw, so that the next run can tell
-at once that nothing changed (the command line asks it before importing this module).
+no file failed, it records what it saw, so that the next run can tell at once that nothing
+changed (the command line asks before importing this module). What is up to date is decided in
+:mod:`imulog.pipeline.freshness`.
 
 Layout: ``OUT/<drive_id>/{calibration,static_intervals,corrected,integrated,comparison}.parquet``
 for a drive, ``OUT/<calibration_id>/{calibration_repetitions,static_intervals,calibration}.parquet``
@@ -34,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline import fleet, last_run, storage
+from imulog.pipeline import fleet, freshness, storage
 from imulog.pipeline import parquet_io as pio
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.discover import discover, file_stat
@@ -43,7 +44,6 @@ from imulog.pipeline.errors import (
     CalibrationError,
     CalibrationSkippedError,
     JobError,
-    OutputError,
     PipelineError,
 )
 from imulog.pipeline.multiposition import calibrate_session_any
@@ -64,12 +64,6 @@ from imulog.schemas.errors import ImulogError
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Session
 from imulog.schemas.version import imulog_version
-
-KEY_KIND = "imulog.session_kind"
-KEY_START_NS = "imulog.start_ns"
-KEY_INPUT_STAT = "imulog.input_stat"
-KEY_SENSOR = "imulog.sensor"
-KEY_VEHICLE = "imulog.vehicle"
 
 
 # ---- files and jobs ------------------------------------------------------------------------------
@@ -101,32 +95,27 @@ def _start_ns(session: Session) -> int:
 
 def cached_info(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
     """The :class:`FileInfo` of a session from the provenance of its outputs, when they were made
-    from this very file, unchanged since (same size and modification time: as make and rsync
-    judge it); ``None`` otherwise."""
+    from this very file, unchanged since (:func:`imulog.pipeline.freshness.known_session`);
+    ``None`` otherwise."""
     stat = file_stat(path)
-    folder = storage.as_path(out_dir) / drive_id
-    for spec in (cols.COMPARISON, cols.CALIBRATION):
-        meta = pio.read_metadata(folder / spec.file_name)
-        if (
-            meta
-            and meta.get(KEY_INPUT_STAT) == stat
-            and meta.get(pio.KEY_INPUT_SHA256)
-            and KEY_KIND in meta
-            and meta.get(KEY_START_NS)
-            and KEY_SENSOR in meta
-            and KEY_VEHICLE in meta
-        ):
-            return FileInfo(
-                path,
-                drive_id,
-                meta[pio.KEY_INPUT_SHA256],
-                meta[KEY_KIND],
-                int(meta[KEY_START_NS]),
-                meta[KEY_SENSOR],
-                stat,
-                meta[KEY_VEHICLE],
-            )
-    return None
+    meta = freshness.known_session(storage.as_path(out_dir) / drive_id, stat=stat)
+    if meta is None:
+        return None
+    return _known_info(path, drive_id, meta[pio.KEY_INPUT_SHA256], stat, meta)
+
+
+def _known_info(path: str, drive_id: str, sha256: str, stat: str, meta: dict) -> FileInfo:
+    """The :class:`FileInfo` that the provenance ``meta`` of a session's outputs gives."""
+    return FileInfo(
+        path,
+        drive_id,
+        sha256,
+        meta[freshness.KEY_KIND],
+        int(meta[freshness.KEY_START_NS]),
+        meta[freshness.KEY_SENSOR],
+        stat,
+        meta[freshness.KEY_VEHICLE],
+    )
 
 
 def _cached_or_none(path: str, drive_id: str, out_dir: str) -> FileInfo | None:
@@ -147,27 +136,9 @@ def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
     stat = file_stat(path)
     with storage.local_copy(path) as local:
         sha = files.sha256(local)
-        folder = storage.as_path(out_dir) / drive_id
-        for spec in (cols.COMPARISON, cols.CALIBRATION):
-            meta = pio.read_metadata(folder / spec.file_name)
-            if (
-                meta
-                and meta.get(pio.KEY_INPUT_SHA256) == sha
-                and KEY_KIND in meta
-                and meta.get(KEY_START_NS)
-                and KEY_SENSOR in meta
-                and KEY_VEHICLE in meta
-            ):
-                return FileInfo(
-                    path,
-                    drive_id,
-                    sha,
-                    meta[KEY_KIND],
-                    int(meta[KEY_START_NS]),
-                    meta[KEY_SENSOR],
-                    stat,
-                    meta[KEY_VEHICLE],
-                )
+        meta = freshness.known_session(storage.as_path(out_dir) / drive_id, sha256=sha)
+        if meta is not None:
+            return _known_info(path, drive_id, sha, stat, meta)
         session = read_session(local, head_only=True)  # the kind and start: not the rest
     kind = session.metadata.kind or DRIVE
     return FileInfo(
@@ -199,30 +170,13 @@ def _provenance(
         pio.KEY_INPUT_SHA256: info.sha256,
         pio.KEY_PARAMETERS: parameters,
         pio.KEY_VERSION: imulog_version(),
-        KEY_KIND: info.kind,
-        KEY_START_NS: str(info.start_ns),
-        KEY_SENSOR: info.sensor,
-        KEY_INPUT_STAT: info.stat,
-        KEY_VEHICLE: info.vehicle,
+        freshness.KEY_KIND: info.kind,
+        freshness.KEY_START_NS: str(info.start_ns),
+        freshness.KEY_SENSOR: info.sensor,
+        freshness.KEY_INPUT_STAT: info.stat,
+        freshness.KEY_VEHICLE: info.vehicle,
         **(extra or {}),
     }
-
-
-def _up_to_date(
-    folder: Path, specs: Iterable[cols.TableSpec], info: FileInfo, parameters: str
-) -> dict | None:
-    """The metadata of the last output when every output carries the current provenance."""
-    meta = None
-    for spec in specs:
-        meta = pio.read_metadata(folder / spec.file_name)
-        if (
-            meta is None
-            or meta.get(pio.KEY_INPUT_SHA256) != info.sha256
-            or meta.get(pio.KEY_PARAMETERS) != parameters
-            or meta.get(pio.KEY_VERSION) != imulog_version()
-        ):
-            return None
-    return meta
 
 
 def calibration_parameters(params: Params) -> str:
@@ -243,7 +197,8 @@ def calibration_job(
     """
     folder = storage.as_path(out_dir) / info.drive_id
     parameters = calibration_parameters(params)
-    if not force and _up_to_date(folder, cols.CALIBRATION_OUTPUTS, info, parameters) is not None:
+    current = freshness.outputs_current(folder, cols.CALIBRATION_OUTPUTS, info.sha256, parameters)
+    if not force and current is not None:
         cal = _load_calibration_output(folder / cols.CALIBRATION.file_name)
         cal.start_ns = info.start_ns
         cal.repetition_table = pio.read_table(folder / cols.REPETITION_TABLE.file_name)
@@ -510,22 +465,17 @@ def process_folder(
         summary cannot be written.
     """
     out = storage.as_path(out_dir)
-    remote = storage.is_url(out) or storage.is_url(input_path)  # a store: no record of the run
+    remote = storage.is_url(out) or storage.is_url(input_path)  # a store: footers read on threads
     found, replaced_notes = _without_recovered_originals(discover(input_path, out))
     if not found:  # before anything is written: a mistyped folder leaves no empty OUT behind
         raise PipelineError(
             str(input_path), "no *.mcap sessions below it: nothing to process (nothing written)"
         )
-    key = (
-        None
-        if isinstance(calibration, Calibration) or remote
-        else last_run.run_key(input_path, params, calibration)
-    )
-    if noise is not None:  # the record of the run does not know the noise model: leave none
-        key = None
+    key = freshness.run_key(input_path, out, params, calibration, noise)
+    if noise is not None:
         noise = noise if isinstance(noise, NoiseModel) else NoiseModel.load(noise)
     # before anything is read: a later change shows (only the record of the run needs them)
-    stats = last_run.session_stats(found) if key is not None else None
+    stats = freshness.session_stats(found) if key is not None else None
     given_notes: list[str] = []
     given: set[Path] = set()  # the calibration given, and the session it was estimated from
     given_sensor = ""  # the sensor the calibration given is of, when its session says
@@ -653,12 +603,12 @@ def process_folder(
         [None] * len(chosen)
         if force
         else _each(
-            _up_to_date,
+            freshness.outputs_current,
             [
                 (
                     out / info.drive_id,
                     cols.DRIVE_OUTPUTS,
-                    info,
+                    info.sha256,
                     drive_parameters(params, cal, model),
                 )
                 for info, cal, _, model in chosen
@@ -698,7 +648,7 @@ def process_folder(
     pio.write_table(report.summary_path, summary_table(report.summary_rows), provenance)
     where = {i.drive_id: (i.vehicle, i.sensor) for i in infos}
     fleet.complete(out, results, where, provenance, lambda fn, calls: _each(fn, calls, remote))
-    _record(out, key, stats, report, where)
+    freshness.record_run(out, key, stats, report, _outputs(out, report, where))
     return report
 
 
@@ -744,30 +694,18 @@ def _noise_in_store(folder: storage.StorePath) -> NoiseModel | None:
         return None
 
 
-def _record(
-    out: Path,
-    key: str | None,
-    stats: list[list[str]] | None,
-    report: RunReport,
-    where: dict[str, tuple[str, str]] | None = None,
-) -> None:
-    """Write the record of this run (:mod:`imulog.pipeline.last_run`) when no file failed. It is
-    only a shortcut: when it cannot be written (or an output has gone meanwhile), there is none,
-    and the next run looks at every file."""
-    if storage.is_url(out):  # a store keeps no record (see last_run)
-        return
-    record = out / last_run.FILE_NAME
-    with contextlib.suppress(OSError, OutputError):
-        record.unlink(missing_ok=True)
-        if key is not None and stats is not None and not report.failed:
-            kinds = {DRIVE: cols.DRIVE_OUTPUTS, CALIBRATION_KIND: cols.CALIBRATION_OUTPUTS}
-            outputs = [
-                out / r.drive_id / spec.file_name for r in report.results for spec in kinds[r.kind]
-            ]
-            outputs.append(report.summary_path)
-            outputs += [
-                fleet.part_path(out, *(where or {}).get(r.drive_id, ("", "")), r.drive_id)
-                for r in report.results
-                if r.kind == DRIVE
-            ]
-            pio.atomic_write_bytes(record, last_run.encode(key, stats, report, outputs, out))
+def _outputs(out: Path, report: RunReport, where: dict[str, tuple[str, str]]) -> list[Path]:
+    """Every file a run left: each session's outputs, the summary and each drive's fleet part."""
+    kinds = {DRIVE: cols.DRIVE_OUTPUTS, CALIBRATION_KIND: cols.CALIBRATION_OUTPUTS}
+    outputs = [
+        out / r.drive_id / spec.file_name
+        for r in report.results
+        for spec in kinds.get(r.kind, ())  # a file that failed to be read left none
+    ]
+    outputs.append(report.summary_path)
+    outputs += [
+        fleet.part_path(out, *where.get(r.drive_id, ("", "")), r.drive_id)
+        for r in report.results
+        if r.kind == DRIVE
+    ]
+    return outputs

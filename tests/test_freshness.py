@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from imulog.cli.main import cli
-from imulog.pipeline import last_run
+from imulog.pipeline import freshness
 from imulog.pipeline.params import PAPER, Params
 from imulog.recorder.simulation import (
     CalibrationOptions,
@@ -69,7 +69,7 @@ def _process(folder: Path, out: Path, *args: str):
 
 
 def _unchanged(folder: Path, out: Path, params: Params = Params(), calibration=None):  # noqa: B008
-    return last_run.unchanged_run(folder, out, last_run.run_key(folder, params, calibration))
+    return freshness.unchanged_run(folder, out, freshness.run_key(folder, out, params, calibration))
 
 
 def _mtimes(out: Path) -> dict[str, int]:
@@ -95,17 +95,17 @@ def test_unchanged_rerun_answers_from_the_record_without_numpy_or_pyarrow(proces
     fast = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     assert fast.returncode == 0, fast.stderr[-2000:]
     imported = {line.split("|")[-1].strip() for line in fast.stderr.splitlines() if "|" in line}
-    assert "imulog.pipeline.last_run" in imported
+    assert "imulog.pipeline.freshness" in imported
     assert not {"numpy", "pyarrow", "mcap", "imulog.pipeline.runner"} & imported
     assert "0 processed, 2 up to date" in fast.stdout and fast.stdout.count("(up to date)") == 2
     assert _mtimes(out) == before  # nothing written, not even the summary
 
     # the pipeline's own answer for the same folder, with the record out of the way, is the same
-    (out / last_run.FILE_NAME).unlink()
+    (out / freshness.FILE_NAME).unlink()
     slow = _process(folder, out)
     assert slow.exit_code == 0
     assert fast.stdout == slow.output
-    assert (out / last_run.FILE_NAME).is_file()  # written again
+    assert (out / freshness.FILE_NAME).is_file()  # written again
 
 
 def _touch(folder: Path, out: Path) -> None:
@@ -136,7 +136,7 @@ def _delete_summary(folder: Path, out: Path) -> None:
 
 
 def _garbage_record(folder: Path, out: Path) -> None:
-    (out / last_run.FILE_NAME).write_bytes(b"{not json")
+    (out / freshness.FILE_NAME).write_bytes(b"{not json")
 
 
 @pytest.mark.parametrize(
@@ -173,7 +173,7 @@ def test_other_parameters_calibration_or_version_are_another_run(processed, monk
     assert _unchanged(folder, out) is not None
     assert _unchanged(folder, out, Params(method=PAPER)) is None
     assert _unchanged(folder, out, calibration=folder / "cal.mcap") is None
-    monkeypatch.setattr(last_run, "imulog_version", lambda: "0.0.0-other")
+    monkeypatch.setattr(freshness, "imulog_version", lambda: "0.0.0-other")
     assert _unchanged(folder, out) is None
 
 
@@ -193,18 +193,18 @@ def test_force_redoes_and_a_given_calibration_file_is_part_of_the_key(processed)
 
 def test_a_run_with_a_failed_file_leaves_no_record(processed):
     folder, out = processed
-    assert (out / last_run.FILE_NAME).is_file()
+    assert (out / freshness.FILE_NAME).is_file()
     (folder / "broken.mcap").write_bytes(b"not an mcap file")
     for _ in range(2):  # the bad file is reported every time, never answered from a record
         again = _process(folder, out)
         assert again.exit_code == 1 and "broken.mcap" in again.output
-        assert not (out / last_run.FILE_NAME).exists()
+        assert not (out / freshness.FILE_NAME).exists()
 
 
 def test_a_record_that_cannot_be_written_costs_only_the_shortcut(processed):
     folder, out = processed
-    (out / last_run.FILE_NAME).unlink()
-    (out / last_run.FILE_NAME).mkdir()  # in the way: neither removable nor writable as a file
+    (out / freshness.FILE_NAME).unlink()
+    (out / freshness.FILE_NAME).mkdir()  # in the way: neither removable nor writable as a file
     again = _process(folder, out)
     assert again.exit_code == 0 and "0 processed, 2 up to date" in again.output
     assert _unchanged(folder, out) is None  # no record: the next run looks at every file
