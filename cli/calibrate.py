@@ -10,10 +10,9 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import fail, reports_errors
-from imulog.pipeline.calibration import Calibration
+from imulog.pipeline.calibration import Calibration, load_calibration
 from imulog.pipeline.estimate import calibrate_session
 from imulog.pipeline.multiposition import MultipositionResult, calibrate_session_multiposition
-from imulog.pipeline.runner import load_calibration
 from imulog.schemas.files import sha256
 from imulog.schemas.reader import read_session
 

@@ -10,9 +10,9 @@ import click
 
 from imulog.cli.common import reports_errors
 from imulog.pipeline import columns as cols
+from imulog.pipeline.calibration import load_calibration
 from imulog.pipeline.drive import process_drive
 from imulog.pipeline.params import Params
-from imulog.pipeline.runner import load_calibration
 from imulog.schemas.files import sha256
 from imulog.schemas.reader import read_session
 from imulog.viewers.drive import DriveData

@@ -23,6 +23,9 @@ import pyarrow.parquet as pq
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline.errors import CalibrationError
+from imulog.pipeline.params import Params
+from imulog.schemas import files
+from imulog.schemas.reader import read_session
 
 #: ``method`` values.
 SIX_POSITION = "six-position"  # and cols.IN_RUN
@@ -312,3 +315,33 @@ class Calibration:
         raise CalibrationError(
             path, "calibration files end in .json or .parquet (or give an MCAP calibration session)"
         )
+
+
+def load_calibration(path: str | Path, params: Params = Params()) -> Calibration:  # noqa: B008
+    """A calibration given by the user: an MCAP calibration session (estimated now), or a file
+    written by ``imulog calibrate`` (JSON or Parquet) or a drive's ``calibration.parquet``.
+
+    Raises:
+        CalibrationError, SessionFileError: the file gives no calibration.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise CalibrationError(
+            path,
+            "is a folder, not a calibration file (give a calibration "
+            "session .mcap, or the .json or .parquet that `imulog calibrate "
+            "-o` wrote)",
+        )
+    if not path.is_file():
+        raise CalibrationError(path, "no such calibration file")
+    if path.suffix == ".mcap":
+        # the estimators import this module: theirs is imported when a session is given
+        from imulog.pipeline.multiposition import calibrate_session_any
+
+        cal = calibrate_session_any(read_session(path), params.static, source=str(path))
+        cal.source_sha256 = files.sha256(path)
+        return cal
+    cal = Calibration.load_file(path)
+    cal.source = cal.source or str(path)
+    cal.source_sha256 = files.sha256(path)
+    return cal

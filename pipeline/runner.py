@@ -37,11 +37,10 @@ from typing import Any
 from imulog.pipeline import columns as cols
 from imulog.pipeline import fleet, freshness, storage
 from imulog.pipeline import parquet_io as pio
-from imulog.pipeline.calibration import Calibration
+from imulog.pipeline.calibration import Calibration, load_calibration
 from imulog.pipeline.discover import discover, file_stat
 from imulog.pipeline.drive import process_drive, summary_table
 from imulog.pipeline.errors import (
-    CalibrationError,
     CalibrationSkippedError,
     JobError,
     PipelineError,
@@ -381,33 +380,6 @@ def pair_calibration(
     ]
 
 
-def load_calibration(path: str | Path, params: Params = Params()) -> Calibration:  # noqa: B008
-    """A calibration given by the user: an MCAP calibration session (estimated now), or a file
-    written by ``imulog calibrate`` (JSON or Parquet) or a drive's ``calibration.parquet``.
-
-    Raises:
-        CalibrationError, SessionFileError: the file gives no calibration.
-    """
-    path = Path(path)
-    if path.is_dir():
-        raise CalibrationError(
-            path,
-            "is a folder, not a calibration file (give a calibration "
-            "session .mcap, or the .json or .parquet that `imulog calibrate "
-            "-o` wrote)",
-        )
-    if not path.is_file():
-        raise CalibrationError(path, "no such calibration file")
-    if path.suffix == ".mcap":
-        cal = calibrate_session_any(read_session(path), params.static, source=str(path))
-        cal.source_sha256 = files.sha256(path)
-        return cal
-    cal = Calibration.load_file(path)
-    cal.source = cal.source or str(path)
-    cal.source_sha256 = files.sha256(path)
-    return cal
-
-
 def _calibration_sensor(path: Path, calibration: Calibration) -> str:
     """The sensor a calibration given with ``--calibration`` is of: what the metadata of its
     session says (the .mcap given, or the one a calibration file was estimated from, when it is
@@ -450,7 +422,8 @@ def process_folder(
     """Process every session below ``input_path`` into ``out_dir`` (see the module docstring).
 
     ``calibration``: use this one for every drive instead of pairing with calibration sessions
-    (a :class:`Calibration`, or a file for :func:`load_calibration`).
+    (a :class:`Calibration`, or a file for
+    :func:`imulog.pipeline.calibration.load_calibration`).
     ``noise``: the noise model for every drive (a :class:`NoiseModel`, or a JSON file written by
     ``imulog noise -o``); by default each drive gets the one measured on the static holds of its
     calibration session (``OUT/<calibration_id>/allan.parquet``, :func:`calibration_job`), or
