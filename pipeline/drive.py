@@ -1,6 +1,7 @@
 """One drive through every stage, in memory: static intervals, correction, integration and
-comparison (:func:`process_drive`), and the summary table of many drives. No I/O: the batch
-runner (:mod:`imulog.pipeline.runner`) reads the sessions and writes the tables."""
+comparison (:func:`process_drive`, as named steps), its summary row (:func:`summary_row`), and the
+summary table of many drives. No I/O: the batch runner (:mod:`imulog.pipeline.runner`) reads the
+sessions and writes the tables."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import pyarrow as pa
 from imulog.pipeline import columns as cols
 from imulog.pipeline.alignment import SPEED_PREFERENCE, estimate_alignment, euler_zyx_deg
 from imulog.pipeline.calibration import Calibration
-from imulog.pipeline.compare import compare, figures
+from imulog.pipeline.compare import Figures, compare, figures
 from imulog.pipeline.correct import NONE, Correction, apply_calibration, correct
 from imulog.pipeline.errors import PipelineError
 from imulog.pipeline.estimate import site_gravity
@@ -32,7 +33,7 @@ from imulog.pipeline.params import (
     ZUPT,
     Params,
 )
-from imulog.pipeline.quality import drive_quality
+from imulog.pipeline.quality import Quality, drive_quality
 from imulog.pipeline.segments import segment_spans, segments_table
 from imulog.pipeline.static import (
     interval_mask,
@@ -63,8 +64,8 @@ STOPS_USED = "stops_used"
 # ---- one drive, in memory ------------------------------------------------------------------------
 @dataclass
 class DriveOutputs:
-    """The tables of one drive (``cols.DRIVE_OUTPUTS``), its summary row (column -> value) and
-    notes."""
+    """The tables of one drive (``cols.DRIVE_OUTPUTS``), its summary row (column -> value,
+    :func:`summary_row`) and notes."""
 
     tables: dict[str, pa.Table]
     summary: dict[str, Any]
@@ -109,7 +110,12 @@ def process_drive(
     notes: list[str] | None = None,
     noise: NoiseModel | None = None,
 ) -> DriveOutputs:
-    """Every stage for one drive: static intervals, correction, integration, comparison.
+    """Every stage for one drive, as named steps: its rest (:func:`find_rest`), where its bias
+    comes from (:func:`bias_source`), its start speed (:func:`start_speed`), the calibration model
+    (:func:`full_model`), the correction and integration of its method (:func:`integrate_drive`),
+    the comparison with its references (:func:`compare_drive`), its segments
+    (:func:`drive_segments`) and its quality (:func:`quality_of`); then its summary row
+    (:func:`summary_row`).
 
     ``calibration`` ``None`` means none is available: the in-run bias of the drive's first static
     interval is all that is removed (and a note says so). ``notes``: what the caller knows about
@@ -117,33 +123,87 @@ def process_drive(
     the sensor's noise model (from its calibration session or a file) for the ``ins`` method;
     ``None``: ``ins`` measures it from the drive itself.
 
-    Static intervals: the detector's, restricted to the ``static`` phases when the session marks
-    phases, and to where the speed reference (:func:`speed_reference`) does not say the car moves.
-    A drive that does not start at rest starts its integration from that reference's speed at the
-    first sample when there is one (``initial_speed``), else from 0.
-
     Raises:
         PipelineError: the session has too few IMU samples.
     """
-    where = drive_id or str(session.path or "drive")
+    n = len(session.imu)
+    if n < 2:
+        raise PipelineError(drive_id or str(session.path or "drive"), f"only {n} IMU sample(s)")
+    loss = [session.loss.describe()] if session.loss is not None else []
+    g, gravity_notes = site_gravity(session.metadata.latitude_deg, session.metadata.height_m)
+    rest = find_rest(session, params)
+    bias = bias_source(session, calibration, rest, params)
+    start = start_speed(session, rest, params)
+    use_matrix, model_notes = full_model(bias.calibration, params)
+    step = integrate_drive(session, bias.calibration, use_matrix, rest, start, g, params, noise)
+    comparison = compare_drive(session, step)
+    segments = drive_segments(session, step, rest, params)
+    quality = quality_of(session, params, bias, rest, step, comparison.figures)
+    notes = [
+        *(notes or []),
+        *loss,
+        *gravity_notes,
+        *rest.notes,
+        *bias.notes,
+        *start.notes,
+        *model_notes,
+        *step.notes,
+        *comparison.notes,
+    ]
+    tables = {
+        cols.CALIBRATION.name: bias.calibration.to_table(step.correction.in_run_bias),
+        cols.STATIC_INTERVALS.name: rest.intervals,
+        cols.CORRECTED.name: step.correction.table,
+        cols.INTEGRATED.name: step.integrated,
+        cols.SEGMENTS.name: segments,
+        cols.COMPARISON.name: comparison.table,
+    }
+    row = summary_row(
+        session,
+        params,
+        drive_id=drive_id,
+        source_sha256=source_sha256,
+        rest=rest,
+        bias=bias,
+        start=start,
+        step=step,
+        fig=comparison.figures,
+        segment_count=segments.num_rows,
+        quality=quality,
+        notes=notes,
+    )
+    return DriveOutputs(tables, row, notes)
+
+
+# ---- the steps -----------------------------------------------------------------------------------
+@dataclass
+class Rest:
+    """Where a drive is at rest (:func:`find_rest`): the ``static_intervals`` table, bool (n,)
+    masks of the samples in them (``static``) and in the first one (``reference``: the static
+    initialisation), whether the drive starts at rest, the speed topic trusted for rest, start
+    speed and forward direction (:func:`speed_reference`; ``None`` without readings), and notes."""
+
+    intervals: pa.Table
+    static: np.ndarray
+    reference: np.ndarray
+    starts_at_rest: bool
+    speed_topic: str | None
+    notes: list[str]
+
+
+def find_rest(session: Session, params: Params) -> Rest:
+    """The static intervals of a drive: the detector's, restricted to the ``static`` phases when
+    the session marks phases, and to where the speed reference does not say the car moves (with a
+    note when that rules out a would-be stop). The drive starts at rest when its first static
+    interval begins within one detector window of its first sample."""
     imu = session.imu
     n = len(imu)
-    if n < 2:
-        raise PipelineError(where, f"only {n} IMU sample(s)")
-    notes = list(notes or [])
-    if session.loss is not None:
-        notes.append(session.loss.describe())
-    g, gnotes = site_gravity(session.metadata.latitude_deg, session.metadata.height_m)
-    notes += gnotes
-    uncalibrated = calibration is None
-    if calibration is None:
-        calibration = Calibration.none()
     allowed = phase_mask(imu.stamp_ns, session.events) if params.use_events else None
     rest = static_mask(
         imu.specific_force, imu.angular_rate, sample_rate(imu.stamp_ns), params.static, allowed
     )
-    ref_topic = speed_reference(session)
-    ref = session.speed[ref_topic] if ref_topic else None
+    topic = speed_reference(session)
+    ref = session.speed[topic] if topic else None
     if ref is not None:
         moving_ok = reference_rest_mask(
             imu.stamp_ns, ref.stamp_ns, ref.speed, ref.resolution, params.static
@@ -152,198 +212,139 @@ def process_drive(
         rest = rest & moving_ok
     intervals = intervals_from_mask(imu.stamp_ns, imu.specific_force, rest, params.static)
     static = interval_mask(n, intervals)
+    notes = []
     if ref is not None:
         ruled_out = runs_mask(n, *unvetoed) & ~static
         # a note for a would-be stop, not for the few samples a reading trims off a stop's edge
         if ruled_out.sum() >= params.static.min_duration_s * sample_rate(imu.stamp_ns):
             notes.append(
-                f"{ref_topic} reads above {params.static.max_rest_speed:g} m/s where the "
+                f"{topic} reads above {params.static.max_rest_speed:g} m/s where the "
                 f"IMU looked static ({_span(imu.stamp_ns, ruled_out, session.start_ns)})"
                 f": not taken as rest"
             )
-    reference = reference_interval(intervals, n)
     first_rest_ns = intervals[cols.START_NS][0].as_py() if intervals.num_rows else None
     starts_at_rest = first_rest_ns is not None and (
         first_rest_ns - int(imu.stamp_ns[0]) <= params.static.window_s * 1e9
     )
-    if uncalibrated and params.method == INS:
+    return Rest(intervals, static, reference_interval(intervals, n), starts_at_rest, topic, notes)
+
+
+@dataclass
+class Bias:
+    """Where a drive's bias comes from (:func:`bias_source`): the ``calibration`` applied
+    (``Calibration.none()`` without one: the in-run bias only), whether one was given
+    (``calibrated``), whether nothing at all is removed (no calibration and, for ``paper`` and
+    ``zupt``, no static interval), and notes."""
+
+    calibration: Calibration
+    calibrated: bool
+    nothing_removed: bool
+    notes: list[str]
+
+
+def bias_source(
+    session: Session, calibration: Calibration | None, rest: Rest, params: Params
+) -> Bias:
+    """What removes the drive's bias: ``calibration``, and the in-run bias of its first static
+    interval (``paper``, ``zupt``) or its filter's estimate (``ins``); notes when there is no
+    calibration, no static interval, or none at the start."""
+    notes = []
+    has_rest = rest.intervals.num_rows > 0
+    if calibration is None and params.method == INS:
         notes.append(
             "no calibration: in-run bias, the filter's estimate from the drive itself "
             "(scale factor not corrected)"
         )
-    elif uncalibrated:
+    elif calibration is None:
         notes.append(
             "no calibration: in-run bias from the drive's first static interval only "
             "(scale factor not corrected)"
-            if intervals.num_rows
+            if has_rest
             else "no calibration and no static interval: no bias removed"
         )
-    if not intervals.num_rows:
+    if not has_rest:
         if params.method != INS:  # ins says itself what a drive without a stop means
             notes.append(
                 "no static interval found: no alignment, no in-run bias"
                 + (", no zero-velocity update" if params.method == ZUPT else "")
             )
-    elif not starts_at_rest:
+    elif not rest.starts_at_rest:
         notes.append(
             f"drive does not start at rest: first static interval at "
-            f"{(intervals[cols.START_NS][0].as_py() - session.start_ns) / 1e9:.1f} s"
+            f"{(rest.intervals[cols.START_NS][0].as_py() - session.start_ns) / 1e9:.1f} s"
         )
-    initial_speed, initial_source = 0.0, "rest"
-    if not starts_at_rest:
-        v0 = math.nan
-        if ref is not None:
-            v0 = float(
-                reference_speed_at(
-                    imu.stamp_ns[:1], ref.stamp_ns, ref.speed, params.static.reference_gap_s
-                )[0]
-            )
-        if np.isfinite(v0):
-            initial_speed, initial_source = v0, str(ref_topic)
-            notes.append(
-                f"integration starts from {ref_topic} at the first sample, "
+    return Bias(
+        calibration if calibration is not None else Calibration.none(),
+        calibration is not None,
+        calibration is None and params.method != INS and not has_rest,
+        notes,
+    )
+
+
+#: ``initial_speed_source`` of a drive that starts at rest, and of one whose start speed no
+#: reference gives (0 m/s assumed); otherwise it is the speed topic read.
+START_AT_REST, START_ASSUMED = "rest", "assumed"
+
+
+@dataclass
+class StartSpeed:
+    """Where a drive's integration starts (:func:`start_speed`): ``speed`` m/s, its ``source``
+    (:data:`START_AT_REST`, :data:`START_ASSUMED` or the speed topic read), and notes."""
+
+    speed: float
+    source: str
+    notes: list[str]
+
+    @property
+    def known(self) -> float | None:
+        """The start speed when a reference gave it (m/s); ``None`` at rest or assumed."""
+        return self.speed if self.source not in (START_AT_REST, START_ASSUMED) else None
+
+
+def start_speed(session: Session, rest: Rest, params: Params) -> StartSpeed:
+    """0 m/s for a drive that starts at rest; else the speed reference's reading at its first
+    sample when there is one, else 0 m/s assumed (with a note either way)."""
+    if rest.starts_at_rest:
+        return StartSpeed(0.0, START_AT_REST, [])
+    topic = rest.speed_topic
+    v0 = math.nan
+    if topic is not None:
+        ref = session.speed[topic]
+        v0 = float(
+            reference_speed_at(
+                session.imu.stamp_ns[:1], ref.stamp_ns, ref.speed, params.static.reference_gap_s
+            )[0]
+        )
+    if np.isfinite(v0):
+        return StartSpeed(
+            v0,
+            str(topic),
+            [
+                f"integration starts from {topic} at the first sample, "
                 f"{v0:.2f} m/s ({v0 * 3.6:.1f} km/h)"
-            )
-        else:
-            initial_source = "assumed"
-            notes.append(
-                "integration starts from 0 m/s, assumed: the drive does not start at "
-                "rest and no speed reference reads at its first sample"
-            )
+            ],
+        )
+    return StartSpeed(
+        0.0,
+        START_ASSUMED,
+        [
+            "integration starts from 0 m/s, assumed: the drive does not start at "
+            "rest and no speed reference reads at its first sample"
+        ],
+    )
+
+
+def full_model(calibration: Calibration, params: Params) -> tuple[bool, list[str]]:
+    """Whether the full 3x3 model of ``calibration`` is applied (``params.use_matrix``, and
+    always for a multi-position calibration), with notes."""
     use_matrix = params.use_matrix
+    notes = []
     if calibration.method == MULTI_POSITION and calibration.has_matrix and not use_matrix:
         use_matrix = True
         notes.append("multi-position calibration: its full 3x3 model applied")
     if use_matrix and not calibration.has_matrix and calibration.method != cols.IN_RUN:
         notes.append("calibration has no 3x3 matrix: per-axis correction applied")
-    v0 = initial_speed if initial_source not in ("rest", "assumed") else None
-    if params.method == INS:
-        v0_sigma = max(_resolution(ref), INITIAL_SPEED_SIGMA_MIN) if ref is not None else 0.0
-        step = _ins_step(
-            session,
-            calibration,
-            use_matrix,
-            static,
-            reference,
-            g,
-            params,
-            noise,
-            starts_at_rest,
-            v0,
-            v0_sigma,
-        )
-    else:
-        step = _trapezoid_step(
-            session,
-            calibration,
-            use_matrix,
-            static,
-            reference,
-            g,
-            params,
-            ref_topic,
-            intervals.num_rows > 0,
-            v0,
-        )
-    notes += step.notes
-    corr, integ = step.correction, step.integrated
-    align_method, yaw, tilt, aligned = step.align_method, step.yaw, step.tilt, step.aligned
-    velocity = integ[cols.VELOCITY].to_numpy()
-    distance = integ[cols.DISTANCE].to_numpy()
-    speeds = {t: session.speed[t] for t in session.speed_topics()}
-    odo = {t: d for t, d in session.distance.items() if len(d)}
-    comp = compare(imu.stamp_ns, velocity, distance, speeds, odo)
-    spans = step.spans if step.spans is not None else segment_spans(static)
-    segs = segments_table(
-        imu.stamp_ns,
-        distance,
-        spans,
-        step.spans_std,
-        speeds,
-        odo.get(topics.ODOMETER),
-        integ[cols.ZERO_VELOCITY].to_numpy(zero_copy_only=False)
-        if params.method != PAPER
-        else static,
-    )
-    fig = figures(comp, velocity, distance)
-    nothing_removed = uncalibrated and params.method != INS and not intervals.num_rows
-    quality = drive_quality(
-        uses_uncertainty=params.method == INS,
-        stops=int(step.summary.get(STOPS_USED, intervals.num_rows)),
-        calibrated=not uncalibrated,
-        velocity=velocity,
-        velocity_std=integ[cols.VELOCITY_STD].to_numpy(zero_copy_only=False),
-        distance=fig.distance,
-        distance_std=float(integ[cols.DISTANCE_STD][-1].as_py() or math.nan),
-        odometer_error=fig.distance_error,
-        odometer_resolution=fig.odometer_resolution,
-        speed_rmse=fig.rmse,
-        speed_resolution={t: _resolution(session.speed[t]) for t in fig.rmse},
-    )
-    if topics.ODOMETER not in odo or not np.isfinite(fig.odometer_delta):
-        notes.append("fewer than two odometer readings: no distance error")
-    duration = session.duration_s
-    summary: dict[str, Any] = {
-        cols.DRIVE_ID: drive_id,
-        cols.SOURCE_FILE: str(session.path or ""),
-        cols.SOURCE_SHA256: source_sha256,
-        cols.STARTED_AT: session.start_ns,
-        cols.DURATION_S: duration,
-        cols.SAMPLES: n,
-        cols.RATE_HZ: (n - 1) / duration if duration > 0 else math.nan,
-        cols.CALIBRATION_SOURCE: cols.NO_CALIBRATION if nothing_removed else calibration.source,
-        cols.CORRECTION: corr.kind,
-        cols.ALIGNED: bool(aligned),
-        cols.ALIGN_METHOD: align_method,
-        cols.ALIGN_ROLL: corr.roll_deg,
-        cols.ALIGN_PITCH: corr.pitch_deg,
-        cols.ALIGN_YAW: yaw,
-        cols.ALIGN_TILT: tilt,
-        cols.METHOD: params.method,
-        cols.INITIAL_SPEED: initial_speed,
-        cols.INITIAL_SPEED_SOURCE: initial_source,
-        cols.STATIC_COUNT: intervals.num_rows,
-        cols.STATIC_S: float(np.sum(intervals[cols.DURATION_S].to_numpy()))
-        if intervals.num_rows
-        else 0.0,
-        cols.DISTANCE: fig.distance,
-        cols.DISTANCE_STD: float(integ[cols.DISTANCE_STD][-1].as_py() or math.nan),
-        cols.ODOMETER_DELTA: fig.odometer_delta,
-        cols.ODOMETER_RESOLUTION: fig.odometer_resolution,
-        cols.DISTANCE_OVER_ODOMETER: fig.distance_over_odometer,
-        cols.DISTANCE_ERROR: fig.distance_error,
-        cols.DISTANCE_ERROR_PERCENT: fig.distance_error_percent,
-        cols.MAX_SPEED: fig.max_speed,
-        cols.SEGMENT_COUNT: segs.num_rows,
-        cols.NOISE_MODEL: step.summary.get(cols.NOISE_MODEL, ""),
-        cols.REFUSED_STOPS: step.summary.get(cols.REFUSED_STOPS),
-        cols.QUALITY: quality.flag,
-        cols.QUALITY_REASON: quality.reason,
-        cols.NOTES: "; ".join(notes),
-        cols.VERSION: imulog_version(),
-    }
-    applied_bias = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.bias)
-    applied_sf = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.scale_factor)
-    if corr.kind == "matrix":
-        applied_bias = calibration.matrix_bias
-        applied_sf = np.diag(calibration.matrix) - 1
-    for i in range(3):
-        summary[cols.INS_ACC_BIAS_XYZ[i]] = step.summary.get(cols.INS_ACC_BIAS_XYZ[i], math.nan)
-        summary[cols.INS_GYRO_BIAS_XYZ[i]] = step.summary.get(cols.INS_GYRO_BIAS_XYZ[i], math.nan)
-        summary[cols.BIAS_XYZ[i]] = float(applied_bias[i])
-        summary[cols.SF_XYZ[i]] = float(applied_sf[i])
-        summary[cols.IN_RUN_XYZ[i]] = float(corr.in_run_bias[i])
-    for topic, name in cols.RMSE_COLUMNS:
-        summary[name] = fig.rmse.get(topic, math.nan)
-    tables = {
-        cols.CALIBRATION.name: calibration.to_table(corr.in_run_bias),
-        cols.STATIC_INTERVALS.name: intervals,
-        cols.CORRECTED.name: corr.table,
-        cols.INTEGRATED.name: integ,
-        cols.SEGMENTS.name: segs,
-        cols.COMPARISON.name: comp,
-    }
-    return DriveOutputs(tables, summary, notes)
+    return use_matrix, notes
 
 
 @dataclass
@@ -365,6 +366,179 @@ class IntegrationStep:
     notes: list[str] = field(default_factory=list)
 
 
+def integrate_drive(
+    session: Session,
+    calibration: Calibration,
+    use_matrix: bool,
+    rest: Rest,
+    start: StartSpeed,
+    g: float,
+    params: Params,
+    noise: NoiseModel | None,
+) -> IntegrationStep:
+    """The correct and integrate steps of ``params.method``: the strapdown smoother for ``ins``
+    (``noise``: the sensor's noise model, or ``None``), else the alignment ``params.align`` asks
+    for and the trapezoid integration of ``paper`` or ``zupt``; ``g`` m/s^2."""
+    if params.method == INS:
+        return _ins_step(session, calibration, use_matrix, rest, start, g, params, noise)
+    return _trapezoid_step(session, calibration, use_matrix, rest, start, g, params)
+
+
+@dataclass
+class DriveComparison:
+    """A drive against its references (:func:`compare_drive`): the ``comparison`` table, its
+    figures, and notes."""
+
+    table: pa.Table
+    figures: Figures
+    notes: list[str]
+
+
+def _speeds(session: Session) -> dict[str, Any]:
+    """The speed readings of a drive, by topic."""
+    return {t: session.speed[t] for t in session.speed_topics()}
+
+
+def _odometers(session: Session) -> dict[str, Any]:
+    """The distance readings of a drive, by topic (a topic without any left out)."""
+    return {t: d for t, d in session.distance.items() if len(d)}
+
+
+def compare_drive(session: Session, step: IntegrationStep) -> DriveComparison:
+    """The integrated velocity and distance against every speed and distance reference, and
+    the drive's figures (a note when the odometer gives no distance error)."""
+    velocity = step.integrated[cols.VELOCITY].to_numpy()
+    distance = step.integrated[cols.DISTANCE].to_numpy()
+    odo = _odometers(session)
+    table = compare(session.imu.stamp_ns, velocity, distance, _speeds(session), odo)
+    fig = figures(table, velocity, distance)
+    notes = []
+    if topics.ODOMETER not in odo or not np.isfinite(fig.odometer_delta):
+        notes.append("fewer than two odometer readings: no distance error")
+    return DriveComparison(table, fig, notes)
+
+
+def drive_segments(session: Session, step: IntegrationStep, rest: Rest, params: Params) -> pa.Table:
+    """The ``segments`` table: the drive between its stops (the method's own spans, else those
+    between the static intervals) against the references."""
+    integ = step.integrated
+    spans = step.spans if step.spans is not None else segment_spans(rest.static)
+    return segments_table(
+        session.imu.stamp_ns,
+        integ[cols.DISTANCE].to_numpy(),
+        spans,
+        step.spans_std,
+        _speeds(session),
+        _odometers(session).get(topics.ODOMETER),
+        integ[cols.ZERO_VELOCITY].to_numpy(zero_copy_only=False)
+        if params.method != PAPER
+        else rest.static,
+    )
+
+
+def _final_distance_std(integrated: pa.Table) -> float:
+    """The standard deviation of the distance at the drive's end (m; NaN when unknown)."""
+    return float(integrated[cols.DISTANCE_STD][-1].as_py() or math.nan)
+
+
+def quality_of(
+    session: Session, params: Params, bias: Bias, rest: Rest, step: IntegrationStep, fig: Figures
+) -> Quality:
+    """The drive's quality flag (:func:`imulog.pipeline.quality.drive_quality`) from its
+    calibration, stops, uncertainty and figures."""
+    integ = step.integrated
+    return drive_quality(
+        uses_uncertainty=params.method == INS,
+        stops=int(step.summary.get(STOPS_USED, rest.intervals.num_rows)),
+        calibrated=bias.calibrated,
+        velocity=integ[cols.VELOCITY].to_numpy(),
+        velocity_std=integ[cols.VELOCITY_STD].to_numpy(zero_copy_only=False),
+        distance=fig.distance,
+        distance_std=_final_distance_std(integ),
+        odometer_error=fig.distance_error,
+        odometer_resolution=fig.odometer_resolution,
+        speed_rmse=fig.rmse,
+        speed_resolution={t: _resolution(session.speed[t]) for t in fig.rmse},
+    )
+
+
+def summary_row(
+    session: Session,
+    params: Params,
+    *,
+    drive_id: str,
+    source_sha256: str,
+    rest: Rest,
+    bias: Bias,
+    start: StartSpeed,
+    step: IntegrationStep,
+    fig: Figures,
+    segment_count: int,
+    quality: Quality,
+    notes: list[str],
+) -> dict[str, Any]:
+    """A drive's row of the ``summary`` table (column -> value, SI units) from its steps."""
+    n = len(session.imu)
+    corr = step.correction
+    duration = session.duration_s
+    row: dict[str, Any] = {
+        cols.DRIVE_ID: drive_id,
+        cols.SOURCE_FILE: str(session.path or ""),
+        cols.SOURCE_SHA256: source_sha256,
+        cols.STARTED_AT: session.start_ns,
+        cols.DURATION_S: duration,
+        cols.SAMPLES: n,
+        cols.RATE_HZ: (n - 1) / duration if duration > 0 else math.nan,
+        cols.CALIBRATION_SOURCE: cols.NO_CALIBRATION
+        if bias.nothing_removed
+        else bias.calibration.source,
+        cols.CORRECTION: corr.kind,
+        cols.ALIGNED: bool(step.aligned),
+        cols.ALIGN_METHOD: step.align_method,
+        cols.ALIGN_ROLL: corr.roll_deg,
+        cols.ALIGN_PITCH: corr.pitch_deg,
+        cols.ALIGN_YAW: step.yaw,
+        cols.ALIGN_TILT: step.tilt,
+        cols.METHOD: params.method,
+        cols.INITIAL_SPEED: start.speed,
+        cols.INITIAL_SPEED_SOURCE: start.source,
+        cols.STATIC_COUNT: rest.intervals.num_rows,
+        cols.STATIC_S: float(np.sum(rest.intervals[cols.DURATION_S].to_numpy()))
+        if rest.intervals.num_rows
+        else 0.0,
+        cols.DISTANCE: fig.distance,
+        cols.DISTANCE_STD: _final_distance_std(step.integrated),
+        cols.ODOMETER_DELTA: fig.odometer_delta,
+        cols.ODOMETER_RESOLUTION: fig.odometer_resolution,
+        cols.DISTANCE_OVER_ODOMETER: fig.distance_over_odometer,
+        cols.DISTANCE_ERROR: fig.distance_error,
+        cols.DISTANCE_ERROR_PERCENT: fig.distance_error_percent,
+        cols.MAX_SPEED: fig.max_speed,
+        cols.SEGMENT_COUNT: segment_count,
+        cols.NOISE_MODEL: step.summary.get(cols.NOISE_MODEL, ""),
+        cols.REFUSED_STOPS: step.summary.get(cols.REFUSED_STOPS),
+        cols.QUALITY: quality.flag,
+        cols.QUALITY_REASON: quality.reason,
+        cols.NOTES: "; ".join(notes),
+        cols.VERSION: imulog_version(),
+    }
+    calibration = bias.calibration
+    applied_bias = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.bias)
+    applied_sf = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.scale_factor)
+    if corr.kind == "matrix":
+        applied_bias = calibration.matrix_bias
+        applied_sf = np.diag(calibration.matrix) - 1
+    for i in range(3):
+        row[cols.INS_ACC_BIAS_XYZ[i]] = step.summary.get(cols.INS_ACC_BIAS_XYZ[i], math.nan)
+        row[cols.INS_GYRO_BIAS_XYZ[i]] = step.summary.get(cols.INS_GYRO_BIAS_XYZ[i], math.nan)
+        row[cols.BIAS_XYZ[i]] = float(applied_bias[i])
+        row[cols.SF_XYZ[i]] = float(applied_sf[i])
+        row[cols.IN_RUN_XYZ[i]] = float(corr.in_run_bias[i])
+    for topic, name in cols.RMSE_COLUMNS:
+        row[name] = fig.rmse.get(topic, math.nan)
+    return row
+
+
 def _resolution(readings: Any) -> float:
     res = np.asarray(readings.resolution, dtype=np.float64)
     return float(np.nanmax(res)) if res.size and np.isfinite(res).any() else 0.0
@@ -374,21 +548,19 @@ def _trapezoid_step(
     session: Session,
     calibration: Calibration,
     use_matrix: bool,
-    static: np.ndarray,
-    reference: np.ndarray,
+    rest: Rest,
+    start: StartSpeed,
     g: float,
     params: Params,
-    ref_topic: str | None,
-    has_static: bool,
-    v0: float | None,
 ) -> IntegrationStep:
     """``paper`` and ``zupt``: the alignment ``params.align`` asks for, correction, and the
     trapezoid integration of the forward axis."""
     imu = session.imu
+    static = rest.static
     notes: list[str] = []
     rotation, align_method, yaw, tilt = None, ALIGN_NONE, math.nan, math.nan
     if params.align == ALIGN_MOUNT:
-        alignment, why = _mount(session, calibration, use_matrix, static, ref_topic)
+        alignment, why = _mount(session, calibration, use_matrix, static, rest.speed_topic)
         if alignment is not None:
             rotation, align_method = alignment.rotation, alignment.method
             yaw, tilt = alignment.yaw_deg, alignment.tilt_deg
@@ -398,7 +570,7 @@ def _trapezoid_step(
                 f"{alignment.tilt_deg:.1f} deg"
             )
             notes += alignment.notes
-        elif has_static:
+        elif rest.intervals.num_rows:
             notes.append(f"no mounting alignment ({why}): levelled only")
     elif params.align == ALIGN_LEVEL and static.any():
         # Levelling leaves the heading alone: say so when the sensor looks turned in the car.
@@ -417,7 +589,7 @@ def _trapezoid_step(
         imu.specific_force,
         imu.angular_rate,
         static,
-        reference,
+        rest.reference,
         calibration,
         g,
         use_matrix=use_matrix,
@@ -429,7 +601,7 @@ def _trapezoid_step(
         align_method = ALIGN_LEVEL
         tilt = float(np.degrees(np.arccos(np.clip(corr.rotation[2, 2], -1.0, 1.0))))
     acc = corr.table[cols.ACC[0]].to_numpy()
-    integ = integrate(imu.stamp_ns, acc, static, params.method, v0)
+    integ = integrate(imu.stamp_ns, acc, static, params.method, start.known)
     return IntegrationStep(corr, integ, align_method, yaw, tilt, aligned, notes=notes)
 
 
@@ -437,18 +609,19 @@ def _ins_step(
     session: Session,
     calibration: Calibration,
     use_matrix: bool,
-    static: np.ndarray,
-    reference: np.ndarray,
+    rest: Rest,
+    start: StartSpeed,
     g: float,
     params: Params,
     noise: NoiseModel | None,
-    starts_at_rest: bool,
-    v0: float | None,
-    v0_sigma: float,
 ) -> IntegrationStep:
     """``ins``: the strapdown smoother on the calibrated IMU (:mod:`imulog.pipeline.ins`),
-    and the correction into the vehicle frame it found."""
+    and the correction into the vehicle frame it found. A start speed from a reference is known
+    to that reference's resolution, and no better than :data:`INITIAL_SPEED_SIGMA_MIN`."""
     imu = session.imu
+    static = rest.static
+    topic = rest.speed_topic
+    v0_sigma = max(_resolution(session.speed[topic]), INITIAL_SPEED_SIGMA_MIN) if topic else 0.0
     f, kind = apply_calibration(imu.specific_force, calibration, use_matrix)
     try:
         res = run_ins(
@@ -459,8 +632,8 @@ def _ins_step(
             g,
             params.ins,
             noise,
-            starts_at_rest,
-            v0,
+            rest.starts_at_rest,
+            start.known,
             v0_sigma,
             calibrated=kind != NONE,
         )
@@ -471,7 +644,7 @@ def _ins_step(
         imu.specific_force,
         imu.angular_rate,
         static,
-        reference,
+        rest.reference,
         calibration,
         g,
         use_matrix=use_matrix,
@@ -487,7 +660,7 @@ def _ins_step(
             cols.VELOCITY: res.velocity,
             cols.DISTANCE: res.distance,
             cols.ZERO_VELOCITY: res.zero_velocity,
-            cols.VELOCITY_UNCORRECTED: cumulative(res.acceleration, t) + (v0 or 0.0),
+            cols.VELOCITY_UNCORRECTED: cumulative(res.acceleration, t) + (start.known or 0.0),
             cols.VELOCITY_STD: res.velocity_std,
             cols.DISTANCE_STD: res.distance_std,
             cols.ROAD_PITCH: np.degrees(res.road_pitch),
