@@ -9,10 +9,10 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import reports_errors
-from imulog.pipeline import columns as cols
 from imulog.pipeline.calibration import load_calibration
 from imulog.pipeline.drive import process_drive
 from imulog.pipeline.params import Params
+from imulog.pipeline.runner import with_provenance
 from imulog.schemas.files import sha256
 from imulog.schemas.reader import read_session
 from imulog.viewers.drive import DriveData
@@ -149,6 +149,6 @@ def process_session(path: Path, calibration: Path | None = None) -> DriveData:
         )
     params = Params()
     cal = load_calibration(calibration, params) if calibration is not None else None
-    out = process_drive(session, cal, params, drive_id=path.stem, source_sha256=sha256(path))
-    out.summary[cols.SOURCE_FILE] = str(path)
-    return DriveData(path.stem, dict(out.tables), out.summary, session.imu, session.events)
+    out = process_drive(session, cal, params, drive_id=path.stem)
+    summary = with_provenance(out.summary, path.stem, str(path), sha256(path))
+    return DriveData(path.stem, dict(out.tables), summary, session.imu, session.events)

@@ -1,7 +1,7 @@
 """One drive through every stage, in memory: static intervals, correction, integration and
 comparison (:func:`process_drive`, as named steps), its summary row (:func:`summary_row`), and the
 summary table of many drives. No I/O: the batch runner (:mod:`imulog.pipeline.runner`) reads the
-sessions and writes the tables."""
+sessions, adds the provenance and writes the tables."""
 
 from __future__ import annotations
 
@@ -48,7 +48,6 @@ from imulog.pipeline.static import (
 )
 from imulog.schemas import topics
 from imulog.schemas.session import Session
-from imulog.schemas.version import imulog_version
 
 #: With ``align="level"``, a note suggests ``mount`` when the sensor looks turned by more (deg).
 MOUNT_HINT_YAW_DEG = 5.0
@@ -64,8 +63,8 @@ STOPS_USED = "stops_used"
 # ---- one drive, in memory ------------------------------------------------------------------------
 @dataclass
 class DriveOutputs:
-    """The tables of one drive (``cols.DRIVE_OUTPUTS``), its summary row (column -> value,
-    :func:`summary_row`) and notes."""
+    """The tables of one drive (``cols.DRIVE_OUTPUTS``), its summary row (column -> value: what
+    was measured, :func:`summary_row`) and notes."""
 
     tables: dict[str, pa.Table]
     summary: dict[str, Any]
@@ -106,7 +105,6 @@ def process_drive(
     calibration: Calibration | None,
     params: Params = Params(),  # noqa: B008
     drive_id: str = "",
-    source_sha256: str = "",
     notes: list[str] | None = None,
     noise: NoiseModel | None = None,
 ) -> DriveOutputs:
@@ -118,10 +116,12 @@ def process_drive(
     (:func:`summary_row`).
 
     ``calibration`` ``None`` means none is available: the in-run bias of the drive's first static
-    interval is all that is removed (and a note says so). ``notes``: what the caller knows about
-    the drive (e.g. why no calibration was paired), put first among the drive's notes. ``noise``:
-    the sensor's noise model (from its calibration session or a file) for the ``ins`` method;
-    ``None``: ``ins`` measures it from the drive itself.
+    interval is all that is removed (and a note says so). ``drive_id`` names the drive in errors.
+    ``notes``: what the caller knows about the drive (e.g. why no calibration was paired), put
+    first among the drive's notes. ``noise``: the sensor's noise model (from its calibration
+    session or a file) for the ``ins`` method; ``None``: ``ins`` measures it from the drive
+    itself. The summary row holds what was measured; the runner adds what it was made from
+    (:func:`imulog.pipeline.runner.with_provenance`).
 
     Raises:
         PipelineError: the session has too few IMU samples.
@@ -161,8 +161,6 @@ def process_drive(
     row = summary_row(
         session,
         params,
-        drive_id=drive_id,
-        source_sha256=source_sha256,
         rest=rest,
         bias=bias,
         start=start,
@@ -466,8 +464,6 @@ def summary_row(
     session: Session,
     params: Params,
     *,
-    drive_id: str,
-    source_sha256: str,
     rest: Rest,
     bias: Bias,
     start: StartSpeed,
@@ -477,14 +473,13 @@ def summary_row(
     quality: Quality,
     notes: list[str],
 ) -> dict[str, Any]:
-    """A drive's row of the ``summary`` table (column -> value, SI units) from its steps."""
+    """A drive's row of the ``summary`` table (column -> value, SI units) from its steps: what was
+    measured. The runner adds what it was made from
+    (:func:`imulog.pipeline.runner.with_provenance`)."""
     n = len(session.imu)
     corr = step.correction
     duration = session.duration_s
     row: dict[str, Any] = {
-        cols.DRIVE_ID: drive_id,
-        cols.SOURCE_FILE: str(session.path or ""),
-        cols.SOURCE_SHA256: source_sha256,
         cols.STARTED_AT: session.start_ns,
         cols.DURATION_S: duration,
         cols.SAMPLES: n,
@@ -520,7 +515,6 @@ def summary_row(
         cols.QUALITY: quality.flag,
         cols.QUALITY_REASON: quality.reason,
         cols.NOTES: "; ".join(notes),
-        cols.VERSION: imulog_version(),
     }
     calibration = bias.calibration
     applied_bias = np.zeros(3) if corr.kind == NONE else np.nan_to_num(calibration.bias)

@@ -259,6 +259,25 @@ def drive_parameters(
     return pio.parameters_json({"stage": "drive", **params.to_dict(), "calibration": cal, **extra})
 
 
+def with_provenance(
+    summary: dict[str, Any], drive_id: str, source_file: str, source_sha256: str
+) -> dict[str, Any]:
+    """A drive's summary row as stored: what :func:`imulog.pipeline.drive.process_drive`
+    measured, with what it was made from - the drive id, the session file and its SHA-256 first,
+    the imulog version after the notes (the order the rows have always been stored in, in
+    ``comparison.parquet``'s metadata and the record of the run)."""
+    row = {
+        cols.DRIVE_ID: drive_id,
+        cols.SOURCE_FILE: source_file,
+        cols.SOURCE_SHA256: source_sha256,
+    }
+    for name, value in summary.items():
+        row[name] = value
+        if name == cols.NOTES:
+            row[cols.VERSION] = imulog_version()
+    return row
+
+
 def drive_job(
     info: FileInfo,
     out_dir: str,
@@ -277,10 +296,8 @@ def drive_job(
     """
     folder = storage.as_path(out_dir) / info.drive_id
     session = _read_whole(info.path)
-    out = process_drive(
-        session, calibration, params, info.drive_id, info.sha256, notes, noise=noise
-    )
-    out.summary[cols.SOURCE_FILE] = info.path
+    out = process_drive(session, calibration, params, info.drive_id, notes, noise=noise)
+    out.summary = with_provenance(out.summary, info.drive_id, info.path, info.sha256)
     parameters = drive_parameters(params, calibration, noise)
     prov = _provenance(info, parameters)
     pio.remove_stale_temporaries(folder)
