@@ -91,9 +91,9 @@ def known_session(
 def outputs_current(
     folder: Path | storage.StorePath, specs: Iterable[TableSpec], sha256: str, parameters: str
 ) -> dict[str, str] | None:
-    """The metadata of the last of the outputs ``specs`` in ``folder`` when
-    every one carries the session's ``sha256``, these ``parameters`` and this imulog version;
-    ``None`` when one is missing or out of date."""
+    """The metadata of the last of the outputs ``specs`` in ``folder`` when every one carries the
+    session's ``sha256``, these ``parameters`` and this imulog version; ``None`` when one is
+    missing or out of date."""
     from imulog.pipeline import parquet_io as pio  # pyarrow: only once outputs are looked at
 
     meta = None
@@ -112,7 +112,7 @@ def outputs_current(
 # ---- the whole run -------------------------------------------------------------------------------
 def run_key(
     input_path: str | Path,
-    out_dir: str | Path,
+    out_dir: str | Path | storage.StorePath,
     params: Params,
     calibration: Calibration | str | Path | None = None,
     noise: NoiseModel | str | Path | None = None,
@@ -191,11 +191,11 @@ def record_run(
     ``sessions`` from :func:`session_stats` before the run, ``outputs`` every file it left);
     remove the last one otherwise. It is only a shortcut: when it cannot be written (or an output
     has gone meanwhile), there is none, and the next run looks at every file."""
-    if storage.is_url(out_dir):  # a store keeps no record
+    if not isinstance(out_dir, Path):  # a store keeps no record
         return
     from imulog.pipeline import parquet_io as pio  # the atomic write
 
-    out = Path(out_dir)
+    out = out_dir
     record = out / FILE_NAME
     with contextlib.suppress(OSError, OutputError):
         record.unlink(missing_ok=True)
