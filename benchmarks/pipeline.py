@@ -63,12 +63,17 @@ def bench_stages(path: Path, hours: float, sizes: Sizes) -> list[Result]:
     return out
 
 
-#: ``imulog process`` with the reader's unpacking thread off: ``-j 1`` on one core only, to show
-#: how much of the ``-j 1`` figure is that thread's work on the second core.
-_ONE_CORE = (
-    "import sys, imulog.cli; from imulog.schemas.reader import unpack_on_thread; "
-    "unpack_on_thread(False); from imulog.cli.main import cli; cli(sys.argv[1:])"
-)
+#: ``imulog process`` with the reader's unpacking thread off (its jobs read with
+#: ``reader_threads=False``, as in a worker pool): ``-j 1`` on one core only, to show how much of
+#: the ``-j 1`` figure is that thread's work on the second core.
+_ONE_CORE = """
+import sys
+from imulog.pipeline import runner
+process_folder = runner.process_folder
+runner.process_folder = lambda *a, **kw: process_folder(*a, **{**kw, "reader_threads": False})
+from imulog.cli.main import cli
+cli(sys.argv[1:])
+"""
 
 
 def run_process(folder: Path, out: Path, jobs: int, unpack_thread: bool = True) -> float:

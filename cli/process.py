@@ -340,7 +340,7 @@ def process(
 def worker_pool(jobs: int) -> cf.ProcessPoolExecutor:
     """``jobs`` worker processes forked from a fork server that imports the pipeline once. Called
     before this process imports the pipeline, so that both import it at the same time; one worker
-    per core, and no unpacking thread in them (it would only compete there)."""
+    per core (the jobs then read without the reader's unpacking thread: it would only compete)."""
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload([WORKER_MODULE])
     multiprocessing.forkserver.ensure_running()
@@ -350,13 +350,10 @@ def worker_pool(jobs: int) -> cf.ProcessPoolExecutor:
 
 
 def _start_worker(parent_pid: int) -> None:
-    """Each worker process reads sessions without the unpacking thread, and ends when the
-    ``imulog process`` that started it is gone (even killed with SIGKILL: nothing can then tell
-    the pool to stop)."""
+    """Each worker process ends when the ``imulog process`` that started it is gone (even killed
+    with SIGKILL: nothing can then tell the pool to stop)."""
     from imulog.cli.common import exit_with_parent
-    from imulog.schemas.reader import unpack_on_thread
 
-    unpack_on_thread(False)
     exit_with_parent(parent_pid)
 
 
@@ -371,7 +368,8 @@ def _run(
     scheduler: str | None = None,
 ) -> RunReport:
     """The run itself, with ``jobs`` worker processes (none for one job), or on the Dask cluster
-    at ``scheduler``."""
+    at ``scheduler``; the jobs read with the reader's unpacking thread only when they run here
+    (in a pool or a cluster every core already has a job)."""
     if scheduler is not None:
         from imulog.pipeline.cluster import dask_executor
         from imulog.pipeline.runner import process_folder
@@ -388,6 +386,7 @@ def _run(
                     force=force,
                     progress=progress,
                     noise=noise_file,
+                    reader_threads=False,
                 )
         finally:
             progress.close()
@@ -405,6 +404,7 @@ def _run(
             force=force,
             progress=progress,
             noise=noise_file,
+            reader_threads=executor is None,
         )
     finally:
         progress.close()

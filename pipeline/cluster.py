@@ -138,8 +138,7 @@ class DaskExecutor(cf.Executor):
 
 
 class _WorkerSetup(WorkerPlugin):
-    """On each worker (those that join later too): the pipeline imported before the first job,
-    and no unpacking thread in the reader (one thread per job already keeps the cores busy);
+    """On each worker (those that join later too): the pipeline imported before the first job;
     for ``local:N``, the worker ends when the command that started it is gone."""
 
     def __init__(self, parent_pid: int | None = None) -> None:
@@ -147,9 +146,7 @@ class _WorkerSetup(WorkerPlugin):
 
     def setup(self, worker: Any) -> None:
         import imulog.pipeline.runner  # noqa: F401 - the import, once, before the first job
-        from imulog.schemas.reader import unpack_on_thread
 
-        unpack_on_thread(False)
         if self.parent_pid is not None:
             from imulog.cli.common import exit_with_parent
 

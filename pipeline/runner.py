@@ -152,10 +152,11 @@ def inspect_file(path: str, drive_id: str, out_dir: str) -> FileInfo:
     )
 
 
-def _read_whole(path: str) -> Session:
-    """The session at ``path`` (a URL: through a temporary local copy, and named by its URL)."""
+def _read_whole(path: str, reader_threads: bool) -> Session:
+    """The session at ``path`` (a URL: through a temporary local copy, and named by its URL),
+    read with the reader's unpacking thread or not (:func:`read_session`'s ``threads``)."""
     with storage.local_copy(path) as local:
-        session = read_session(local)
+        session = read_session(local, threads=reader_threads)
     if local != path:
         session.path = storage.StorePath(path)  # type: ignore[assignment]  # str() is the URL
     return session
@@ -185,11 +186,16 @@ def calibration_parameters(params: Params) -> str:
 
 
 def calibration_job(
-    info: FileInfo, out_dir: str, params: Params, force: bool = False
+    info: FileInfo,
+    out_dir: str,
+    params: Params,
+    force: bool = False,
+    reader_threads: bool = True,
 ) -> tuple[Calibration, bool]:
     """Estimate the calibration of one calibration session and write ``OUT/<id>/`` its
     ``calibration_repetitions``, ``static_intervals`` (the holds) and ``calibration`` tables; or
-    load them when they are up to date (then the flag is True).
+    load them when they are up to date (then the flag is True). ``reader_threads``: see
+    :func:`process_folder`.
 
     Raises:
         ImulogError: the file cannot be read or gives no calibration.
@@ -203,7 +209,7 @@ def calibration_job(
         cal.repetition_table = pio.read_table(folder / cols.REPETITION_TABLE.file_name)
         cal.holds = pio.read_table(folder / cols.STATIC_INTERVALS.file_name)
         return cal, True
-    session = _read_whole(info.path)
+    session = _read_whole(info.path, reader_threads)
     cal = calibrate_session_any(session, params.static, source=info.path)
     cal.source_sha256 = info.sha256
     cal.start_ns = info.start_ns
@@ -285,17 +291,19 @@ def drive_job(
     calibration: Calibration | None,
     notes: list[str] | None = None,
     noise: NoiseModel | None = None,
+    reader_threads: bool = True,
 ) -> FileResult:
     """Process one drive file and write its outputs (``cols.DRIVE_OUTPUTS``, each atomically,
     ``comparison`` last), then its row of the fleet dataset (:mod:`imulog.pipeline.fleet`).
     ``notes``: what the run knows about the drive (e.g. why it has no calibration); ``noise``:
-    the sensor's noise model (from its calibration session, or ``--noise``), for ``ins``.
+    the sensor's noise model (from its calibration session, or ``--noise``), for ``ins``;
+    ``reader_threads``: see :func:`process_folder`.
 
     Raises:
         ImulogError: the file cannot be read or processed, or an output cannot be written.
     """
     folder = storage.as_path(out_dir) / info.drive_id
-    session = _read_whole(info.path)
+    session = _read_whole(info.path, reader_threads)
     out = process_drive(session, calibration, params, info.drive_id, notes, noise=noise)
     out.summary = with_provenance(out.summary, info.drive_id, info.path, info.sha256)
     parameters = drive_parameters(params, calibration, noise)
@@ -435,6 +443,7 @@ def process_folder(
     force: bool = False,
     progress: Progress | None = None,
     noise: NoiseModel | str | Path | None = None,
+    reader_threads: bool = True,
 ) -> RunReport:
     """Process every session below ``input_path`` into ``out_dir`` (see the module docstring).
 
@@ -448,6 +457,9 @@ def process_folder(
     ``executor``: where the jobs run (``None``: in this process, one after another). A bad file is
     a failed :class:`FileResult`; the others carry on. ``OUT/summary.parquet`` gets one row per
     drive that is done or up to date.
+    ``reader_threads``: whether the jobs read their session with the reader's unpacking thread
+    (:func:`read_session`'s ``threads``); off when the executor runs one worker per core, where
+    the thread only competes.
 
     Raises:
         PipelineError: ``input_path`` does not exist or holds no session; CalibrationError:
@@ -528,7 +540,7 @@ def process_folder(
     # 2. calibration sessions
     calibrations: list[tuple[FileInfo, Calibration]] = []
     if calibration is None:
-        jobs = [(i, (i, str(out), params, force)) for i in cal_infos]
+        jobs = [(i, (i, str(out), params, force, reader_threads)) for i in cal_infos]
         for k, (info, got, err) in enumerate(_run(executor, calibration_job, jobs), 1):
             if isinstance(err, CalibrationSkippedError):  # not a failed file: left out, with why
                 res = FileResult(
@@ -620,7 +632,7 @@ def process_folder(
             done_count += 1
             tick("process", done_count, len(drive_infos), res)
         else:
-            jobs.append((info, (info, str(out), params, cal, pair_notes, model)))
+            jobs.append((info, (info, str(out), params, cal, pair_notes, model, reader_threads)))
     for info, res, err in _run(executor, drive_job, jobs):
         if err is not None:
             res = FileResult(info.path, info.drive_id, DRIVE, FAILED, _reason(err, info.path))

@@ -319,19 +319,6 @@ def _fits_at(mm: Any, pos: int, size: int) -> bool:
     return struct.unpack_from("<Q", mm, pos + 1)[0] <= size - pos - 9
 
 
-#: Unpack chunks on a worker thread (set off by :func:`unpack_on_thread` in processes that
-#: already have every core busy, such as the workers of ``imulog process -j N``).
-_UNPACK_ON_THREAD = True
-
-
-def unpack_on_thread(enabled: bool) -> None:
-    """Whether :func:`read_session` decompresses and checks chunks on a second thread (default
-    yes: it overlaps with the walk, 15 % faster on a free core; in a process pool with one worker
-    per core the thread only competes)."""
-    global _UNPACK_ON_THREAD
-    _UNPACK_ON_THREAD = enabled
-
-
 class _InPlace(contextlib.AbstractContextManager):
     """An executor that runs each call at once, in this thread."""
 
@@ -505,6 +492,7 @@ class _SessionReader:
         self.report = _Report()
         self.decompressor = zstandard.ZstdDecompressor()
         self.head_only = False  # stop after the first chunk with IMU frames
+        self.threads = True  # unpack chunks on a worker thread
         self.group_chunks = _GROUP_CHUNKS
         self.size = 0
         self.data_end: int | None = None  # offset just past the DataEnd record
@@ -583,7 +571,7 @@ class _SessionReader:
         group = _Group()
         in_index = False  # the last records read were a chunk and its message indexes
         header = struct.Struct("<BQ")
-        threaded = _UNPACK_ON_THREAD and not self.head_only
+        threaded = self.threads and not self.head_only
         with cf.ThreadPoolExecutor(max_workers=1) if threaded else _InPlace() as worker:
             queued: deque[tuple[_Group, cf.Future]] = deque()
             while True:
@@ -1266,7 +1254,12 @@ def _open_regular(path: Path) -> tuple[int, int]:
 
 
 def read_session(
-    path: str | Path, *, raw_bytes: bool = False, head_only: bool = False, require_imu: bool = True
+    path: str | Path,
+    *,
+    raw_bytes: bool = False,
+    head_only: bool = False,
+    require_imu: bool = True,
+    threads: bool = True,
 ) -> Session:
     """Read a session file into per-topic arrays (see :mod:`imulog.schemas.session`).
 
@@ -1276,7 +1269,9 @@ def read_session(
     ``head_only`` reads only up to the first chunk with IMU frames: the metadata and the start,
     cheaply (``loss`` then says nothing about the rest of the file). Without ``require_imu`` a
     file with no ``/imu/data_raw`` frames (a recording made with the wrong ``--protocol`` keeps
-    only its raw bytes) reads as a session with no IMU frames.
+    only its raw bytes) reads as a session with no IMU frames. ``threads``: decompress and check
+    the chunks on a second thread, overlapping with the walk (15 % faster on a free core); off in
+    a process pool with one worker per core, where the thread only competes.
 
     Raises:
         SessionFileError: the file is missing, empty, not a regular file, not MCAP, or (with
@@ -1289,6 +1284,7 @@ def read_session(
             raise SessionFileError(path, "empty file")
         reader = _SessionReader(path)
         reader.head_only = head_only
+        reader.threads = threads
         reader.group_chunks = 1 if head_only else reader.group_chunks
         reader.size = size
         try:

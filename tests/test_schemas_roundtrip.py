@@ -161,11 +161,11 @@ def assert_same_messages(got: dict[str, list[tuple]], want: dict[str, list[tuple
             assert x == y, f"{topic} message {i} (in stamp order): {x} != {y}"
 
 
-def assert_equals_reference(path, raw_bytes: bool = True) -> Session:
+def assert_equals_reference(path, raw_bytes: bool = True, threads: bool = True) -> Session:
     """imulog's reader (fast path and its fallbacks) against mcap_ros2, both ways: every message
     the reference decodes, with every field imulog keeps, is in imulog's session, and nothing
     else is; imulog's arrays are in stamp order."""
-    ours = read_session(path, raw_bytes=raw_bytes)
+    ours = read_session(path, raw_bytes=raw_bytes, threads=threads)
     ref = reference_messages(path)
     if not raw_bytes:
         ref.pop(topics.RAW_BYTES, None)
@@ -190,9 +190,11 @@ def test_fast_reader_equals_reference_on_a_written_session(tmp_path):
     assert_same_messages(session_messages(ours), session_messages(session))
 
 
+@pytest.mark.parametrize("threads", [True, False], ids=["unpacking-thread", "one-thread"])
 @pytest.mark.parametrize("name", ["calibration", "drive_40kmh", "drive_60kmh", "drive_75kmh"])
-def test_fast_reader_equals_reference_on_the_samples(name):
-    assert_equals_reference(SAMPLES / f"{name}.mcap")
+def test_fast_reader_equals_reference_on_the_samples(name, threads):
+    """With the chunks unpacked on a second thread or in the reading one (``threads``)."""
+    assert_equals_reference(SAMPLES / f"{name}.mcap", threads=threads)
 
 
 # --- sessions of every topic, written by imulog or by a third party (mcap_ros2) ---------------
