@@ -22,9 +22,14 @@ def test_imu_schema_text_has_each_dependency_once_after_separators():
 
 @pytest.mark.parametrize("type_name", sorted(set(topics.TOPIC_TYPES.values())))
 def test_every_type_parses_with_the_reference_parser(type_name):
-    from mcap_ros2._dynamic import generate_dynamic
+    from mcap.records import Schema
+    from mcap.well_known import MessageEncoding, SchemaEncoding
+    from mcap_ros2.decoder import DecoderFactory
 
-    assert type_name in generate_dynamic(type_name, schema_text(type_name))
+    schema = Schema(
+        id=1, name=type_name, encoding=SchemaEncoding.ROS2, data=schema_text(type_name).encode()
+    )
+    assert DecoderFactory().decoder_for(MessageEncoding.CDR, schema) is not None
 
 
 @pytest.mark.parametrize(

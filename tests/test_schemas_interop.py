@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from conftest import SAMPLES, T0_NS, conformance, make_session
 from mcap.stream_reader import StreamReader
-from mcap.writer import IndexType
+from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2.writer import Writer
 
-from imulog.schemas import read_session, topics, write_session
+from imulog.schemas import SessionFileError, mcap_records, read_session, topics, write_session
 from imulog.schemas.definitions import schema_text
 
 
@@ -74,14 +74,13 @@ LAYOUTS = {
     "small chunks": {"chunk_size": 2000},
     "no message indexes": {"chunk_size": 2000, "index_types": IndexType.ALL & ~IndexType.MESSAGE},
     "no chunks": {"use_chunking": False},
+    "lz4 chunks": {"chunk_size": 2000, "compression": CompressionType.LZ4},
 }
 
 
-@pytest.mark.parametrize("layout", LAYOUTS)
-def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path, layout):
-    """A third party (plain mcap_ros2.writer, its own encoder) writing our topics and types."""
-    path = tmp_path / "third_party.mcap"
-    n = 120
+def write_third_party(path, layout: str, n: int) -> None:
+    """``n`` frames of every topic of the design, written by plain mcap_ros2.writer (its own
+    encoder) with the mcap writer options of ``LAYOUTS[layout]``."""
     with open(path, "wb") as f:
         w = Writer(io.BytesIO())
         w._writer = McapWriter(f, **LAYOUTS[layout])  # the same writer, with these options
@@ -146,9 +145,17 @@ def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path, layo
                     log_time=stamp,
                 )
         w.finish()
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path, layout):
+    """A third party (plain mcap_ros2.writer, its own encoder) writing our topics and types."""
+    path = tmp_path / "third_party.mcap"
+    n = 120
+    write_third_party(path, layout, n)
     with open(path, "rb") as f:
         kinds = Counter(type(r).__name__ for r in StreamReader(f, emit_chunks=True).records)
-    assert (kinds["Chunk"] > 1) == (layout in ("small chunks", "no message indexes"))
+    assert (kinds["Chunk"] > 1) == (layout in ("small chunks", "no message indexes", "lz4 chunks"))
     assert (kinds["MessageIndex"] > 0) == (layout != "no message indexes" and kinds["Chunk"] > 0)
     s = read_session(path, raw_bytes=True)
     assert s.metadata.kind == "calibration" and s.metadata.latitude_deg == 45.0
@@ -161,3 +168,18 @@ def test_a_file_written_by_mcap_ros2_with_the_design_topics_loads(tmp_path, layo
     )
     assert list(s.events.text) == ["rep=0", "rep=30", "rep=60", "rep=90"]
     assert s.raw_bytes.data == [bytes([i, 1, 2]) for i in (0, 30, 60, 90)]
+
+
+@pytest.mark.parametrize("mode", ["unpacking-thread", "one-thread", "head-only"])
+def test_lz4_chunks_without_the_lz4_package_are_one_clear_error(tmp_path, monkeypatch, mode):
+    """lz4 is optional: without it, a file with lz4 chunks is one SessionFileError that names
+    the file and the package (not a traceback, nor a file whose chunks all read as corrupt),
+    whichever thread unpacks the chunks."""
+    path = tmp_path / "lz4.mcap"
+    write_third_party(path, "lz4 chunks", 120)
+    monkeypatch.setitem(mcap_records.DECOMPRESSORS, "lz4", None)  # as if lz4 were not installed
+    with pytest.raises(SessionFileError) as err:
+        read_session(path, threads=mode == "unpacking-thread", head_only=mode == "head-only")
+    assert str(err.value) == (
+        f"{path}: has lz4-compressed chunks, and the lz4 package is not installed (pip install lz4)"
+    )
