@@ -24,7 +24,7 @@ import zstandard
 try:
     import lz4.frame as lz4_frame
 except ImportError:  # optional: a file with lz4 chunks then fails with a clear message
-    lz4_frame = None  # type: ignore[assignment]
+    lz4_frame = None
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = (

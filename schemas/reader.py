@@ -368,14 +368,17 @@ def _add_low_rate(
     if columns is None:
         return
     stamp, log, *values = columns
+    if topic == topics.RAW_BYTES:
+        port, data = values
+        session.raw_bytes = RawByteBlocks(stamp, port, list(data), log)
+        return
+    a, b, c = values  # value, resolution, source; an event's kind, label, text
     if topic in topics.SPEED_TOPICS:
-        session.speed[topic] = SpeedReadings(stamp, *values, log)
+        session.speed[topic] = SpeedReadings(stamp, a, b, c, log)
     elif topic in topics.DISTANCE_TOPICS:
-        session.distance[topic] = DistanceReadings(stamp, *values, log)
-    elif topic == topics.EVENTS:
-        session.events = Events(stamp, *values, log)
+        session.distance[topic] = DistanceReadings(stamp, a, b, c, log)
     else:
-        session.raw_bytes = RawByteBlocks(stamp, values[0], list(values[1]), log)
+        session.events = Events(stamp, a, b, c, log)
 
 
 def _columns(
