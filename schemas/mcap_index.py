@@ -142,8 +142,10 @@ def _gaps(
     ``e``, chunks ``k``, in file order), and of the chunks covered by indexes that list nothing
     (``empty``, the whole chunk), in file order: a schema record must be read before the channel
     record after it, even across a chunk boundary."""
-    first = np.r_[True, k[1:] != k[:-1]]
-    last = np.r_[k[1:] != k[:-1], True]
+    boundary = k[1:] != k[:-1]
+    edge = [True] if len(k) else []  # no listed record at all: no first, no last
+    first = np.r_[edge, boundary].astype(bool)
+    last = np.r_[boundary, edge].astype(bool)
     empty = empty.copy()
     empty[k] = False  # chunks whose indexes list nothing: one gap, the whole chunk
     g_start = np.concatenate(

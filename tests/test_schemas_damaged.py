@@ -192,3 +192,32 @@ def test_a_message_index_that_lists_no_message_is_ignored(tmp_path):
     for name in ("stamp_ns", "specific_force", "angular_rate", "log_ns"):
         np.testing.assert_array_equal(getattr(b.imu, name), getattr(a.imu, name))
     np.testing.assert_array_equal(b.mag.magnetic_field, a.mag.magnetic_field)
+
+
+def test_a_first_chunk_whose_index_entries_all_point_outside_it_reads_head_only(tmp_path):
+    """Every message-index entry of the first chunk spoiled (offsets past the chunk): the
+    entries are refused and the chunk is walked, in a whole read and in the head-only read that
+    ``imulog process`` inspects a file with (which failed with "boolean index did not match")."""
+    session = make_session(n=1200)
+    path = tmp_path / "bad_index.mcap"
+    write_session(path, session, chunk_seconds=1.0)
+    data = bytearray(path.read_bytes())
+    pos = 8
+    while data[pos] != OP_CHUNK:  # records before the first chunk
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    spoiled = 0
+    while data[pos] == 0x07:  # its message indexes: u16 channel, u32 byte length, (time, offset)s
+        (entries,) = struct.unpack_from("<I", data, pos + 11)
+        for e in range(entries // 16):
+            struct.pack_into("<Q", data, pos + 15 + 16 * e + 8, 2**40)
+            spoiled += 1
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    path.write_bytes(bytes(data))
+    whole, head = read_session(path), read_session(path, head_only=True)
+    assert spoiled > 0 and len(whole.imu) == 1200 and 0 < len(head.imu) < 1200
+    np.testing.assert_array_equal(whole.imu.stamp_ns, session.imu.stamp_ns)
+    np.testing.assert_array_equal(head.imu.stamp_ns, session.imu.stamp_ns[: len(head.imu)])
+    np.testing.assert_array_equal(
+        head.imu.specific_force, session.imu.specific_force[: len(head.imu)]
+    )
