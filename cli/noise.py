@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from imulog.cli.common import fail, reports_errors
+from imulog.schemas.units import STANDARD_GRAVITY
 
 #: Datasheet conversions (also in imulog.pipeline.noise; here so that the table needs no numpy).
 _SQRT_H, _DEG = 60.0, 180.0 / math.pi
@@ -51,7 +52,7 @@ def noise_lines(document: dict) -> list[str]:
                     f"{_g(n)} m/s/sqrt(s)",
                     f"{_g(_times(n, _SQRT_H))} m/s/sqrt(h)",
                     f"{_g(b)} m/s^2",
-                    f"{_g(_times(b, 1e6 / 9.80665))} ug",
+                    f"{_g(_times(b, 1e6 / STANDARD_GRAVITY))} ug",
                     f"{_g(tau)} s",
                     f"{_g(k)} m/s^2/sqrt(s)",
                     "",

@@ -9,6 +9,7 @@ import click
 
 from imulog.recorder.drivers import PROTOCOLS, parse_options
 from imulog.schemas.errors import InputError
+from imulog.schemas.units import STANDARD_GRAVITY
 
 PROTOCOL = click.option(
     "--protocol", type=click.Choice(tuple(PROTOCOLS)), required=True, help="IMU protocol."
@@ -18,7 +19,7 @@ COLUMNS = click.option(
     default=None,
     metavar="MAP",
     help="csv only: column map, e.g. 't_us=0,ax=1,ay=2,az=3,gx=4,gy=5,gz=6', optionally "
-    "followed by scales to SI units, e.g. ';acc_scale=9.80665;gyro_scale=0.0174533'.",
+    f"followed by scales to SI units, e.g. ';acc_scale={STANDARD_GRAVITY};gyro_scale=0.0174533'.",
 )
 CLOCK = click.option(
     "--clock",
@@ -39,7 +40,7 @@ def parser_config(protocol: str, columns: str | None) -> dict[str, Any]:
     if protocol == "csv":
         if not columns:
             raise InputError("--columns", "the csv protocol needs a column map")
-        return parse_options("csv", f"columns={columns}")  # "map[;acc_scale=9.80665;...]"
+        return parse_options("csv", f"columns={columns}")  # "map[;acc_scale=...;...]"
     if columns:
         raise InputError("--columns", "only for --protocol csv")
     return {}

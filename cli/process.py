@@ -26,6 +26,7 @@ from imulog.pipeline.report import (
     jsonable,
 )
 from imulog.schemas.errors import InputError, one_line
+from imulog.schemas.units import mps_to_kmh
 
 #: What a worker process needs; the fork server imports it once and forks the workers from it.
 WORKER_MODULE = "imulog.pipeline.runner"
@@ -112,7 +113,7 @@ def summary_lines(report: RunReport, folder: Path | str | None = None) -> list[s
                 _num(row.get(cols.DISTANCE_ERROR), "+.1f"),
                 _num(row.get(cols.DISTANCE_ERROR_PERCENT), "+.2f"),
                 _num(rmse, ".2f"),
-                _num(max_speed * 3.6 if _known(max_speed) else None, ".1f"),
+                _num(mps_to_kmh(max_speed) if _known(max_speed) else None, ".1f"),
                 row.get(cols.QUALITY) or "-",  # "-": an output written before the column existed
                 "(up to date)" if res is not None and res.status == SKIPPED else "",
             )

@@ -48,6 +48,7 @@ from imulog.pipeline.static import (
 )
 from imulog.schemas import topics
 from imulog.schemas.session import Session
+from imulog.schemas.units import mps_to_kmh
 
 #: With ``align="level"``, a note suggests ``mount`` when the sensor looks turned by more (deg).
 MOUNT_HINT_YAW_DEG = 5.0
@@ -319,7 +320,7 @@ def start_speed(session: Session, rest: Rest, params: Params) -> StartSpeed:
             str(topic),
             [
                 f"integration starts from {topic} at the first sample, "
-                f"{v0:.2f} m/s ({v0 * 3.6:.1f} km/h)"
+                f"{v0:.2f} m/s ({mps_to_kmh(v0):.1f} km/h)"
             ],
         )
     return StartSpeed(

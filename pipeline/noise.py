@@ -67,6 +67,7 @@ import pyarrow as pa
 from imulog.pipeline import columns as cols
 from imulog.pipeline.errors import PipelineError
 from imulog.pipeline.noise_model import NoiseModel
+from imulog.schemas.units import STANDARD_GRAVITY
 
 #: Confidence level of ``sigma_lo`` / ``sigma_hi`` (two-sided).
 CONFIDENCE = 0.95
@@ -75,7 +76,7 @@ CONFIDENCE = 0.95
 MIN_ACF_BLOCKS = 30
 #: Most averages the lag-1 autocorrelation is taken over (the first ones): its estimate from
 #: 65,536 of them is good to +-0.004, far inside the noise types' bands (0.25 wide in rho), and
-#: more would only cost time (the 3.6 million samples of 10 h at 100 Hz, at every tau).
+#: more would only cost time (10 h at 100 Hz is 3,600,000 samples, at every tau).
 MAX_ACF_POINTS = 1 << 16
 #: Fewest averages for the B1 ratio; below it the noise type of the previous ``tau`` is kept.
 MIN_B1_BLOCKS = 4
@@ -104,7 +105,6 @@ ACCEL_UNIT, GYRO_UNIT = "m/s^2", "rad/s"
 SQRT_HOUR = 60.0  # sqrt(3600 s)
 DEG_PER_RAD = 180.0 / math.pi
 SECONDS_PER_HOUR = 3600.0
-STANDARD_GRAVITY = 9.80665  # m/s^2, for micro-g only
 
 # ---- the allan.parquet table (its columns are defined with the others, in columns.py) ------------
 ALLAN = cols.ALLAN

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from imulog.schemas.units import mps_to_kmh
+
 OK, DOUBTFUL, UNUSABLE = "ok", "doubtful", "unusable"
 _RANK = {OK: 0, DOUBTFUL: 1, UNUSABLE: 2}
 
@@ -88,7 +90,7 @@ def drive_quality(
         if below.any():
             q.add(
                 UNUSABLE,
-                f"negative speed (down to {v.min() * 3.6:.0f} km/h): the drift is "
+                f"negative speed (down to {mps_to_kmh(v.min()):.0f} km/h): the drift is "
                 f"larger than the motion",
             )
     if stops == 0:

@@ -36,11 +36,12 @@ from dataclasses import dataclass
 from imulog.recorder.references.readings import Reading
 from imulog.schemas import topics
 from imulog.schemas.errors import InputError
+from imulog.schemas.units import MPS_PER_KMH, kmh_to_mps
 
 #: Single keys for the phases (``/events`` kind ``phase``).
 PHASE_KEYS = {"s": "static", "a": "accelerate", "c": "cruise", "b": "brake"}
 #: Resolution of a typed speedometer reading (m/s): whole km/h.
-SPEEDOMETER_RESOLUTION = 1.0 / 3.6
+SPEEDOMETER_RESOLUTION = MPS_PER_KMH
 #: Resolution of a typed odometer reading (m): 0.1 km.
 ODOMETER_RESOLUTION = 100.0
 #: ``source`` of typed readings.
@@ -113,7 +114,7 @@ def parse_annotation(line: str, stamp_ns: int) -> Annotation | None:
     if key[0].isdigit() or key[0] == ".":
         if rest:
             raise InputError("keyboard", f"a speedometer reading is one number, got {text!r}")
-        speed = _number(key, "speedometer reading (km/h)") / 3.6
+        speed = kmh_to_mps(_number(key, "speedometer reading (km/h)"))
         return Reading(
             topics.SPEEDOMETER, stamp_ns, speed, SPEEDOMETER_RESOLUTION, SOURCE, stamp_ns
         )

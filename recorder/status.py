@@ -14,7 +14,7 @@ import threading
 from dataclasses import dataclass
 from typing import TextIO
 
-KMH = 3.6  # km/h per m/s
+from imulog.schemas.units import mps_to_kmh
 
 
 @dataclass
@@ -59,7 +59,7 @@ def format_status(snap: Snapshot) -> str:
     speed = (
         "--"
         if snap.last_speed_mps is None
-        else f"{snap.last_speed_mps * KMH:.0f} km/h ({snap.last_speed_source})"
+        else f"{mps_to_kmh(snap.last_speed_mps):.0f} km/h ({snap.last_speed_source})"
     )
     parts = [
         _clock(snap.elapsed_s),

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Standard gravity (m/s^2), the unit "g" of device datasheets.
-STANDARD_GRAVITY = 9.80665
-
 #: Latitude (deg) and height (m) used when a session does not say where it was recorded: the paper's
 #: test site, Riga.
 DEFAULT_LATITUDE_DEG = 56.95

@@ -14,8 +14,8 @@ from imulog.recorder.offline.csv_mapping import axis_map_rotation, checked_rotat
 from imulog.recorder.offline.csv_reading import match_stamps, to_stamp_ns
 from imulog.recorder.offline.csv_session import import_csv
 from imulog.schemas import read_session, topics
-from imulog.schemas.earth import STANDARD_GRAVITY
 from imulog.schemas.errors import InputError
+from imulog.schemas.units import STANDARD_GRAVITY
 
 IMU_CSV = """time_ms,ax,ay,az,gx,gy,gz
 1000,0.0,0.0,1.0,0.0,0.0,90.0

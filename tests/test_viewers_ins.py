@@ -28,10 +28,10 @@ from imulog.pipeline import columns as cols
 from imulog.pipeline.params import Params
 from imulog.pipeline.runner import process_folder
 from imulog.recorder.simulation import road_case, simulate_drive
+from imulog.schemas.units import KMH_PER_MPS
 from imulog.schemas.writer import write_session
 from imulog.viewers import entities as ent
 from imulog.viewers.errors import ViewerError
-from imulog.viewers.series import KMH_PER_MPS
 from imulog.viewers.spawn import Target
 from imulog.viewers.view import view
 

@@ -12,9 +12,9 @@ from rerun.chunk import RrdReader
 
 from imulog.recorder.simulation import DriveOptions, simulate_drive
 from imulog.schemas import topics
+from imulog.schemas.units import KMH_PER_MPS
 from imulog.viewers import entities as ent
 from imulog.viewers.live import LiveView
-from imulog.viewers.series import KMH_PER_MPS
 from imulog.viewers.spawn import Target
 from tests.test_viewers_rrd import read_rrd, series
 

@@ -25,9 +25,9 @@ from imulog.recorder.simulation import DriveOptions, simulate_drive
 from imulog.schemas import topics
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import SpeedReadings
+from imulog.schemas.units import KMH_PER_MPS
 from imulog.schemas.writer import write_session
 from imulog.viewers import entities as ent
-from imulog.viewers.series import KMH_PER_MPS
 from imulog.viewers.spawn import Target
 from imulog.viewers.view import view
 

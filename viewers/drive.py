@@ -29,11 +29,11 @@ import rerun as rr
 from imulog.pipeline import columns as cols
 from imulog.schemas import topics
 from imulog.schemas.session import Events, ImuFrames
+from imulog.schemas.units import KMH_PER_MPS
 from imulog.viewers import entities as ent
 from imulog.viewers.blueprint import DENSE_READINGS, DriveLayout
 from imulog.viewers.segments import segment_figures, segment_references
 from imulog.viewers.series import (
-    KMH_PER_MPS,
     column,
     mark_names,
     send_events,

@@ -17,9 +17,10 @@ import pyarrow as pa
 import rerun as rr
 
 from imulog.pipeline import columns as cols
+from imulog.schemas.units import KMH_PER_MPS
 from imulog.viewers import entities as ent
 from imulog.viewers.segments import SegmentFigures, SegmentReference, best_reference, combined_sigma
-from imulog.viewers.series import KMH_PER_MPS, column, send_scalars, span
+from imulog.viewers.series import column, send_scalars, span
 from imulog.viewers.text import QUALITY_SHOWN, fmt, iso, markdown_table, number
 
 APPLICATION_ID = "imulog_folder"

@@ -37,9 +37,10 @@ import rerun as rr
 from imulog.pipeline.integrate import trapezoid_steps
 from imulog.schemas import topics
 from imulog.schemas.session import Events
+from imulog.schemas.units import KMH_PER_MPS
 from imulog.viewers import entities as ent
 from imulog.viewers.blueprint import LIVE_WINDOW_S, live_blueprint
-from imulog.viewers.series import KMH_PER_MPS, event_lines, send_scalars, time_columns
+from imulog.viewers.series import event_lines, send_scalars, time_columns
 from imulog.viewers.spawn import Output, Target
 from imulog.viewers.text import events_markdown
 

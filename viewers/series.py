@@ -17,9 +17,6 @@ import rerun as rr
 from imulog.schemas.session import Events
 from imulog.viewers import entities as ent
 
-#: km/h per m/s.
-KMH_PER_MPS = 3.6
-
 #: Text log level per kind of event (anything else: INFO).
 _LEVELS = {"gap": rr.TextLogLevel.WARN}
 

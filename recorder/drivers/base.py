@@ -45,9 +45,6 @@ from imulog.schemas.session import ImuFrames, MagFrames
 
 Vec3 = tuple[float, float, float]
 
-#: Standard gravity (m/s^2), the unit "g" of device datasheets (CGPM 1901).
-STANDARD_GRAVITY = 9.80665
-
 
 @dataclass(frozen=True)
 class ImuSample:

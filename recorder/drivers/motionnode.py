@@ -23,7 +23,9 @@ import math
 import struct
 from collections.abc import Iterable, Sequence
 
-from .base import STANDARD_GRAVITY, ImuSample, ParserStats, Vec3
+from imulog.schemas.units import STANDARD_GRAVITY
+
+from .base import ImuSample, ParserStats, Vec3
 
 PORT_SENSOR = 32078
 N_FLOATS = 9

@@ -23,8 +23,9 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from imulog.schemas.units import STANDARD_GRAVITY
+
 from .base import (
-    STANDARD_GRAVITY,
     ImuSample,
     Limits,
     ParserStats,

@@ -38,7 +38,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
-from .base import STANDARD_GRAVITY, ImuSample, Limits, ParserStats, Plausibility, Vec3
+from imulog.schemas.units import STANDARD_GRAVITY
+
+from .base import ImuSample, Limits, ParserStats, Plausibility, Vec3
 from .checksums import sum8
 
 HEADER = 0x55

@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 
 from imulog.schemas import topics
-from imulog.schemas.earth import STANDARD_GRAVITY
 from imulog.schemas.errors import InputError
+from imulog.schemas.units import MPS_PER_KMH, STANDARD_GRAVITY
 
 #: Optional ``format`` marker of a mapping file.
 MAPPING_FORMAT = "imulog.csv-mapping/1"
@@ -73,9 +73,9 @@ MAG_UNITS = {
 SPEED_UNITS = {
     "m/s": 1.0,
     "mps": 1.0,
-    "km/h": 1 / 3.6,
-    "kmh": 1 / 3.6,
-    "kph": 1 / 3.6,
+    "km/h": MPS_PER_KMH,
+    "kmh": MPS_PER_KMH,
+    "kph": MPS_PER_KMH,
     "knots": 1852 / 3600,
     "kn": 1852 / 3600,
     "mph": 0.44704,

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError
+from imulog.schemas.units import MPS_PER_KMH, kmh_to_mps, mps_to_kmh
 
 from .readings import Reading, ReferenceStats
 
@@ -60,7 +61,7 @@ ERROR_REPLIES = (
 
 def decode_speed(data: bytes) -> float:
     """PID 0x0D vehicle speed: A km/h (0-255 km/h) -> m/s."""
-    return data[0] / 3.6
+    return kmh_to_mps(data[0])
 
 
 def decode_odometer(data: bytes) -> float:
@@ -94,7 +95,7 @@ PIDS: dict[int, Pid] = {
     p.pid: p
     for p in (
         Pid(0x00, "pids_01_20", 4, decode_bitmap, "bitmap", 1),
-        Pid(0x0D, "speed", 1, decode_speed, "m/s", 1 / 3.6),
+        Pid(0x0D, "speed", 1, decode_speed, "m/s", MPS_PER_KMH),
         Pid(0xA0, "pids_a1_c0", 4, decode_bitmap, "bitmap", 1),
         Pid(0xA6, "odometer", 4, decode_odometer, "m", 100.0),
     )
@@ -463,7 +464,7 @@ class Elm327Emulator:
             bits = sum(1 << (32 - (p - pid)) for p in supported if pid < p <= pid + 32)
             return bits.to_bytes(4, "big")
         if pid == 0x0D:
-            return bytes([max(0, min(255, round(self.speed_mps * 3.6)))])
+            return bytes([max(0, min(255, round(mps_to_kmh(self.speed_mps))))])
         if pid == 0xA6 and self.odometer_supported:
             return max(0, min(2**32 - 1, int(self.odometer_m / 100.0))).to_bytes(4, "big")
         return None

@@ -2,7 +2,7 @@
 
 Sentences are rows of :data:`SENTENCES` (type, minimum field count, decoder); fields are read by
 index, so the extra fields of newer NMEA versions are tolerated. The checksum (XOR of the bytes
-between ``$`` and ``*``) is required. Speed: knots x 0.514444 (1 kn = 1852/3600 m/s) or km/h / 3.6;
+between ``$`` and ``*``) is required. Speed: knots x 0.514444 (1 kn = 1852/3600 m/s) or km/h x ``MPS_PER_KMH``;
 the resolution is one unit of the last digit sent.
 
 - RMC gives speed and the UTC time of the fix, which is the reading's stamp where it lies within
@@ -28,11 +28,11 @@ from datetime import UTC, datetime
 from imulog.recorder.drivers.base import ParserStats, SentenceScanner
 from imulog.recorder.drivers.checksums import nmea_xor, split_checked
 from imulog.schemas import topics
+from imulog.schemas.units import MPS_PER_KMH
 
 from .readings import Reading, ReferenceStats
 
 KNOT_MPS = 1852.0 / 3600.0  # 0.514444 m/s per knot
-KMH_MPS = 1.0 / 3.6
 #: A fix time is a reading's stamp only this close to its receive time (ns): an emulator replaying
 #: an old session, or a receiver without a fix, must not move it.
 FIX_TIME_TOLERANCE_NS = 1_000_000_000
@@ -105,7 +105,7 @@ def decode_vtg(f: Sequence[str]) -> NmeaSpeed:
     else:
         kn, kmh = f[3], f[4] if len(f) > 4 else ""
     if kmh:
-        speed, res = _decimal(kmh, KMH_MPS)
+        speed, res = _decimal(kmh, MPS_PER_KMH)
     else:
         speed, res = _decimal(kn, KNOT_MPS)
     return NmeaSpeed(speed, res)
@@ -266,6 +266,6 @@ def encode_vtg(
 ) -> bytes:
     """A VTG sentence (NMEA 2.3 form) with speed in knots and km/h (``decimals`` decimals)."""
     kn = f"{speed_mps / KNOT_MPS:.{decimals}f}"
-    kmh = f"{speed_mps / KMH_MPS:.{decimals}f}"
+    kmh = f"{speed_mps / MPS_PER_KMH:.{decimals}f}"
     fields = [f"{talker}VTG", f"{course_deg:.2f}", "T", "", "M", kn, "N", kmh, "K", mode]
     return _sentence(",".join(fields))

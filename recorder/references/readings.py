@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from imulog.schemas import topics
+from imulog.schemas.units import mps_to_kmh
 
 
 @dataclass(frozen=True)
@@ -43,7 +44,7 @@ class Reading:
         """``speedometer 57 km/h``, ``odometer 12345.6 km``: the reading in the car's units."""
         name = self.topic.rsplit("/", 1)[-1]
         if self.is_speed:
-            return f"{name} {self.value * 3.6:.6g} km/h"
+            return f"{name} {mps_to_kmh(self.value):.6g} km/h"
         return f"{name} {self.value / 1000.0:.1f} km"
 
 

@@ -7,11 +7,11 @@ import dataclasses
 
 import numpy as np
 
-from imulog.recorder.simulation import references as refs
 from imulog.recorder.simulation import trajectory as tr
 from imulog.recorder.simulation.options import PROFILE, DriveOptions
 from imulog.recorder.simulation.options import rng as stream_rng
 from imulog.schemas.errors import InputError
+from imulog.schemas.units import MPS_PER_KMH
 
 
 def _bump_samples(delta_v: float, mean_accel: float, rate: float) -> int:
@@ -21,7 +21,9 @@ def _bump_samples(delta_v: float, mean_accel: float, rate: float) -> int:
 def _accelerate(rng: np.random.Generator, v: float, opts: DriveOptions) -> list[tr.Segment]:
     """Bumps from rest to ``v`` (m/s), with a short gear-shift dip at each shift speed below it."""
     rate = opts.rate_hz
-    shifts = [s * refs.KMH for s in (20.0, 38.0, 57.0, 78.0) if s * refs.KMH < v - 5 * refs.KMH]
+    shifts = [
+        s * MPS_PER_KMH for s in (20.0, 38.0, 57.0, 78.0) if s * MPS_PER_KMH < v - 5 * MPS_PER_KMH
+    ]
     edges = [0.0, *shifts, v]
     out: list[tr.Segment] = []
     carry = 0.0
@@ -29,7 +31,7 @@ def _accelerate(rng: np.random.Generator, v: float, opts: DriveOptions) -> list[
         gain = hi - lo + carry
         out.append(tr.Segment(tr.ACCELERATE, _bump_samples(gain, opts.accel, rate), gain, True))
         if hi < v:
-            dip = rng.uniform(0.3, 0.8) * refs.KMH
+            dip = rng.uniform(0.3, 0.8) * MPS_PER_KMH
             out.append(
                 tr.Segment(
                     tr.ACCELERATE, max(2, int(round(rng.uniform(0.5, 0.9) * rate))), -dip, True
@@ -43,7 +45,7 @@ def _cruise_changes(rng: np.random.Generator, count: int, rate: float) -> list[l
     """``count`` small speed changes: slow by 1-3 km/h, hold 0-2 s, regain the speed."""
     changes = []
     for _ in range(count):
-        dv = rng.uniform(1.0, 3.0) * refs.KMH
+        dv = rng.uniform(1.0, 3.0) * MPS_PER_KMH
         changes.append(
             [
                 tr.Segment(tr.CRUISE, max(2, int(round(rng.uniform(1.5, 3.0) * rate))), -dv, True),
@@ -56,7 +58,7 @@ def _cruise_changes(rng: np.random.Generator, count: int, rate: float) -> list[l
 
 def _drive_segments(opts: DriveOptions, fills: list[list[int]], plan: dict) -> list[tr.Segment]:
     """The drive's segments, with ``fills[c][k]`` flat samples before change k of cruise c."""
-    rate, v = opts.rate_hz, opts.speed_kmh * refs.KMH
+    rate, v = opts.rate_hz, opts.speed_kmh * MPS_PER_KMH
     segs = [tr.Segment(tr.STATIC, max(1, int(round(opts.static_s * rate))))]
     for c in range(opts.stops + 1):
         if c > 0:
@@ -87,7 +89,7 @@ def drive_profile(opts: DriveOptions) -> tuple[list[tr.Segment], float]:
     """Segments of the drive and the factor the acceleration is scaled by so that the true
     distance is exactly ``distance_m`` (the cruise length is solved for it to one sample, then the
     whole profile is scaled by ``1 +- v dt / distance``, a change of the speed of < 0.1 %)."""
-    rate, v = opts.rate_hz, opts.speed_kmh * refs.KMH
+    rate, v = opts.rate_hz, opts.speed_kmh * MPS_PER_KMH
     if not v > 0 or not opts.distance_m > 0 or opts.stops < 0:
         raise InputError("drive", "speed and distance must be positive and stops >= 0")
     rng = stream_rng(opts, PROFILE)
@@ -133,7 +135,7 @@ def with_duration(opts: DriveOptions) -> DriveOptions:
     """
     if opts.duration_s is None:
         return opts
-    v, rate = opts.speed_kmh * refs.KMH, opts.rate_hz
+    v, rate = opts.speed_kmh * MPS_PER_KMH, opts.rate_hz
     if not v > 0:
         raise InputError("drive", "speed must be positive")
     legs = opts.stops + 1

@@ -16,9 +16,9 @@ import numpy as np
 
 from imulog.schemas import topics
 from imulog.schemas.session import DistanceReadings, SpeedReadings
+from imulog.schemas.units import MPS_PER_KMH
 
 SOURCE = "simulator"
-KMH = 1.0 / 3.6  # m/s per km/h
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class ReferenceParameters:
 def speedometer_reading_kmh(velocity: np.ndarray, params: ReferenceParameters) -> np.ndarray:
     """What the dial shows (km/h) at true ``velocity`` (m/s): high by gain and offset, rounded to
     the resolution; 0 below 1 km/h."""
-    v_kmh = np.asarray(velocity) / KMH
+    v_kmh = np.asarray(velocity) / MPS_PER_KMH
     res = params.speedometer_resolution_kmh
     shown = np.round((params.speedometer_gain * v_kmh + params.speedometer_offset_kmh) / res) * res
     return np.where(v_kmh >= 1.0, shown, 0.0)
@@ -73,8 +73,8 @@ def speedometer(
     latency = np.rint(rng.uniform(*params.latency_s, size=len(index)) * 1e9).astype(np.int64)
     return SpeedReadings(
         stamp_ns=stamp_ns[index],
-        speed=speedometer_reading_kmh(velocity[index], params) * KMH,
-        resolution=params.speedometer_resolution_kmh * KMH,
+        speed=speedometer_reading_kmh(velocity[index], params) * MPS_PER_KMH,
+        resolution=params.speedometer_resolution_kmh * MPS_PER_KMH,
         source=SOURCE,
         log_ns=stamp_ns[index] + latency,
     )
@@ -141,11 +141,11 @@ def obd_speed(
     rounded to whole km/h (PID 0x0D; the wheel-speed signal itself taken as exact)."""
     index = sample_grid(t_s, rate_hz)
     latency = np.rint(rng.uniform(*OBD_LATENCY_S, size=len(index)) * 1e9).astype(np.int64)
-    kmh = np.round(np.abs(velocity[index]) / KMH / OBD_RESOLUTION_KMH) * OBD_RESOLUTION_KMH
+    kmh = np.round(np.abs(velocity[index]) / MPS_PER_KMH / OBD_RESOLUTION_KMH) * OBD_RESOLUTION_KMH
     return SpeedReadings(
         stamp_ns=stamp_ns[index],
-        speed=kmh * KMH,
-        resolution=OBD_RESOLUTION_KMH * KMH,
+        speed=kmh * MPS_PER_KMH,
+        resolution=OBD_RESOLUTION_KMH * MPS_PER_KMH,
         source=SOURCE,
         log_ns=stamp_ns[index] + latency,
     )

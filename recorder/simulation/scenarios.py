@@ -36,6 +36,7 @@ from imulog.schemas import topics
 from imulog.schemas.earth import gravity
 from imulog.schemas.errors import InputError
 from imulog.schemas.session import Events, ImuFrames, MagFrames, Session, SessionMetadata
+from imulog.schemas.units import MPS_PER_KMH
 from imulog.schemas.version import imulog_version
 
 #: Schema metadata key of the truth table holding the parameters (JSON).
@@ -414,7 +415,7 @@ def _road(opts: DriveOptions, segments: list[tr.Segment], distance: np.ndarray) 
     """The road of the drive: its features drawn from the ``ROAD`` stream (turns and hills from
     sub-streams of their own), the grade step in the middle of the longest cruise."""
     total = float(distance[-1])
-    v = opts.speed_kmh * refs.KMH
+    v = opts.speed_kmh * MPS_PER_KMH
     base = [opts.seed, opts.session, st.ROAD]
     turns = rd.turn_set(
         np.random.default_rng([*base, 0]),
