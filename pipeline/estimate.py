@@ -26,7 +26,6 @@ from the gravity component of a tilt (``g sin(pitch)``); the mounting alignment 
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,24 +37,11 @@ from imulog.pipeline.errors import CalibrationError
 from imulog.pipeline.params import StaticParams
 from imulog.pipeline.static import detect_static, interval_table
 from imulog.schemas.earth import DEFAULT_HEIGHT_M, DEFAULT_LATITUDE_DEG, gravity
+from imulog.schemas.events import POSITION_KIND, POSITIONS, parse_hold, position_axis
 from imulog.schemas.session import Events, Session
 
-#: Calibration positions: (label, axis index, sign of the gravity reading on that axis).
-POSITIONS = (
-    ("x_up", 0, 1),
-    ("x_down", 0, -1),
-    ("y_up", 1, 1),
-    ("y_down", 1, -1),
-    ("z_up", 2, 1),
-    ("z_down", 2, -1),
-)
-_POSITION = {label: (axis, sign) for label, axis, sign in POSITIONS}
-#: Event kind of the calibration position marks; label ``moving`` ends a hold.
-POSITION_KIND = "position"
 #: A hold is labelled from gravity only if one axis carries at least this share of |f|.
 DOMINANT_SHARE = 0.9
-
-_REP = re.compile(r"\brep\s*=\s*(\d+)")
 
 
 def site_gravity(latitude_deg: float | None, height_m: float | None) -> tuple[float, list[str]]:
@@ -83,7 +69,7 @@ def position_from_gravity(mean: np.ndarray) -> list[str | None]:
     axis = np.argmax(np.abs(mean), axis=1)
     comp = mean[np.arange(len(mean)), axis]
     share = np.abs(comp) / np.maximum(np.linalg.norm(mean, axis=1), 1e-12)
-    names = np.array([[f"{a}_down", f"{a}_up"] for a in cols.AXES])
+    names = np.array(POSITIONS).reshape(3, 2)[:, ::-1]  # per axis: (down, up)
     labels = names[axis, (comp > 0).astype(int)]
     return [
         str(lab) if ok else None for lab, ok in zip(labels, share >= DOMINANT_SHARE, strict=True)
@@ -112,14 +98,14 @@ def _event_holds(events: Events) -> tuple[np.ndarray, np.ndarray, list[str], lis
     starts_k, ends_k, labels_k, reps_k = [], [], [], []
     seen: dict[str, int] = {}
     for start, end, label, text in zip(stamps, ends, labels, texts, strict=True):
-        if label not in _POSITION:
+        if label not in POSITIONS:
             continue  # "moving" and anything else end the previous hold
         seen[label] = seen.get(label, 0) + 1
-        match = _REP.search(text)
+        rep = parse_hold(text).rep
         starts_k.append(start)
         ends_k.append(end)
         labels_k.append(label)
-        reps_k.append(int(match.group(1)) if match else seen[label])
+        reps_k.append(rep if rep is not None else seen[label])
     return np.array(starts_k, np.int64), np.array(ends_k, np.int64), labels_k, reps_k
 
 
@@ -260,11 +246,11 @@ def fit_matrix(holds: pa.Table, g: float) -> tuple[np.ndarray, np.ndarray, np.nd
     m/s^2. Needs all six positions; otherwise everything is NaN.
     """
     keys, means, counts = _hold_means(holds)
-    if {p for p, _ in keys} != set(_POSITION):
+    if {p for p, _ in keys} != set(POSITIONS):
         return np.full((3, 3), np.nan), np.full(3, np.nan), np.full(3, np.nan)
     truth = np.zeros((len(keys), 3))
     for k, (p, _) in enumerate(keys):
-        axis, sign = _POSITION[p]
+        axis, sign = position_axis(p)
         truth[k, axis] = sign * g
     design = np.column_stack([truth, np.ones(len(keys))])
     w = np.sqrt(counts)[:, None]

@@ -21,11 +21,8 @@ import pyarrow as pa
 
 from imulog.pipeline import columns as cols
 from imulog.pipeline.params import StaticParams
+from imulog.schemas.events import PHASE_KIND, STATIC_PHASE
 from imulog.schemas.session import Events
-
-#: Event kind and label that mark a static phase of a drive.
-PHASE_KIND = "phase"
-STATIC_PHASE = "static"
 
 
 def sample_rate(stamp_ns: np.ndarray) -> float:

@@ -36,10 +36,18 @@ from dataclasses import dataclass
 from imulog.recorder.references.readings import Reading
 from imulog.schemas import topics
 from imulog.schemas.errors import InputError
+from imulog.schemas.events import (
+    ACCELERATE_PHASE,
+    BRAKE_PHASE,
+    CRUISE_PHASE,
+    NOTE_KIND,
+    PHASE_KIND,
+    STATIC_PHASE,
+)
 from imulog.schemas.units import MPS_PER_KMH, kmh_to_mps
 
 #: Single keys for the phases (``/events`` kind ``phase``).
-PHASE_KEYS = {"s": "static", "a": "accelerate", "c": "cruise", "b": "brake"}
+PHASE_KEYS = {"s": STATIC_PHASE, "a": ACCELERATE_PHASE, "c": CRUISE_PHASE, "b": BRAKE_PHASE}
 #: Resolution of a typed speedometer reading (m/s): whole km/h.
 SPEEDOMETER_RESOLUTION = MPS_PER_KMH
 #: Resolution of a typed odometer reading (m): 0.1 km.
@@ -99,13 +107,13 @@ def parse_annotation(line: str, stamp_ns: int) -> Annotation | None:
     head, _, rest = text.partition(" ")
     key = head.lower()
     if key in PHASE_KEYS and not rest:
-        return EventMark(stamp_ns, "phase", PHASE_KEYS[key])
+        return EventMark(stamp_ns, PHASE_KIND, PHASE_KEYS[key])
     if key == "?" and not rest:
         return HelpRequest(stamp_ns)
     if key == "m":
         if not rest.strip():
             raise InputError("keyboard", "a note needs text: m SOME TEXT")
-        return EventMark(stamp_ns, "note", "", rest.strip())
+        return EventMark(stamp_ns, NOTE_KIND, "", rest.strip())
     if key == "o":
         km = _number(rest.strip(), "odometer reading (km)")
         return Reading(

@@ -23,14 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-POSITIONS = ("x_up", "x_down", "y_up", "y_down", "z_up", "z_down")
-_AXIS = {"x": 0, "y": 1, "z": 2}
-
-
-def position_axis(position: str) -> tuple[int, float]:
-    """(axis index, sign) of a position: ``y_down`` -> (1, -1.0)."""
-    axis, _, direction = position.partition("_")
-    return _AXIS[axis], 1.0 if direction == "up" else -1.0
+from imulog.schemas.events import MOVING, POSITION_KIND, POSITIONS, hold_text, position_axis
 
 
 def describe_position(position: str) -> str:
@@ -185,7 +178,7 @@ class CalibrationGuide:
             self.holding = True
             self.hold_start_ns = stamp
             self._said = None
-            out.append(GuideEvent(stamp, "position", pos, f"rep={rep}"))
+            out.append(GuideEvent(stamp, POSITION_KIND, pos, hold_text(rep)))
             out.append(
                 GuideMessage(
                     stamp,
@@ -213,7 +206,7 @@ class CalibrationGuide:
             self.interruptions += 1
             self._last_nag = stamp
             held = (stamp - self.hold_start_ns) / 1e9
-            out.append(GuideEvent(stamp, "position", "moving", f"rep={rep} interrupted"))
+            out.append(GuideEvent(stamp, POSITION_KIND, MOVING, hold_text(rep, interrupted=True)))
             out.append(
                 GuideMessage(
                     stamp,
@@ -225,7 +218,7 @@ class CalibrationGuide:
         if stamp - self.hold_start_ns >= self.hold_ns:
             self.holding = False
             self.completed.append((rep, pos, self.hold_start_ns, stamp))
-            out.append(GuideEvent(stamp, "position", "moving", f"rep={rep}"))
+            out.append(GuideEvent(stamp, POSITION_KIND, MOVING, hold_text(rep)))
             self.step += 1
             self._last_nag = stamp
             if self.done:

@@ -35,6 +35,7 @@ from imulog.recorder.ports import Chunk, PortLost, PortRestored
 from imulog.recorder.references import NmeaSpeedParser, Reading
 from imulog.recorder.stamping import Stamper
 from imulog.schemas.errors import SessionFileError
+from imulog.schemas.events import DISCONNECT, GAP_KIND, OVERFLOW, disconnect_text, overflow_text
 from imulog.schemas.session import SessionMetadata
 from imulog.schemas.summary import gap_counts
 from imulog.schemas.version import imulog_version
@@ -365,9 +366,9 @@ class SessionSink:
         gap = (chunk.host_ns - lost_ns) / 1e9
         self.writer.write_event(
             self.on_sample_clock(lost_ns),
-            "gap",
-            "disconnect",
-            f"port={chunk.port} gap={gap:.3f} s",
+            GAP_KIND,
+            DISCONNECT,
+            disconnect_text(chunk.port, gap),
             log_ns=chunk.host_ns,
         )
         self.gaps.append((chunk.port, lost_ns, chunk.host_ns))
@@ -380,9 +381,9 @@ class SessionSink:
             gap = (end - lost_ns) / 1e9
             self.writer.write_event(
                 lost_ns,
-                "gap",
-                "disconnect",
-                f"port={port} gap={gap:.3f} s (not back before the end)",
+                GAP_KIND,
+                DISCONNECT,
+                disconnect_text(port, gap, back=False),
                 log_ns=end,
             )
             self.gaps.append((port, lost_ns, end))
@@ -390,9 +391,9 @@ class SessionSink:
         if dropped_reads:
             self.writer.write_event(
                 end,
-                "gap",
-                "overflow",
-                f"{dropped_reads} reads dropped: the writer fell behind",
+                GAP_KIND,
+                OVERFLOW,
+                overflow_text(dropped_reads),
                 log_ns=end,
             )
 

@@ -159,7 +159,8 @@ class DistanceReadings:
 class Events:
     """Marks on the timeline. ``kind``: ``phase`` (label ``static``, ``accelerate``, ``cruise``,
     ``brake``), ``position`` (label ``x_up`` ... ``z_down``, one per held calibration position,
-    stamped at its start; ``text`` may carry ``end=<ns>``), ``note``, ``gap``."""
+    stamped at its start; ``text`` may carry ``end=<ns>``), ``note``, ``gap``: the vocabulary
+    and the texts' formats are :mod:`imulog.schemas.events`."""
 
     stamp_ns: np.ndarray
     kind: np.ndarray

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import re
 from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
 
 from imulog.schemas import topics
+from imulog.schemas.events import parse_hold, replace_hold_end
 from imulog.schemas.session import DistanceReadings, Session, SpeedReadings
 
 #: The window (s) on each side of a step over which the stamps' lower envelope is taken: long
@@ -176,10 +176,6 @@ def _topic_row(stamp_ns: np.ndarray) -> dict[str, Any]:
     return {"count": n, "rate_hz": round((n - 1) / span, 3) if span > 0 else None}
 
 
-#: ``end=<ns since the Unix epoch>`` in an event's text (a calibration hold's last sample).
-_END_NS = re.compile(r"\bend=(\d{16,20})\b")
-
-
 def _stamps(session: Session) -> list[np.ndarray]:
     """The stamps of every topic of ``session`` that has any (ns)."""
     out = [
@@ -204,9 +200,8 @@ def _event_row(stamp: int, kind: str, label: str, text: str, start_ns: int) -> d
         "label": label,
         "text": text,
     }
-    found = _END_NS.search(text)
-    if found:
-        end = int(found.group(1))
+    end = parse_hold(text).end_ns
+    if end is not None:
         row["end_s"], row["end"] = round((end - start_ns) / 1e9, 3), iso_utc(end)
     return row
 
@@ -215,7 +210,7 @@ def event_text(row: dict[str, Any]) -> str:
     """An event's text for people: an ``end=<ns>`` written as ``end=<s> s`` from the start."""
     if "end_s" not in row:
         return str(row["text"])
-    return _END_NS.sub(f"end={row['end_s']:.3f} s", str(row["text"]))
+    return replace_hold_end(str(row["text"]), f"end={row['end_s']:.3f} s")
 
 
 def describe(session: Session) -> dict[str, Any]:

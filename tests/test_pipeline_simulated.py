@@ -18,7 +18,6 @@ from imulog.pipeline.estimate import calibrate_session
 from imulog.pipeline.params import Params, StaticParams
 from imulog.recorder.simulation import (
     PAPER_DRIVES,
-    POSITION_ORDER,
     CalibrationOptions,
     DriveOptions,
     SensorParameters,
@@ -28,6 +27,7 @@ from imulog.recorder.simulation import (
     simulate_drive,
 )
 from imulog.recorder.simulation.sensor_model import TABLE1_BIAS, TABLE1_BIAS_DEVIATION
+from imulog.schemas.events import POSITIONS
 from imulog.schemas.reader import read_session
 from tests.conftest import SAMPLES
 
@@ -45,11 +45,11 @@ def _hold_truth(truth, reps: int) -> dict[tuple[str, int], tuple[np.ndarray, int
     are the truth's runs of not-moving samples, in the simulator's position order."""
     still = ~truth["moving"].to_numpy(zero_copy_only=False)
     holds = _runs(still)
-    assert len(holds) == reps * len(POSITION_ORDER)
+    assert len(holds) == reps * len(POSITIONS)
     bias = np.column_stack([truth[f"bias_{a}"].to_numpy() for a in "xyz"])
     out = {}
     for k, (a, b) in enumerate(holds):
-        out[(POSITION_ORDER[k % 6], k // 6 + 1)] = (bias[a:b].mean(axis=0), b - a)
+        out[(POSITIONS[k % 6], k // 6 + 1)] = (bias[a:b].mean(axis=0), b - a)
     return out
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from imulog.recorder import drivers
 from imulog.recorder.annotations import EventMark, LineEditor, parse_annotation
-from imulog.recorder.calibration_guide import POSITIONS, CalibrationGuide, GuideEvent, GuideMessage
+from imulog.recorder.calibration_guide import CalibrationGuide, GuideEvent, GuideMessage
 from imulog.recorder.drivers.base import ImuSample
 from imulog.recorder.ports import open_port, port_url
 from imulog.recorder.references import Reading
@@ -25,6 +25,7 @@ from imulog.recorder.stamping import Stamper
 from imulog.recorder.status import Snapshot, format_status
 from imulog.schemas import topics
 from imulog.schemas.errors import DeviceError, InputError
+from imulog.schemas.events import POSITIONS
 from imulog.schemas.session import ImuFrames, Session, SessionMetadata
 
 G = 9.81

@@ -10,7 +10,6 @@ import pytest
 from scipy.integrate import cumulative_trapezoid
 
 from imulog.recorder.simulation import (
-    POSITION_ORDER,
     TRUTH_METADATA_KEY,
     CalibrationOptions,
     DriveOptions,
@@ -22,6 +21,7 @@ from imulog.recorder.simulation import (
 from imulog.schemas import topics
 from imulog.schemas.earth import gravity
 from imulog.schemas.errors import InputError
+from imulog.schemas.events import POSITIONS
 
 #: The paper's Table 1 (MotionNode): bias (m/s^2) and scale factor per axis.
 TABLE1_BIAS = np.array([-0.1418, 0.2275, -0.1060])
@@ -124,7 +124,7 @@ def test_calibration_events_mark_six_positions_five_times():
     assert set(ev.kind) == {"position"}
     holds = _holds(sim)
     assert len(holds) == 30
-    for pos in POSITION_ORDER:
+    for pos in POSITIONS:
         assert sorted(rep for label, rep, _, _ in holds if label == pos) == [1, 2, 3, 4, 5]
     assert list(ev.label).count("moving") == 29
     assert sim.session.metadata.kind == "calibration"

@@ -16,6 +16,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from imulog.schemas import topics
+from imulog.schemas.events import ACCELERATE_PHASE, BRAKE_PHASE, CRUISE_PHASE, STATIC_PHASE
 from imulog.viewers import entities as ent
 
 Rgb = tuple[int, int, int]
@@ -36,10 +37,10 @@ OTHER_REFERENCE_COLOR: Rgb = (140, 86, 75)
 AXIS_COLORS: tuple[Rgb, Rgb, Rgb] = ((228, 26, 28), (77, 175, 74), (55, 126, 184))
 #: Event marks: the drive phases get fixed colours, anything else the next of ``MARK_CYCLE``.
 MARK_COLORS: dict[str, Rgb] = {
-    "static": (170, 170, 170),
-    "accelerate": (188, 189, 34),
-    "cruise": (23, 190, 207),
-    "brake": (227, 119, 194),
+    STATIC_PHASE: (170, 170, 170),
+    ACCELERATE_PHASE: (188, 189, 34),
+    CRUISE_PHASE: (23, 190, 207),
+    BRAKE_PHASE: (227, 119, 194),
 }
 MARK_CYCLE: tuple[Rgb, ...] = (
     (255, 187, 120),

@@ -36,6 +36,7 @@ import rerun as rr
 
 from imulog.pipeline.integrate import trapezoid_steps
 from imulog.schemas import topics
+from imulog.schemas.events import NOTE_KIND
 from imulog.schemas.session import Events
 from imulog.schemas.units import KMH_PER_MPS
 from imulog.viewers import entities as ent
@@ -195,7 +196,7 @@ class LiveView:
             if self._start_ns is None:
                 self._start_ns = int(stamp[0])
                 if self.bias is None:  # the velocity plot stays empty for now: say why
-                    events.insert(0, (self._start_ns, "note", "velocity", self._waiting_note()))
+                    events.insert(0, (self._start_ns, NOTE_KIND, "velocity", self._waiting_note()))
             send_scalars(self.rec, ent.RAW_ACCELERATION, stamp, force, self._start_ns)
             send_scalars(self.rec, ent.ANGULAR_RATE, stamp, rate, self._start_ns)
             self.frames_sent += len(stamp)
@@ -252,7 +253,7 @@ class LiveView:
                 self._rest = ()
                 values = np.array2string(window.mean(axis=0), precision=4)
                 self._send_events(
-                    [(int(stamp[end - 1]), "note", "bias", f"{note}: {values} m/s^2")]
+                    [(int(stamp[end - 1]), NOTE_KIND, "bias", f"{note}: {values} m/s^2")]
                 )
                 self._previous = (
                     int(stamp[end - 1]),

@@ -14,11 +14,12 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
+from imulog.schemas.events import GAP_KIND
 from imulog.schemas.session import Events
 from imulog.viewers import entities as ent
 
 #: Text log level per kind of event (anything else: INFO).
-_LEVELS = {"gap": rr.TextLogLevel.WARN}
+_LEVELS = {GAP_KIND: rr.TextLogLevel.WARN}
 
 
 def column(table: pa.Table, name: str) -> np.ndarray:

@@ -37,6 +37,7 @@ from imulog.recorder.outputs import check_output, write_atomically
 from imulog.recorder.stamping import Stamper
 from imulog.schemas import topics
 from imulog.schemas.errors import InputError, SessionFileError
+from imulog.schemas.events import DISCONNECT, GAP_KIND, parse_disconnect
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Session
 from imulog.schemas.summary import gap_counts
@@ -102,7 +103,10 @@ def _disconnects(session: Session, port: str) -> list[int]:
     return sorted(
         int(stamp)
         for stamp, kind, label, text in zip(ev.stamp_ns, ev.kind, ev.label, ev.text, strict=True)
-        if kind == "gap" and label == "disconnect" and f"port={port} " in f"{text} "
+        if kind == GAP_KIND
+        and label == DISCONNECT
+        and (gap := parse_disconnect(str(text))) is not None
+        and gap.port == port
     )
 
 

@@ -21,7 +21,6 @@ from imulog.recorder.simulation.output import read_truth, truth_path, write_simu
 from imulog.recorder.simulation.references import ReferenceParameters
 from imulog.recorder.simulation.scenarios import (
     PAPER_DRIVES,
-    POSITION_ORDER,
     ROAD_TRUTH_COLUMNS,
     TRUTH_COLUMNS,
     TRUTH_METADATA_KEY,
@@ -36,7 +35,6 @@ from imulog.recorder.simulation.sensor_model import SensorParameters
 
 __all__ = [
     "PAPER_DRIVES",
-    "POSITION_ORDER",
     "ROAD_CASES",
     "ROAD_TRUTH_COLUMNS",
     "TRUTH_COLUMNS",

@@ -11,6 +11,7 @@ from imulog.recorder.simulation import trajectory as tr
 from imulog.recorder.simulation.options import PROFILE, DriveOptions
 from imulog.recorder.simulation.options import rng as stream_rng
 from imulog.schemas.errors import InputError
+from imulog.schemas.events import ACCELERATE_PHASE, BRAKE_PHASE, CRUISE_PHASE, STATIC_PHASE
 from imulog.schemas.units import MPS_PER_KMH
 
 
@@ -29,12 +30,12 @@ def _accelerate(rng: np.random.Generator, v: float, opts: DriveOptions) -> list[
     carry = 0.0
     for lo, hi in zip(edges[:-1], edges[1:], strict=True):
         gain = hi - lo + carry
-        out.append(tr.Segment(tr.ACCELERATE, _bump_samples(gain, opts.accel, rate), gain, True))
+        out.append(tr.Segment(ACCELERATE_PHASE, _bump_samples(gain, opts.accel, rate), gain, True))
         if hi < v:
             dip = rng.uniform(0.3, 0.8) * MPS_PER_KMH
             out.append(
                 tr.Segment(
-                    tr.ACCELERATE, max(2, int(round(rng.uniform(0.5, 0.9) * rate))), -dip, True
+                    ACCELERATE_PHASE, max(2, int(round(rng.uniform(0.5, 0.9) * rate))), -dip, True
                 )
             )
             carry = dip
@@ -48,9 +49,13 @@ def _cruise_changes(rng: np.random.Generator, count: int, rate: float) -> list[l
         dv = rng.uniform(1.0, 3.0) * MPS_PER_KMH
         changes.append(
             [
-                tr.Segment(tr.CRUISE, max(2, int(round(rng.uniform(1.5, 3.0) * rate))), -dv, True),
-                tr.Segment(tr.CRUISE, max(1, int(round(rng.uniform(0.0, 2.0) * rate)))),
-                tr.Segment(tr.CRUISE, max(2, int(round(rng.uniform(2.0, 4.0) * rate))), dv, True),
+                tr.Segment(
+                    CRUISE_PHASE, max(2, int(round(rng.uniform(1.5, 3.0) * rate))), -dv, True
+                ),
+                tr.Segment(CRUISE_PHASE, max(1, int(round(rng.uniform(0.0, 2.0) * rate)))),
+                tr.Segment(
+                    CRUISE_PHASE, max(2, int(round(rng.uniform(2.0, 4.0) * rate))), dv, True
+                ),
             ]
         )
     return changes
@@ -59,17 +64,17 @@ def _cruise_changes(rng: np.random.Generator, count: int, rate: float) -> list[l
 def _drive_segments(opts: DriveOptions, fills: list[list[int]], plan: dict) -> list[tr.Segment]:
     """The drive's segments, with ``fills[c][k]`` flat samples before change k of cruise c."""
     rate, v = opts.rate_hz, opts.speed_kmh * MPS_PER_KMH
-    segs = [tr.Segment(tr.STATIC, max(1, int(round(opts.static_s * rate))))]
+    segs = [tr.Segment(STATIC_PHASE, max(1, int(round(opts.static_s * rate))))]
     for c in range(opts.stops + 1):
         if c > 0:
-            segs.append(tr.Segment(tr.STATIC, max(1, int(round(opts.stop_s * rate)))))
+            segs.append(tr.Segment(STATIC_PHASE, max(1, int(round(opts.stop_s * rate)))))
         segs += plan["accelerate"][c]
         for k, fill in enumerate(fills[c]):
-            segs.append(tr.Segment(tr.CRUISE, fill))
+            segs.append(tr.Segment(CRUISE_PHASE, fill))
             if k < len(plan["changes"][c]):
                 segs += plan["changes"][c][k]
-        segs.append(tr.Segment(tr.BRAKE, _bump_samples(v, opts.decel, rate), -v, True))
-    segs.append(tr.Segment(tr.STATIC, max(1, int(round(opts.end_static_s * rate)))))
+        segs.append(tr.Segment(BRAKE_PHASE, _bump_samples(v, opts.decel, rate), -v, True))
+    segs.append(tr.Segment(STATIC_PHASE, max(1, int(round(opts.end_static_s * rate)))))
     return [s for s in segs if s.n > 0]
 
 
@@ -162,7 +167,7 @@ def legs(segments: list[tr.Segment]) -> list[tuple[int, int]]:
     out: list[tuple[int, int]] = []
     index, start = 0, None
     for seg in segments:
-        if seg.phase == tr.STATIC:
+        if seg.phase == STATIC_PHASE:
             if start is not None:
                 out.append((start, index))
             start = None

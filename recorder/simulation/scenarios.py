@@ -35,6 +35,14 @@ from imulog.recorder.simulation.options import (
 from imulog.schemas import topics
 from imulog.schemas.earth import gravity
 from imulog.schemas.errors import InputError
+from imulog.schemas.events import (
+    CRUISE_PHASE,
+    MOVING,
+    PHASE_KIND,
+    POSITION_KIND,
+    POSITIONS,
+    hold_text,
+)
 from imulog.schemas.session import Events, ImuFrames, MagFrames, Session, SessionMetadata
 from imulog.schemas.units import MPS_PER_KMH
 from imulog.schemas.version import imulog_version
@@ -75,8 +83,6 @@ ROAD_TRUTH_COLUMNS = (
     "vehicle_velocity_z",
     "segment",
 )
-#: Order of the calibration positions within one repetition.
-POSITION_ORDER = ("x_up", "x_down", "y_up", "y_down", "z_up", "z_down")
 
 
 @dataclass
@@ -296,7 +302,9 @@ def _calibration_motion(
         raise InputError(
             "calibration", "needs at least 1 repetition, 2 samples per hold and per turn"
         )
-    sequence = [(rep, pos) for rep in range(1, opts.repetitions + 1) for pos in POSITION_ORDER]
+    sequence = [(rep, pos) for rep in range(1, opts.repetitions + 1) for pos in POSITIONS]
+    n = len(sequence) * n_hold + (len(sequence) - 1) * (n_turn - 1)
+    stamp_ns, _ = tr.sample_times(n, rate, _start_ns(opts.started_at))
     orientations, rates, events, moving = [], [], [], []
     index = 0
     for k, (rep, pos) in enumerate(sequence):
@@ -304,7 +312,8 @@ def _calibration_motion(
         orientations.append(np.broadcast_to(here, (n_hold, 3, 3)))
         rates.append(np.zeros((n_hold, 3)))
         moving.append(np.zeros(n_hold, dtype=bool))
-        events.append((index, "position", pos, f"rep={rep} end={{last}}"))
+        end_ns = int(stamp_ns[index + n_hold - 1])
+        events.append((index, POSITION_KIND, pos, hold_text(rep, end_ns=end_ns)))
         index += n_hold
         if k + 1 < len(sequence):
             t_turn = np.arange(1, n_turn) / rate
@@ -314,10 +323,9 @@ def _calibration_motion(
             orientations.append(orient)
             rates.append(omega)
             moving.append(np.ones(n_turn - 1, dtype=bool))
-            events.append((index, "position", "moving", ""))
+            events.append((index, POSITION_KIND, MOVING, ""))
             index += n_turn - 1
     sensor_to_level = np.concatenate(orientations)
-    n = len(sensor_to_level)
     b_level = sm.earth_magnetic_field(opts.latitude_deg, opts.heading_deg)
     zeros = np.zeros(n)
     motion = _Motion(
@@ -336,16 +344,6 @@ def _calibration_motion(
     return motion, events
 
 
-def _with_hold_ends(
-    events: list[tuple[int, str, str, str]], stamp_ns: np.ndarray, n_hold: int
-) -> list:
-    """Fill ``end=`` of each hold with the stamp of its last sample."""
-    return [
-        (i, k, lab, txt.replace("{last}", str(int(stamp_ns[i + n_hold - 1]))))
-        for i, k, lab, txt in events
-    ]
-
-
 def simulate_calibration(
     opts: CalibrationOptions | None = None, name: str = "calibration"
 ) -> SimulatedSession:
@@ -357,8 +355,6 @@ def simulate_calibration(
     opts = opts or CalibrationOptions()
     _check_common(opts)
     motion, events = _calibration_motion(opts)
-    stamp_ns, _ = tr.sample_times(len(motion.velocity), opts.rate_hz, _start_ns(opts.started_at))
-    events = _with_hold_ends(events, stamp_ns, int(round(opts.hold_s * opts.rate_hz)))
     scenario = {"name": "calibration", **_options_json(opts)}
     notes = (
         f"simulated six-position calibration: {opts.repetitions} x {opts.hold_s:g} s per position, "
@@ -429,7 +425,7 @@ def _road(opts: DriveOptions, segments: list[tr.Segment], distance: np.ndarray) 
         np.random.default_rng([*base, 1]), total, np.radians(opts.hills_deg), opts.hill_length_m
     )
     step = rd.Features()
-    cruises = phase_runs(segments, tr.CRUISE)
+    cruises = phase_runs(segments, CRUISE_PHASE)
     if opts.grade_step_deg and cruises:
         first, last = max(cruises, key=lambda run: distance[run[1]] - distance[run[0]])
         span = (float(distance[first]), float(distance[last]))
@@ -556,7 +552,7 @@ def _drive_motion(opts: DriveOptions) -> tuple[_Motion, list[tuple[int, str, str
         if _wants_road_truth(opts)
         else None,
     )
-    events = [(i, "phase", phase, "") for i, phase in tr.phase_starts(segments)]
+    events = [(i, PHASE_KIND, phase, "") for i, phase in tr.phase_starts(segments)]
     moving_t = t_s[motion.moving]
     window = (float(moving_t[0]), float(moving_t[-1]))
     extra = {

@@ -26,6 +26,7 @@ from imulog.recorder.simulation.scenarios import (
 )
 from imulog.schemas.earth import gravity
 from imulog.schemas.errors import InputError
+from imulog.schemas.events import PHASE_KIND, STATIC_PHASE
 
 
 def noise_sensor() -> sm.SensorParameters:
@@ -100,7 +101,7 @@ def simulate_static(opts: StaticOptions | None = None, name: str = "static") -> 
         kind="drive",
         opts=opts,
         motion=motion,
-        events=[(0, "phase", "static", "")],
+        events=[(0, PHASE_KIND, STATIC_PHASE, "")],
         speed={},
         distance={},
         scenario=scenario,

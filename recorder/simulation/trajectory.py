@@ -18,9 +18,6 @@ import numpy as np
 from scipy.integrate import cumulative_trapezoid
 from scipy.spatial.transform import Rotation
 
-#: Phase labels of drive events.
-STATIC, ACCELERATE, CRUISE, BRAKE = "static", "accelerate", "cruise", "brake"
-
 
 @dataclass(frozen=True)
 class Segment:
