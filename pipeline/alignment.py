@@ -58,9 +58,6 @@ from imulog.schemas.session import Session
 SPEED_REFERENCE = "speed-reference"
 PRINCIPAL_DIRECTION = "principal-direction"
 
-#: Speed topics tried, best first: the car's own speed, then the operator's, then GPS (which lags).
-SPEED_PREFERENCE = (topics.OBD_SPEED, topics.SPEEDOMETER, topics.GPS_SPEED)
-
 
 @dataclass(frozen=True)
 class AlignmentParams:
@@ -375,17 +372,14 @@ def session_alignment(
     use_reference: bool = True,
 ) -> Alignment:
     """:func:`estimate_alignment` of a session: static intervals from the pipeline's detector,
-    the best speed reference present (:data:`SPEED_PREFERENCE`) unless ``use_reference`` is
+    the best speed reference present (:data:`~imulog.schemas.topics.SPEED_PREFERENCE`) unless
+    ``use_reference`` is
     false. ``specific_force`` (n, 3) m/s^2 replaces the raw one (e.g. after calibration)."""
     imu = session.imu
     f = imu.specific_force if specific_force is None else np.asarray(specific_force, np.float64)
     found = detect_static(imu.stamp_ns, f, imu.angular_rate, static_params or StaticParams())
     static = interval_mask(len(imu), found)
-    topic = (
-        next((t for t in SPEED_PREFERENCE if t in session.speed and len(session.speed[t])), None)
-        if use_reference
-        else None
-    )
+    topic = topics.preferred_speed_topic(session.speed_topics()) if use_reference else None
     ref = session.speed[topic] if topic else None
     return estimate_alignment(
         imu.stamp_ns,

@@ -14,7 +14,7 @@ import numpy as np
 import pyarrow as pa
 
 from imulog.pipeline import columns as cols
-from imulog.pipeline.alignment import SPEED_PREFERENCE, estimate_alignment, euler_zyx_deg
+from imulog.pipeline.alignment import estimate_alignment, euler_zyx_deg
 from imulog.pipeline.calibration import Calibration
 from imulog.pipeline.compare import Figures, compare, figures
 from imulog.pipeline.correct import NONE, Correction, apply_calibration, correct
@@ -85,9 +85,9 @@ def reference_interval(static_intervals: pa.Table, n: int) -> np.ndarray:
 
 
 def speed_reference(session: Session) -> str | None:
-    """The speed topic to trust for rest, start speed and forward direction: the car's own (OBD /
-    CAN), then the operator's speedometer, then GPS (it lags); ``None`` without readings."""
-    return next((t for t in SPEED_PREFERENCE if t in session.speed and len(session.speed[t])), None)
+    """The speed topic to trust for rest, start speed and forward direction: the first of
+    :data:`~imulog.schemas.topics.SPEED_PREFERENCE` with readings; ``None`` without any."""
+    return topics.preferred_speed_topic(session.speed_topics())
 
 
 def _span(stamp_ns: np.ndarray, mask: np.ndarray, start_ns: int) -> str:

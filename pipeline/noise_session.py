@@ -34,7 +34,7 @@ from imulog.pipeline.static import (
     sample_rate,
     static_mask,
 )
-from imulog.schemas import files
+from imulog.schemas import files, topics
 from imulog.schemas.reader import read_session
 from imulog.schemas.session import Session
 from imulog.schemas.version import imulog_version
@@ -83,19 +83,13 @@ class NoiseRun:
         )
 
 
-def _speed_reference(session: Session) -> str | None:
-    from imulog.pipeline.drive import speed_reference  # the drive's choice of reference
-
-    return speed_reference(session)
-
-
 def static_spans(session: Session, params: StaticParams = StaticParams()) -> np.ndarray:  # noqa: B008
     """The ``[start, end)`` sample ranges (k, 2) the detector finds static in ``session``, within
     its ``static`` phases and where its speed reference does not say the car moves, at least
     ``params.min_duration_s`` long."""
     imu = session.imu
     allowed = phase_mask(imu.stamp_ns, session.events)
-    topic = _speed_reference(session)
+    topic = topics.preferred_speed_topic(session.speed_topics())
     if topic is not None:
         ref = session.speed[topic]
         rest = reference_rest_mask(imu.stamp_ns, ref.stamp_ns, ref.speed, ref.resolution, params)

@@ -17,6 +17,7 @@ import pyarrow as pa
 import rerun as rr
 
 from imulog.pipeline import columns as cols
+from imulog.schemas import topics
 from imulog.schemas.units import KMH_PER_MPS
 from imulog.viewers import entities as ent
 from imulog.viewers.segments import SegmentFigures, SegmentReference, best_reference, combined_sigma
@@ -122,7 +123,7 @@ def log_folder(rec: rr.RecordingStream, data: FolderData) -> None:
 
 def summary_markdown(data: FolderData) -> str:
     """One row per drive: its quality flag, start, duration, method, calibration, distance
-    against the odometer, maximum speed and the velocity RMSE (m/s) against its first speed
+    against the odometer, maximum speed and the velocity RMSE (m/s) against its best speed
     reference (as ``imulog process`` prints it); a line for each drive whose quality is not
     ``ok``, with the reason."""
     rmse = any(
@@ -183,11 +184,13 @@ def summary_markdown(data: FolderData) -> str:
 
 
 def _first_rmse(row: dict[str, Any]) -> str:
-    """The velocity RMSE (m/s) against the first speed reference the drive has (speedometer,
-    OBD, GPS: as ``imulog process`` prints it), with that reference's name."""
-    for topic, name in cols.RMSE_COLUMNS:
-        if math.isfinite(number(row.get(name))):
-            return f"{fmt(row[name], 2)} ({ent.reference_name(topic)})"
+    """The velocity RMSE (m/s) against the best speed reference the drive has
+    (:data:`~imulog.schemas.topics.SPEED_PREFERENCE`, as ``imulog process`` prints it), with that
+    reference's name."""
+    columns = dict(cols.RMSE_COLUMNS)
+    for topic in topics.SPEED_PREFERENCE:
+        if math.isfinite(number(row.get(columns[topic]))):
+            return f"{fmt(row[columns[topic]], 2)} ({ent.reference_name(topic)})"
     return "-"
 
 

@@ -49,7 +49,7 @@ SEGMENT_REFERENCES: tuple[SegmentReference, ...] = (
     ),
 )
 #: The reference a segment's error is judged against: the first of these it has.
-BEST_REFERENCE_ORDER = (topics.OBD_SPEED, topics.SPEEDOMETER, topics.GPS_SPEED, topics.ODOMETER)
+BEST_REFERENCE_ORDER = (*topics.SPEED_PREFERENCE, topics.ODOMETER)
 
 
 @dataclass(frozen=True)

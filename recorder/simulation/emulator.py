@@ -97,12 +97,12 @@ def imu_frames(session: Session, protocol: str, **options: object) -> Frames:
 
 
 def speed_track(session: Session) -> tuple[np.ndarray, np.ndarray]:
-    """(stamp_ns (n,), speed m/s (n,)) of the session's first speed reference (OBD, GPS,
-    speedometer, in that order), or zero speed over the IMU's span when it has none."""
-    for topic in (topics.OBD_SPEED, topics.GPS_SPEED, topics.SPEEDOMETER):
-        r = session.speed.get(topic)
-        if r is not None and len(r):
-            return r.stamp_ns, r.speed
+    """(stamp_ns (n,), speed m/s (n,)) of the session's best speed reference
+    (:data:`~imulog.schemas.topics.SPEED_PREFERENCE`), or zero speed over the IMU's span when it
+    has none."""
+    topic = topics.preferred_speed_topic(session.speed_topics())
+    if topic is not None:
+        return session.speed[topic].stamp_ns, session.speed[topic].speed
     span = session.imu.stamp_ns[[0, -1]] if len(session.imu) else np.zeros(2, dtype=np.int64)
     return span.astype(np.int64), np.zeros(2)
 
