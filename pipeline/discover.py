@@ -9,7 +9,9 @@ from imulog.pipeline import storage
 from imulog.pipeline.errors import PipelineError
 
 
-def discover(input_path: str | Path, out_dir: str | Path | None = None) -> list[tuple[str, str]]:
+def discover(
+    input_path: str | Path, out_dir: str | Path | storage.StorePath | None = None
+) -> list[tuple[str, str]]:
     """``(path, drive_id)`` of every ``*.mcap`` below ``input_path`` (or the file itself), sorted;
     the id is the path below the folder without ``.mcap``. Files inside ``out_dir`` are skipped.
     A URL is listed in its store (:func:`imulog.pipeline.storage.find_sessions`).
@@ -24,7 +26,11 @@ def discover(input_path: str | Path, out_dir: str | Path | None = None) -> list[
         return [(str(root), root.stem)]
     if not root.is_dir():
         raise PipelineError(root, "no such folder")
-    out = Path(out_dir).resolve() if out_dir is not None and not storage.is_url(out_dir) else None
+    out = (
+        Path(storage.local_path(out_dir)).resolve()
+        if out_dir is not None and not storage.is_url(out_dir)
+        else None
+    )
     found = []
     for path in sorted(root.rglob("*.mcap")):
         if not path.is_file() or (out is not None and out in path.resolve().parents):

@@ -173,7 +173,7 @@ def encode(
             "key": key,
             "sessions": sessions,
             "outputs": {Path(p).relative_to(out).as_posix(): _identity(Path(p)) for p in outputs},
-            "summary": Path(report.summary_path).relative_to(out).as_posix(),
+            "summary": Path(storage.local_path(report.summary_path)).relative_to(out).as_posix(),
             "results": results,
             "notes": report.notes,
         }
@@ -185,7 +185,7 @@ def record_run(
     key: str | None,
     sessions: list[list[str]] | None,
     report: RunReport,
-    outputs: Iterable[Path],
+    outputs: Iterable[Path | storage.StorePath],
 ) -> None:
     """Write the record of this run when no file failed (``key`` from :func:`run_key`,
     ``sessions`` from :func:`session_stats` before the run, ``outputs`` every file it left);
@@ -200,7 +200,8 @@ def record_run(
     with contextlib.suppress(OSError, OutputError):
         record.unlink(missing_ok=True)
         if key is not None and sessions is not None and not report.failed:
-            pio.atomic_write_bytes(record, encode(key, sessions, report, outputs, out))
+            local = [storage.local_path(p) for p in outputs]  # below the local out_dir
+            pio.atomic_write_bytes(record, encode(key, sessions, report, local, out))
 
 
 def unchanged_run(input_path: str | Path, out_dir: str | Path, key: str | None) -> RunReport | None:

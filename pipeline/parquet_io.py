@@ -48,7 +48,7 @@ def ensure_folder(folder: str | Path | storage.StorePath) -> None:
         storage.check_writable(folder)
         return
     try:
-        files.make_folder(folder)
+        files.make_folder(storage.local_path(folder))
     except FolderError as err:
         raise OutputError(err.where, err.reason) from err
 
@@ -64,7 +64,7 @@ def atomic_write(path: str | Path | storage.StorePath, write: Callable[[BinaryIO
     if storage.is_url(path):
         storage.atomic_write(path, write)
         return
-    path = Path(path)
+    path = Path(storage.local_path(path))
     ensure_folder(path.parent)
     try:
         files.write_bytes_atomically(path, write)
@@ -74,7 +74,11 @@ def atomic_write(path: str | Path | storage.StorePath, write: Callable[[BinaryIO
 
 def atomic_write_bytes(path: str | Path | storage.StorePath, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
-    atomic_write(path, lambda f: f.write(data))
+
+    def write(f: BinaryIO) -> None:
+        f.write(data)
+
+    atomic_write(path, write)
 
 
 def write_table(
@@ -116,10 +120,11 @@ def read_table(path: str | Path | storage.StorePath) -> pa.Table:
     """
     if storage.is_url(path):
         return storage.read_table(path)
+    local = storage.local_path(path)
     try:
-        return pq.read_table(path)
+        return pq.read_table(local)
     except (OSError, pa.ArrowException) as err:
-        raise OutputError(path, f"cannot read the existing output ({err})") from err
+        raise OutputError(local, f"cannot read the existing output ({err})") from err
 
 
 def read_metadata(path: str | Path | storage.StorePath) -> dict[str, str] | None:
@@ -141,4 +146,4 @@ def remove_stale_temporaries(folder: str | Path | storage.StorePath) -> None:
     if storage.is_url(folder):
         storage.remove_temporaries(folder)
     else:
-        files.remove_stale_temporaries(folder)
+        files.remove_stale_temporaries(storage.local_path(folder))

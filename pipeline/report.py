@@ -7,9 +7,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from imulog.pipeline import names
+
+if TYPE_CHECKING:
+    from imulog.pipeline.storage import StorePath
 
 #: Session kinds (the ``kind`` of the session metadata; a session that does not say is a drive).
 DRIVE = "drive"
@@ -37,7 +40,7 @@ class RunReport:
     """Everything a run did: one result per session file, and where the summary table is."""
 
     results: list[FileResult]
-    summary_path: Path
+    summary_path: Path | StorePath  # a StorePath when the outputs are at a URL
     notes: list[str] = field(default_factory=list)
 
     @property

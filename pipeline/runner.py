@@ -503,7 +503,7 @@ def process_folder(
         pio.remove_stale_temporaries(out)  # a run killed while writing the summary left one
         for _path, drive_id in found:
             pio.remove_stale_temporaries(out / drive_id)
-        fleet.remove_stale_temporaries(out)
+        fleet.remove_stale_temporaries(storage.local_path(out))
     results: list[FileResult] = []
     report_notes: list[str] = list(replaced_notes)
 
@@ -513,7 +513,7 @@ def process_folder(
 
     # 1. what is each file?
     infos: list[FileInfo] = []
-    jobs = []
+    inspect_jobs = []
     # unchanged files are known from their outputs; the rest are hashed
     cached = (
         [None] * len(found)
@@ -524,15 +524,17 @@ def process_folder(
         if known is not None:
             infos.append(known)
         else:
-            jobs.append(((p, i), (p, i, str(out))))
-    for k, ((path, drive_id), info, err) in enumerate(_run(executor, inspect_file, jobs), 1):
+            inspect_jobs.append(((p, i), (p, i, str(out))))
+    for k, ((path, drive_id), info, err) in enumerate(
+        _run(executor, inspect_file, inspect_jobs), 1
+    ):
         if err is not None:
             res = FileResult(path, drive_id, "unknown", FAILED, _reason(err, path))
             results.append(res)
-            tick("inspect", k, len(jobs), res)
+            tick("inspect", k, len(inspect_jobs), res)
         else:
             infos.append(info)
-            tick("inspect", k, len(jobs), None)
+            tick("inspect", k, len(inspect_jobs), None)
     infos.sort(key=lambda i: (i.start_ns, i.drive_id))
     cal_infos = [i for i in infos if i.kind == CALIBRATION_KIND]
     drive_infos = [i for i in infos if i.kind != CALIBRATION_KIND]
@@ -540,8 +542,8 @@ def process_folder(
     # 2. calibration sessions
     calibrations: list[tuple[FileInfo, Calibration]] = []
     if calibration is None:
-        jobs = [(i, (i, str(out), params, force, reader_threads)) for i in cal_infos]
-        for k, (info, got, err) in enumerate(_run(executor, calibration_job, jobs), 1):
+        calibration_jobs = [(i, (i, str(out), params, force, reader_threads)) for i in cal_infos]
+        for k, (info, got, err) in enumerate(_run(executor, calibration_job, calibration_jobs), 1):
             if isinstance(err, CalibrationSkippedError):  # not a failed file: left out, with why
                 res = FileResult(
                     info.path, info.drive_id, CALIBRATION_KIND, SKIPPED, notes=[err.reason]
@@ -561,13 +563,15 @@ def process_folder(
                     notes=cal.notes,
                 )
             results.append(res)
-            tick("calibrate", k, len(jobs), res)
+            tick("calibrate", k, len(calibration_jobs), res)
     noises: dict[str, NoiseModel | None] = {}  # calibration id -> its noise model, if any
     if calibration is None and noise is None:
         from imulog.pipeline.noise_session import load_noise_model
 
-        load = _noise_in_store if storage.is_url(out) else load_noise_model
-        noises = {i.drive_id: load(out / i.drive_id) for i, _ in calibrations}
+        if isinstance(out, storage.StorePath):  # outputs at a URL: read through the store
+            noises = {i.drive_id: _noise_in_store(out / i.drive_id) for i, _ in calibrations}
+        else:
+            noises = {i.drive_id: load_noise_model(out / i.drive_id) for i, _ in calibrations}
     elif unused := [i for i in cal_infos if Path(i.path).resolve() not in given]:
         report_notes.append(
             f"--calibration given: {len(unused)} other calibration session(s) in "
@@ -575,7 +579,7 @@ def process_folder(
         )
 
     # 3. drives
-    jobs = []
+    drive_jobs = []
     done_count = 0
     chosen = []
     for info in drive_infos:
@@ -632,8 +636,10 @@ def process_folder(
             done_count += 1
             tick("process", done_count, len(drive_infos), res)
         else:
-            jobs.append((info, (info, str(out), params, cal, pair_notes, model, reader_threads)))
-    for info, res, err in _run(executor, drive_job, jobs):
+            drive_jobs.append(
+                (info, (info, str(out), params, cal, pair_notes, model, reader_threads))
+            )
+    for info, res, err in _run(executor, drive_job, drive_jobs):
         if err is not None:
             res = FileResult(info.path, info.drive_id, DRIVE, FAILED, _reason(err, info.path))
         results.append(res)
@@ -675,7 +681,7 @@ def _load_calibration_output(path: Path | storage.StorePath) -> Calibration:
         CalibrationError, OutputError: it is unreadable or holds no calibration.
     """
     if not storage.is_url(path):
-        return Calibration.load_file(path)  # type: ignore[arg-type]
+        return Calibration.load_file(storage.local_path(path))
     cal = Calibration.from_table(pio.read_table(path), str(path))
     cal.check(str(path))
     return cal
@@ -696,10 +702,12 @@ def _noise_in_store(folder: storage.StorePath) -> NoiseModel | None:
         return None
 
 
-def _outputs(out: Path, report: RunReport, where: dict[str, tuple[str, str]]) -> list[Path]:
+def _outputs(
+    out: Path | storage.StorePath, report: RunReport, where: dict[str, tuple[str, str]]
+) -> list[Path | storage.StorePath]:
     """Every file a run left: each session's outputs, the summary and each drive's fleet part."""
     kinds = {DRIVE: cols.DRIVE_OUTPUTS, CALIBRATION_KIND: cols.CALIBRATION_OUTPUTS}
-    outputs = [
+    outputs: list[Path | storage.StorePath] = [
         out / r.drive_id / spec.file_name
         for r in report.results
         for spec in kinds.get(r.kind, ())  # a file that failed to be read left none

@@ -30,7 +30,7 @@ import tempfile
 import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path, PurePosixPath
-from typing import TYPE_CHECKING, Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO, TypeGuard, TypeVar
 
 from imulog.pipeline.errors import OutputError, PipelineError
 from imulog.schemas import files
@@ -59,10 +59,25 @@ class StorageError(PipelineError):
     no credentials, an unknown protocol)."""
 
 
-def is_url(path: object) -> bool:
+def is_url(path: object) -> TypeGuard[str | StorePath]:
     """Whether ``path`` is the URL of a store (``scheme://...``) rather than a local path. A
     :class:`pathlib.Path` is always local."""
     return isinstance(path, StorePath) or (isinstance(path, str) and bool(_URL.match(path)))
+
+
+_Local = TypeVar("_Local", bound="str | Path")
+
+
+def local_path(path: _Local | StorePath) -> _Local:
+    """``path`` itself (the same object: a string stays that string), where the caller has ruled
+    out a URL: typed as the local path it is.
+
+    Raises:
+        TypeError: ``path`` is a URL after all (a :class:`StorePath` or a ``scheme://`` string).
+    """
+    if isinstance(path, StorePath) or is_url(path):
+        raise TypeError(f"a local path was expected, not the URL {str(path)!r}")
+    return path
 
 
 class StorePath:
