@@ -19,11 +19,15 @@ Stages are pure functions from numpy arrays (or a ``pyarrow.Table``) and paramet
 2. :mod:`~imulog.pipeline.estimate` - six-position calibration (bias, scale factor, 3x3 matrix) and
    the in-run bias of a drive;
 3. :mod:`~imulog.pipeline.correct` - calibration and mounting alignment;
-4. :mod:`~imulog.pipeline.integrate` - velocity and distance (``paper`` or ``zupt``);
-5. :mod:`~imulog.pipeline.compare` - against every reference reading.
+4. :mod:`~imulog.pipeline.integrate` - velocity and distance (``paper`` or ``zupt``), or the
+   strapdown smoother (``ins``: :mod:`~imulog.pipeline.strapdown`, :mod:`~imulog.pipeline.ins`,
+   :mod:`~imulog.pipeline.rts`);
+5. :mod:`~imulog.pipeline.compare` - against every reference reading, and
+   :mod:`~imulog.pipeline.segments` - each drive between two stops.
 
-:mod:`~imulog.pipeline.runner` composes them over a folder of sessions and writes Parquet
-(:mod:`~imulog.pipeline.parquet_io`). The pipeline imports only :mod:`imulog.schemas`.
+:func:`~imulog.pipeline.drive.process_drive` runs them on one drive as named steps;
+:mod:`~imulog.pipeline.runner` composes them over a folder of sessions, adds the provenance and
+writes Parquet (:mod:`~imulog.pipeline.parquet_io`). The pipeline imports only :mod:`imulog.schemas`.
 
 Plain data, with no numpy or pyarrow, so the command line can use them before it loads the rest:
 :mod:`~imulog.pipeline.params` (the processing parameters), :mod:`~imulog.pipeline.names` (the
