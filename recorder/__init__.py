@@ -26,16 +26,27 @@ Subpackages:
 Units are SI (m/s^2, rad/s, T, m/s, m); times are int64 ns since the Unix epoch (UTC).
 """
 
-from imulog.recorder.drivers import make_parser
-from imulog.recorder.recording import (
-    CalibrationOptions,
-    RecordConfig,
-    Recorder,
-    RecordResult,
-    record,
-)
-from imulog.recorder.references import Reading
-from imulog.recorder.sink import SessionSink
+import importlib
+from typing import Any
+
+#: Public name -> the module that defines it. Loaded on first use (PEP 562, as in
+#: :mod:`imulog.schemas`), so that importing one light module (a driver, say) does not load the
+#: recording loop, numpy, mcap and pyserial.
+_EXPORTS = {
+    "make_parser": "drivers",
+    **dict.fromkeys(
+        ("CalibrationOptions", "RecordConfig", "Recorder", "RecordResult", "record"), "recording"
+    ),
+    "Reading": "references",
+    "SessionSink": "sink",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+
 
 __all__ = [
     "CalibrationOptions",
