@@ -1,4 +1,5 @@
-"""Units of the field, converted to SI in one place: the ``g`` of datasheets, the km/h of cars.
+"""Units of the field, converted to SI in one place: the ``g`` of datasheets, the km/h of cars,
+the knots of GPS receivers.
 
 Inside imulog everything is SI (m/s^2, m/s). A conversion keeps the arithmetic of the code it
 serves, because a product by the reciprocal differs from a quotient in the last bit:
@@ -15,6 +16,10 @@ STANDARD_GRAVITY = 9.80665
 KMH_PER_MPS = 3.6
 #: m/s per km/h (the reciprocal of :data:`KMH_PER_MPS`): one km/h in m/s.
 MPS_PER_KMH = 1 / KMH_PER_MPS
+#: m per nautical mile (NMEA speeds are in knots: nautical miles per hour).
+METRES_PER_NAUTICAL_MILE = 1852.0
+#: m/s per knot (0.514444...).
+MPS_PER_KNOT = METRES_PER_NAUTICAL_MILE / 3600.0
 
 
 def kmh_to_mps(speed_kmh: float) -> float:

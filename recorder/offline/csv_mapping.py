@@ -40,7 +40,7 @@ import numpy as np
 
 from imulog.schemas import topics
 from imulog.schemas.errors import InputError
-from imulog.schemas.units import MPS_PER_KMH, STANDARD_GRAVITY
+from imulog.schemas.units import MPS_PER_KMH, MPS_PER_KNOT, STANDARD_GRAVITY
 
 #: Optional ``format`` marker of a mapping file.
 MAPPING_FORMAT = "imulog.csv-mapping/1"
@@ -76,8 +76,8 @@ SPEED_UNITS = {
     "km/h": MPS_PER_KMH,
     "kmh": MPS_PER_KMH,
     "kph": MPS_PER_KMH,
-    "knots": 1852 / 3600,
-    "kn": 1852 / 3600,
+    "knots": MPS_PER_KNOT,
+    "kn": MPS_PER_KNOT,
     "mph": 0.44704,
 }
 DISTANCE_UNITS = {"m": 1.0, "km": 1000.0, "mi": 1609.344, "ft": 0.3048}

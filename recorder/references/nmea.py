@@ -2,8 +2,8 @@
 
 Sentences are rows of :data:`SENTENCES` (type, minimum field count, decoder); fields are read by
 index, so the extra fields of newer NMEA versions are tolerated. The checksum (XOR of the bytes
-between ``$`` and ``*``) is required. Speed: knots x 0.514444 (1 kn = 1852/3600 m/s) or km/h x ``MPS_PER_KMH``;
-the resolution is one unit of the last digit sent.
+between ``$`` and ``*``) is required. Speed: knots x ``MPS_PER_KNOT`` (1 kn = 1852/3600 m/s) or
+km/h x ``MPS_PER_KMH``; the resolution is one unit of the last digit sent.
 
 - RMC gives speed and the UTC time of the fix, which is the reading's stamp where it lies within
   :data:`FIX_TIME_TOLERANCE_NS` of the receive time (else the receive time is). Status ``V`` and
@@ -28,11 +28,10 @@ from datetime import UTC, datetime
 from imulog.recorder.drivers.base import ParserStats, SentenceScanner
 from imulog.recorder.drivers.checksums import nmea_xor, split_checked
 from imulog.schemas import topics
-from imulog.schemas.units import MPS_PER_KMH
+from imulog.schemas.units import MPS_PER_KMH, MPS_PER_KNOT
 
 from .readings import Reading, ReferenceStats
 
-KNOT_MPS = 1852.0 / 3600.0  # 0.514444 m/s per knot
 #: A fix time is a reading's stamp only this close to its receive time (ns): an emulator replaying
 #: an old session, or a receiver without a fix, must not move it.
 FIX_TIME_TOLERANCE_NS = 1_000_000_000
@@ -85,7 +84,7 @@ def decode_rmc(f: Sequence[str]) -> NmeaSpeed:
         raise NoFixError(f"status {f[2]!r}")
     if len(f) > 12 and f[12][:1] == "N":
         raise NoFixError("mode N")
-    speed, res = _decimal(f[7], KNOT_MPS)
+    speed, res = _decimal(f[7], MPS_PER_KNOT)
     return NmeaSpeed(speed, res, _fix_time_ns(f[1], f[9]))
 
 
@@ -107,7 +106,7 @@ def decode_vtg(f: Sequence[str]) -> NmeaSpeed:
     if kmh:
         speed, res = _decimal(kmh, MPS_PER_KMH)
     else:
-        speed, res = _decimal(kn, KNOT_MPS)
+        speed, res = _decimal(kn, MPS_PER_KNOT)
     return NmeaSpeed(speed, res)
 
 
@@ -246,7 +245,7 @@ def encode_rmc(
         ns,
         lon,
         ew,
-        f"{speed_mps / KNOT_MPS:.{decimals}f}",
+        f"{speed_mps / MPS_PER_KNOT:.{decimals}f}",
         f"{course_deg:.1f}",
         f"{t:%d%m%y}",
         "",
@@ -265,7 +264,7 @@ def encode_vtg(
     decimals: int = 2,
 ) -> bytes:
     """A VTG sentence (NMEA 2.3 form) with speed in knots and km/h (``decimals`` decimals)."""
-    kn = f"{speed_mps / KNOT_MPS:.{decimals}f}"
+    kn = f"{speed_mps / MPS_PER_KNOT:.{decimals}f}"
     kmh = f"{speed_mps / MPS_PER_KMH:.{decimals}f}"
     fields = [f"{talker}VTG", f"{course_deg:.2f}", "T", "", "M", kn, "N", kmh, "K", mode]
     return _sentence(",".join(fields))

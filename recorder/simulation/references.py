@@ -16,7 +16,7 @@ import numpy as np
 
 from imulog.schemas import topics
 from imulog.schemas.session import DistanceReadings, SpeedReadings
-from imulog.schemas.units import MPS_PER_KMH
+from imulog.schemas.units import METRES_PER_NAUTICAL_MILE, MPS_PER_KMH
 
 SOURCE = "simulator"
 
@@ -120,7 +120,7 @@ def odometer_at(
 OBD_RESOLUTION_KMH = 1.0
 OBD_LATENCY_S = (0.05, 0.15)
 #: GPS speed over ground: NMEA RMC knots with 2 decimals; 1-sigma noise of a consumer receiver.
-GPS_RESOLUTION_MPS = 0.01 * 1852.0 / 3600.0
+GPS_RESOLUTION_MPS = 0.01 * METRES_PER_NAUTICAL_MILE / 3600.0
 GPS_NOISE_MPS = 0.05
 
 
