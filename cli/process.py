@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import json
 import math
 import multiprocessing
 import multiprocessing.forkserver
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
@@ -373,46 +375,43 @@ def _run(
     """The run itself, with ``jobs`` worker processes (none for one job), or on the Dask cluster
     at ``scheduler``; the jobs read with the reader's unpacking thread only when they run here
     (in a pool or a cluster every core already has a job)."""
-    if scheduler is not None:
-        from imulog.pipeline.cluster import dask_executor
+    with _executor(jobs, scheduler) as executor:
         from imulog.pipeline.runner import process_folder
 
         progress = _Progress()
         try:
-            with dask_executor(scheduler) as executor:
-                return process_folder(
-                    folder,
-                    output,
-                    params,
-                    calibration=calibration_file,
-                    executor=executor,
-                    force=force,
-                    progress=progress,
-                    noise=noise_file,
-                    reader_threads=False,
-                )
+            return process_folder(
+                folder,
+                output,
+                params,
+                calibration=calibration_file,
+                executor=executor,
+                force=force,
+                progress=progress,
+                noise=noise_file,
+                reader_threads=executor is None,
+            )
         finally:
             progress.close()
-    executor = worker_pool(jobs) if jobs > 1 else None
-    from imulog.pipeline.runner import process_folder
 
-    progress = _Progress()
+
+@contextlib.contextmanager
+def _executor(jobs: int, scheduler: str | None) -> Iterator[cf.Executor | None]:
+    """Where the jobs run: the Dask cluster at ``scheduler``, else ``jobs`` worker processes
+    (started before the pipeline is imported here: :func:`worker_pool`), else this process
+    (``None``); closed when the block ends."""
+    if scheduler is not None:
+        from imulog.pipeline.cluster import dask_executor
+
+        with dask_executor(scheduler) as cluster:
+            yield cluster
+        return
+    pool = worker_pool(jobs) if jobs > 1 else None
     try:
-        return process_folder(
-            folder,
-            output,
-            params,
-            calibration=calibration_file,
-            executor=executor,
-            force=force,
-            progress=progress,
-            noise=noise_file,
-            reader_threads=executor is None,
-        )
+        yield pool
     finally:
-        progress.close()
-        if executor is not None:
-            executor.shutdown(cancel_futures=True)
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
 
 
 def _report(report: RunReport, output: Path | str, folder: Path | str) -> None:
