@@ -27,7 +27,6 @@ from imulog.pipeline.report import (
     RunReport,
     jsonable,
 )
-from imulog.schemas import topics
 from imulog.schemas.errors import InputError, one_line
 from imulog.schemas.units import mps_to_kmh
 
@@ -96,15 +95,14 @@ def summary_lines(report: RunReport, folder: Path | str | None = None) -> list[s
     )
     rows = [header]
     by_id = {r.drive_id: r for r in report.results}
-    rmse_columns = [dict(cols.RMSE_COLUMNS)[t] for t in topics.SPEED_PREFERENCE]
     for row in report.summary_rows:
         res = by_id.get(row.get(cols.DRIVE_ID))
         cal = _shown_path(row.get(cols.CALIBRATION_SOURCE) or "", folder)
         odo = _num(row.get(cols.ODOMETER_DELTA), ".0f")
         resolution = _num(row.get(cols.ODOMETER_RESOLUTION), ".0f")
         odo_text = odo if odo == "-" else f"{odo} ±{resolution}"
-        # RMSE against the best speed reference present (topics.SPEED_PREFERENCE)
-        rmse = next((row.get(c) for c in rmse_columns if _known(row.get(c))), None)
+        best = cols.best_speed_rmse(row)
+        rmse = best[1] if best else None
         max_speed = row.get(cols.MAX_SPEED)
         rows.append(
             (

@@ -3,6 +3,11 @@ so code that only needs names (the command line, the record of the last run) doe
 Their types, units and meanings are in :mod:`imulog.pipeline.columns`, which re-exports all of
 these; stages refer to them as ``cols.NAME``."""
 
+import math
+from collections.abc import Mapping
+
+from imulog.schemas.topics import SPEED_PREFERENCE
+
 # ---- the per-sample and per-interval tables ------------------------------------------------------
 STAMP_NS = "stamp_ns"
 TIME_S = "time_s"
@@ -78,6 +83,19 @@ RMSE_COLUMNS = (
     ("/vehicle/obd_speed", "rmse_obd_speed"),
     ("/gps/speed", "rmse_gps_speed"),
 )
+
+
+def best_speed_rmse(row: Mapping[str, object]) -> tuple[str, float] | None:
+    """(topic, velocity RMSE in m/s) of a summary ``row`` against the best speed reference the
+    drive has (the first of :data:`imulog.schemas.topics.SPEED_PREFERENCE` with a finite RMSE);
+    ``None`` when it has none. What ``imulog process`` prints and the folder view shows."""
+    columns = dict(RMSE_COLUMNS)
+    for topic in SPEED_PREFERENCE:
+        value = row.get(columns[topic])
+        if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
+            return topic, float(value)
+    return None
+
 
 DRIVE_ID = "drive_id"
 SOURCE_FILE = "source_file"

@@ -26,6 +26,7 @@ is lenient where texts may come from elsewhere (``rep = 3`` is read as ``rep=3``
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from typing import NamedTuple
 
 # ---- kinds and labels ------------------------------------------------------------------------
@@ -102,8 +103,11 @@ def parse_hold(text: str) -> Hold:
     )
 
 
-def replace_hold_end(text: str, new: str) -> str:
-    """``text`` with its ``end=<ns>`` replaced by ``new`` (e.g. the time from the start)."""
+def replace_hold_end(text: str, new: str | Callable[[int], str]) -> str:
+    """``text`` with its ``end=<ns>`` replaced by ``new`` (e.g. the time from the start), or by
+    what ``new`` makes of the end (ns)."""
+    if callable(new):
+        return _END.sub(lambda m: new(int(m.group(1))), text)
     return _END.sub(new, text)
 
 

@@ -17,7 +17,6 @@ import pyarrow as pa
 import rerun as rr
 
 from imulog.pipeline import columns as cols
-from imulog.schemas import topics
 from imulog.schemas.units import KMH_PER_MPS
 from imulog.viewers import entities as ent
 from imulog.viewers.segments import SegmentFigures, SegmentReference, best_reference, combined_sigma
@@ -187,11 +186,8 @@ def _first_rmse(row: dict[str, Any]) -> str:
     """The velocity RMSE (m/s) against the best speed reference the drive has
     (:data:`~imulog.schemas.topics.SPEED_PREFERENCE`, as ``imulog process`` prints it), with that
     reference's name."""
-    columns = dict(cols.RMSE_COLUMNS)
-    for topic in topics.SPEED_PREFERENCE:
-        if math.isfinite(number(row.get(columns[topic]))):
-            return f"{fmt(row[columns[topic]], 2)} ({ent.reference_name(topic)})"
-    return "-"
+    best = cols.best_speed_rmse(row)
+    return f"{fmt(best[1], 2)} ({ent.reference_name(best[0])})" if best else "-"
 
 
 def quality_flags(data: FolderData) -> dict[str, str]:

@@ -5,11 +5,11 @@ is shown, is the caller's."""
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Any
 
+from imulog.schemas.events import replace_hold_end
 from imulog.schemas.session import Events
 
 #: How each quality flag is shown (``summary.parquet``'s ``quality``).
@@ -61,9 +61,6 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines)
 
 
-_END_NS = re.compile(r"\bend=(\d{16,20})\b")
-
-
 def events_markdown(events: Events, start_ns: int) -> str:
     """The events as a markdown table: time from the drive's start (``m:ss.s``), kind, label,
     text (an ``end=<ns>`` there as the time from the start too)."""
@@ -73,6 +70,6 @@ def events_markdown(events: Events, start_ns: int) -> str:
     for stamp, kind, label, text in zip(
         events.stamp_ns.tolist(), events.kind, events.label, events.text, strict=True
     ):
-        body = _END_NS.sub(lambda m: f"end={clock(int(m.group(1)) - start_ns)}", str(text))
+        body = replace_hold_end(str(text), lambda end_ns: f"end={clock(end_ns - start_ns)}")
         rows.append([clock(int(stamp) - start_ns), str(kind), str(label), body])
     return "## Events\n\n" + markdown_table(["time", "kind", "label", "text"], rows) + "\n"
