@@ -65,9 +65,10 @@ def atomic_write(path: str | Path | storage.StorePath, write: Callable[[BinaryIO
         storage.atomic_write(path, write)
         return
     path = Path(storage.local_path(path))
-    ensure_folder(path.parent)
     try:
         files.write_bytes_atomically(path, write)
+    except FolderError as err:
+        raise OutputError(err.where, err.reason) from err
     except OSError as err:
         raise OutputError(path, f"cannot write ({err.strerror or err})") from err
 

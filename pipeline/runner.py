@@ -202,8 +202,11 @@ def calibration_job(
     """
     folder = storage.as_path(out_dir) / info.drive_id
     parameters = calibration_parameters(params)
-    current = freshness.outputs_current(folder, cols.CALIBRATION_OUTPUTS, info.sha256, parameters)
-    if not force and current is not None:
+    if (
+        not force
+        and freshness.outputs_current(folder, cols.CALIBRATION_OUTPUTS, info.sha256, parameters)
+        is not None
+    ):
         cal = _load_calibration_output(folder / cols.CALIBRATION.file_name)
         cal.start_ns = info.start_ns
         cal.repetition_table = pio.read_table(folder / cols.REPETITION_TABLE.file_name)
