@@ -35,7 +35,7 @@ import numpy as np
 
 from imulog.recorder import annotations as ann
 from imulog.recorder.drivers import protocol
-from imulog.recorder.ports import HostClock, PortItem, PortReader
+from imulog.recorder.ports import HostClock, PortReader
 from imulog.recorder.sink import SessionSink
 from imulog.recorder.status import Console, Snapshot, format_status, format_summary
 from imulog.schemas import topics
@@ -372,7 +372,6 @@ def record(config: RecordConfig, console: Console | None = None) -> RecordResult
 
 __all__ = [
     "CalibrationOptions",
-    "PortItem",
     "RecordConfig",
     "RecordResult",
     "Recorder",

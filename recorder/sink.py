@@ -29,7 +29,8 @@ import numpy as np
 
 from imulog.recorder import annotations as ann
 from imulog.recorder.calibration_guide import CalibrationGuide, GuideEvent, GuideMessage
-from imulog.recorder.drivers import frames_from_samples, make_parser
+from imulog.recorder.drivers import make_parser
+from imulog.recorder.drivers.frames import frames_from_samples
 from imulog.recorder.obd import ObdFailed
 from imulog.recorder.ports import Chunk, PortLost, PortRestored
 from imulog.recorder.references import NmeaSpeedParser, Reading

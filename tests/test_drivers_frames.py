@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from imulog.recorder.drivers import ImuSample, frames_from_samples
+from imulog.recorder.drivers import ImuSample
+from imulog.recorder.drivers.frames import frames_from_samples
 
 
 def test_frames_from_samples() -> None:

@@ -9,7 +9,7 @@ gy=5,gz=6;gyro_scale=0.0174533")``; the recording loop feeds it (:mod:`.base`: t
 
 from __future__ import annotations
 
-from .base import ImuSample, Parser, ParserStats, frames_from_samples
+from .base import ImuSample, Parser, ParserStats
 from .imucsv import CsvParser, ImuCsvParser, encode_imucsv
 from .motionnode import MotionNodeParser, encode_motionnode, encode_motionnode_description
 from .protocols import EMULATED, PROTOCOLS, ImuProtocol, make_parser, parse_options, protocol
@@ -34,7 +34,6 @@ __all__ = [
     "encode_vectornav_imu",
     "encode_vectornav_ymr",
     "encode_witmotion",
-    "frames_from_samples",
     "make_parser",
     "parse_options",
     "protocol",

@@ -5,7 +5,7 @@ socket); it calls ``parser.feed(data, host_ns)`` with every chunk it reads and w
 samples. A parser never opens a port, never blocks, never raises on bad bytes: it resynchronises,
 counts what it rejected in ``parser.stats`` and keeps a bounded buffer. When the port comes back
 after a disconnect, a new stream starts: ``parser.reset()`` forgets the bytes and the state of the
-old one and keeps the counters. :func:`frames_from_samples` turns samples into the file's frames.
+old one and keeps the counters.
 
 Units (SI, sensor axes): specific force in m/s^2 (+g on an axis that points up), angular rate in
 rad/s, magnetic field in tesla, times in ns. ``host_ns`` is the host receive time (ns since the Unix
@@ -35,13 +35,8 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
-
-import numpy as np
-
-from imulog.schemas.session import ImuFrames, MagFrames
 
 Vec3 = tuple[float, float, float]
 
@@ -140,35 +135,6 @@ class Parser(Protocol):
         frame and what the parser learnt from the old stream (sequence and clock, plausibility
         references, a device's preamble), as a new parser would; keep ``stats``."""
         ...
-
-
-def frames_from_samples(
-    samples: Sequence[ImuSample], stamp_ns: Sequence[int]
-) -> tuple[ImuFrames, MagFrames]:
-    """The IMU and magnetometer frames of ``samples`` stamped ``stamp_ns`` (ns, one per sample).
-
-    IMU frames: the samples with a specific force (angular rate NaN where a sample lacks it);
-    magnetometer frames: those with a magnetic field. ``log_ns`` is each sample's ``host_ns``.
-    """
-    imu = [(s, t) for s, t in zip(samples, stamp_ns, strict=True) if s.specific_force is not None]
-    mag = [(s, t) for s, t in zip(samples, stamp_ns, strict=True) if s.magnetic_field is not None]
-    no_rate = (math.nan,) * 3
-    return (
-        ImuFrames(
-            np.array([t for _, t in imu], dtype=np.int64),
-            np.array([s.specific_force for s, _ in imu], dtype=np.float64).reshape(-1, 3),
-            np.array(
-                [no_rate if s.angular_rate is None else s.angular_rate for s, _ in imu],
-                dtype=np.float64,
-            ).reshape(-1, 3),
-            np.array([s.host_ns for s, _ in imu], dtype=np.int64),
-        ),
-        MagFrames(
-            np.array([t for _, t in mag], dtype=np.int64),
-            np.array([s.magnetic_field for s, _ in mag], dtype=np.float64).reshape(-1, 3),
-            np.array([s.host_ns for s, _ in mag], dtype=np.int64),
-        ),
-    )
 
 
 class SequenceUnwrapper:

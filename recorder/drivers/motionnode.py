@@ -27,7 +27,6 @@ from imulog.schemas.units import STANDARD_GRAVITY
 
 from .base import ImuSample, ParserStats, Vec3
 
-PORT_SENSOR = 32078
 N_FLOATS = 9
 UT_T = 1e-6
 

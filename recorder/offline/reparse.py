@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from imulog.recorder.drivers import frames_from_samples, make_parser
+from imulog.recorder.drivers import make_parser
+from imulog.recorder.drivers.frames import frames_from_samples
 from imulog.recorder.outputs import check_output, write_atomically
 from imulog.recorder.stamping import Stamper
 from imulog.schemas import topics

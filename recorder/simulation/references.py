@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imulog.schemas import topics
 from imulog.schemas.session import DistanceReadings, SpeedReadings
 from imulog.schemas.units import METRES_PER_NAUTICAL_MILE, MPS_PER_KMH
 
@@ -172,6 +171,3 @@ def gps_speed(
         source=SOURCE,
         log_ns=stamp_ns[index] + latency,
     )
-
-
-TOPICS = (topics.SPEEDOMETER, topics.ODOMETER)
