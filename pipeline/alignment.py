@@ -373,8 +373,7 @@ def session_alignment(
 ) -> Alignment:
     """:func:`estimate_alignment` of a session: static intervals from the pipeline's detector,
     the best speed reference present (:data:`~imulog.schemas.topics.SPEED_PREFERENCE`) unless
-    ``use_reference`` is
-    false. ``specific_force`` (n, 3) m/s^2 replaces the raw one (e.g. after calibration)."""
+    ``use_reference`` is false. ``specific_force`` (n, 3) m/s^2 replaces the raw one (e.g. after calibration)."""
     imu = session.imu
     f = imu.specific_force if specific_force is None else np.asarray(specific_force, np.float64)
     found = detect_static(imu.stamp_ns, f, imu.angular_rate, static_params or StaticParams())

@@ -271,8 +271,8 @@ def parse_column_map(spec: str | Mapping[str, int]) -> dict[str, int]:
 class CsvParser:
     """Plain CSV lines with a user-given column map (see :func:`parse_column_map`).
 
-    Values are multiplied by ``acc_scale`` (to m/s^2; ``STANDARD_GRAVITY`` for a file in g), ``gyro_scale`` (to
-    rad/s; pi/180 for deg/s) and ``mag_scale`` (to tesla; 1e-6 for uT). The time column, if any,
+    Values are multiplied by ``acc_scale`` (to m/s^2; ``STANDARD_GRAVITY`` for a file in g),
+    ``gyro_scale`` (to rad/s; pi/180 for deg/s) and ``mag_scale`` (to tesla; 1e-6 for uT). The time column, if any,
     becomes ``device_time_ns`` (a ``t_us`` below 2^32 is unwrapped like ``$IMU``'s); a ``seq``
     column is unwrapped and its gaps counted. Lines that do not parse (a header, a banner) count in
     ``rejected_frames``.
